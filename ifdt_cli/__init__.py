@@ -1,0 +1,29 @@
+"""ifdt: decompose measured interaction forces into manipulating and compensating forces.
+
+Library entry points (the CLI is a thin layer over these):
+
+>>> import numpy as np, ifdt_cli
+>>> forces = np.array([[[1, 2], [0, -1], [0, -1]]], float)      # (samples, contacts, dims) [N]
+>>> positions = np.array([[0, -2], [3**.5, 1], [-3**.5, 1]])    # (contacts, dims) [m]
+>>> result = ifdt_cli.decompose(forces, positions, method="ifdt")
+>>> result.compensating.round(6)[0].tolist()
+[[0.0, 2.0], [0.0, -1.0], [0.0, -1.0]]
+"""
+
+__version__ = "0.1.0"
+
+from .errors import IfdtError  # noqa: E402
+from .layout import Layout, load_layout  # noqa: E402
+
+__all__ = ["IfdtError", "Layout", "load_layout", "decompose", "load_trial", "__version__"]
+
+
+def __getattr__(name: str):
+    # Lazy so that `import ifdt_cli` does not pull in CasADi and pandas.
+    if name == "decompose":
+        from .methods import decompose
+        return decompose
+    if name == "load_trial":
+        from .pipeline import load_trial
+        return load_trial
+    raise AttributeError(name)

@@ -1,0 +1,68 @@
+"""Grasp matrix and its null space (paper eqs. 2-3).
+
+Positions are contact points in the object frame [m], shape (N, d) with d = 2 (planar) or 3.
+Force vectors are stacked contact by contact: f = [f_1, ..., f_N], shape (N*d,).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def wrench_rows(dims: int) -> int:
+    """Number of wrench components: 3 in the plane (fx, fy, tau_z), 6 in space."""
+    return 3 if dims == 2 else 6
+
+
+def grasp_matrix(contact_positions: np.ndarray) -> np.ndarray:
+    """W = [I ... I; R_1 ... R_N] (eq. 2), shape (3, 2N) for d = 2 or (6, 3N) for d = 3."""
+    r = np.asarray(contact_positions, dtype=float)
+    n, d = r.shape
+    if d == 2:
+        w = np.zeros((3, 2 * n))
+        for i, (x, y) in enumerate(r):
+            w[0:2, 2 * i: 2 * i + 2] = np.eye(2)
+            w[2, 2 * i: 2 * i + 2] = (-y, x)  # tau_z = x f_y - y f_x
+        return w
+    w = np.zeros((6, 3 * n))
+    for i, ri in enumerate(r):
+        w[0:3, 3 * i: 3 * i + 3] = np.eye(3)
+        w[3:6, 3 * i: 3 * i + 3] = skew(ri)
+    return w
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """Cross-product matrix: skew(a) @ b == a x b."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def normalised_positions(contact_positions: np.ndarray) -> tuple[np.ndarray, float]:
+    """Positions centred on their mean and divided by their RMS distance to it.
+
+    The null space of W is invariant under a shift of the object frame (the CFs sum to zero),
+    and scaling lengths only rescales the torque rows, so this changes no decomposition while
+    keeping W well conditioned whatever the units.
+    """
+    r = np.asarray(contact_positions, dtype=float)
+    centred = r - r.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
+    return centred / (scale if scale > 0 else 1.0), scale
+
+
+def null_space_basis(contact_positions: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
+    """Orthonormal basis of {f_c : W f_c = 0}, shape (N*d, m).
+
+    m = d*N - rank(W): e.g. 3 for three contacts in the plane or in space, 6 for four in space,
+    1 for two contacts (the CF pair along the line joining them).
+    """
+    r, _ = normalised_positions(contact_positions)
+    w = grasp_matrix(r)
+    _, s, vt = np.linalg.svd(w)
+    rank = int(np.sum(s > rtol * max(s[0], 1.0)))
+    return vt[rank:].T.copy()
+
+
+def contact_blocks(basis: np.ndarray, dims: int) -> np.ndarray:
+    """The rows of the basis that belong to each contact: A_i with f_c,i = A_i z, shape (N, d, m)."""
+    return basis.reshape(-1, dims, basis.shape[1])

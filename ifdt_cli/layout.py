@@ -1,0 +1,293 @@
+"""Sensor layouts: where each pad sits on the object and how its reading maps to the object frame.
+
+Frames (DESIGN section 2): the object frame has its origin on the object's axis, z along the
+cylinder axis (up), lengths in metres. A pad on a cylinder at angle theta has z_pad = inward
+surface normal, y_pad = +z of the object, x_pad = y_pad x z_pad. Readings are newtons.
+"""
+
+from __future__ import annotations
+
+import difflib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .errors import LayoutError
+
+TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n")
+OBJECT_FIELDS = ("shape", "radius_m")
+PAD_FIELDS = (
+    "id", "angle_deg", "height_m", "position_m", "normal", "frame", "topic", "columns",
+    "gain", "offset", "saturation_n",
+)
+FRAMES = ("pad", "object")
+SHAPES = ("cylinder", "custom")
+
+
+@dataclass(frozen=True)
+class Pad:
+    """One force pad, already resolved to object-frame geometry.
+
+    position: contact point [m, object frame]; normal: inward unit normal [object frame];
+    rotation: 3x3 matrix taking a calibrated reading to the object frame.
+    """
+
+    id: int
+    position: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    rotation: tuple[tuple[float, ...], ...]
+    frame: str
+    topic: str
+    columns: tuple[str, ...]
+    gain: tuple[float, float, float]
+    offset: tuple[float, float, float]
+    saturation_n: float | None = None
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A validated sensor layout (see DESIGN section 3)."""
+
+    name: str
+    pads: tuple[Pad, ...]
+    dims: int = 3
+    friction_coefficient: float = 0.9
+    radius_m: float | None = None
+    shape: str = "cylinder"
+    source: str = "<memory>"
+    yaml_text: str = field(default="", repr=False, compare=False)
+
+    @property
+    def pad_ids(self) -> list[int]:
+        return [p.id for p in self.pads]
+
+    @property
+    def contact_positions(self) -> np.ndarray:
+        """Contact points, shape (N, dims) [m, object frame]."""
+        return np.array([p.position for p in self.pads], dtype=float)[:, : self.dims]
+
+    @property
+    def inward_normals(self) -> np.ndarray:
+        """Inward unit normals, shape (N, dims) [object frame]."""
+        n = np.array([p.normal for p in self.pads], dtype=float)[:, : self.dims]
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    def to_object_frame(self, readings: np.ndarray) -> np.ndarray:
+        """Map raw pad readings (..., N, 3) [N, pad frames] to calibrated forces (..., N, dims)
+        [N, object frame]. Saturated components (|raw| >= saturation_n) become NaN."""
+        raw = np.asarray(readings, dtype=float)
+        gain = np.array([p.gain for p in self.pads])
+        offset = np.array([p.offset for p in self.pads])
+        rot = np.array([p.rotation for p in self.pads])
+        calibrated = gain * (raw - offset)
+        sat = np.array([np.inf if p.saturation_n is None else p.saturation_n for p in self.pads])
+        saturated = np.any(np.abs(raw) >= sat[:, None], axis=-1)
+        forces = np.einsum("nij,...nj->...ni", rot, calibrated)
+        forces[saturated] = np.nan
+        return forces[..., : self.dims]
+
+
+def preset_names() -> list[str]:
+    """Names of the layouts shipped with the package."""
+    folder = resources.files("ifdt_cli") / "layouts"
+    return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+
+
+def load_layout(spec: str | Path) -> Layout:
+    """Load a layout from a preset name or a YAML file path."""
+    text = str(spec)
+    if text in preset_names():
+        resource = resources.files("ifdt_cli") / "layouts" / f"{text}.yaml"
+        return parse_layout(resource.read_text(), source=f"preset {text}")
+    path = Path(text)
+    if not path.exists():
+        near = difflib.get_close_matches(text, preset_names(), n=1)
+        hint = f"did you mean the preset '{near[0]}'? " if near else ""
+        raise LayoutError(
+            "no such layout file or preset",
+            source=text,
+            fix=f"{hint}give a YAML file or one of the presets: {', '.join(preset_names())} "
+            "(`ifdt layouts` lists them).",
+        )
+    try:
+        content = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise LayoutError(f"cannot read the layout ({err})", source=str(path),
+                          fix="give a readable UTF-8 YAML file.") from err
+    return parse_layout(content, source=str(path))
+
+
+def parse_layout(text: str, source: str = "<layout>") -> Layout:
+    """Parse and validate layout YAML text; errors name the source and the field."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        raise LayoutError(f"the layout is not valid YAML{where}", source=source,
+                          fix="correct the YAML syntax (indentation, colons, brackets).") from err
+    if not isinstance(data, dict):
+        raise LayoutError("the layout must be a YAML mapping with at least a 'pads' list",
+                          source=source, fix="see `ifdt layouts` for an example.")
+    return _build_layout(data, source, text)
+
+
+def layout_to_yaml(layout: Layout) -> str:
+    """The YAML text of a layout (the original text when it was loaded from one)."""
+    if layout.yaml_text:
+        return layout.yaml_text
+    pads = [
+        {"id": p.id, "position_m": list(p.position), "normal": list(p.normal), "frame": p.frame,
+         "topic": p.topic, "columns": list(p.columns), "gain": list(p.gain), "offset": list(p.offset)}
+        for p in layout.pads
+    ]
+    data = {"name": layout.name, "dims": layout.dims,
+            "friction_coefficient": layout.friction_coefficient, "pads": pads}
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+def _check_fields(data: dict, allowed: tuple[str, ...], where: str, source: str) -> None:
+    for key in data:
+        if key not in allowed:
+            near = difflib.get_close_matches(str(key), allowed, n=1)
+            hint = f"did you mean '{near[0]}'? " if near else ""
+            raise LayoutError(f"unknown field '{where}{key}'", source=source,
+                              fix=f"{hint}known fields: {', '.join(allowed)}.")
+
+
+def _number(value: Any, name: str, source: str, *, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise LayoutError(f"field '{name}' must be a number, got {value!r}", source=source,
+                          fix=f"write '{name}' as a plain number.")
+    if positive and value <= 0:
+        raise LayoutError(f"field '{name}' must be positive, got {value!r}", source=source,
+                          fix=f"give '{name}' a value > 0.")
+    return float(value)
+
+
+def _vector(value: Any, name: str, source: str, length: tuple[int, ...] = (3,)) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or len(value) not in length:
+        sizes = " or ".join(str(n) for n in length)
+        raise LayoutError(f"field '{name}' must be a list of {sizes} numbers, got {value!r}",
+                          source=source, fix=f"write '{name}' like [0.0, 0.0, 0.0].")
+    return tuple(_number(v, name, source) for v in value)
+
+
+def _build_layout(data: dict, source: str, text: str) -> Layout:
+    _check_fields(data, TOP_FIELDS, "", source)
+    dims = data.get("dims", 3)
+    if dims not in (2, 3):
+        raise LayoutError(f"field 'dims' must be 2 or 3, got {dims!r}", source=source,
+                          fix="use dims: 3 (spatial) or dims: 2 (planar, object x-y plane).")
+    obj = data.get("object") or {}
+    if not isinstance(obj, dict):
+        raise LayoutError("field 'object' must be a mapping", source=source,
+                          fix="write object: {shape: cylinder, radius_m: 0.025}.")
+    _check_fields(obj, OBJECT_FIELDS, "object.", source)
+    shape = obj.get("shape", "cylinder")
+    if shape not in SHAPES:
+        raise LayoutError(f"field 'object.shape' must be one of {', '.join(SHAPES)}, got {shape!r}",
+                          source=source, fix="use shape: cylinder, or custom with explicit positions.")
+    radius = _number(obj["radius_m"], "object.radius_m", source, positive=True) if "radius_m" in obj else None
+    mu = _number(data.get("friction_coefficient", 0.9), "friction_coefficient", source)
+    if mu < 0:
+        raise LayoutError("field 'friction_coefficient' must be >= 0", source=source,
+                          fix="give the Coulomb friction coefficient of the pads, e.g. 0.9.")
+    default_sat = data.get("saturation_n")
+    if default_sat is not None:
+        default_sat = _number(default_sat, "saturation_n", source, positive=True)
+    raw_pads = data.get("pads")
+    if not isinstance(raw_pads, list) or len(raw_pads) < 2:
+        count = len(raw_pads) if isinstance(raw_pads, list) else 0
+        raise LayoutError(f"field 'pads' must list at least 2 pads, found {count}", source=source,
+                          fix="add one entry per force pad under 'pads:'.")
+    pads = tuple(_build_pad(entry, k, radius, dims, default_sat, source) for k, entry in enumerate(raw_pads))
+    ids = [p.id for p in pads]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise LayoutError(f"duplicate pad id {dup[0]} in 'pads'", source=source,
+                          fix="give every pad its own id.")
+    positions = np.array([p.position for p in pads])[:, :dims]
+    for a in range(len(pads)):
+        for b in range(a + 1, len(pads)):
+            if np.linalg.norm(positions[a] - positions[b]) < 1e-9:
+                raise LayoutError(f"pads {pads[a].id} and {pads[b].id} are at the same position",
+                                  source=source, fix="give each pad its own angle_deg/height_m or position_m.")
+    name = str(data.get("name", Path(source).stem))
+    return Layout(name=name, pads=pads, dims=dims, friction_coefficient=mu, radius_m=radius,
+                  shape=shape, source=source, yaml_text=text)
+
+
+def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
+               default_sat: float | None, source: str) -> Pad:
+    where = f"pads[{index}]"
+    if not isinstance(entry, dict):
+        raise LayoutError(f"{where} must be a mapping with at least 'id'", source=source,
+                          fix="write each pad like {id: 1, angle_deg: 90}.")
+    _check_fields(entry, PAD_FIELDS, f"{where}.", source)
+    if "id" not in entry or isinstance(entry["id"], bool) or not isinstance(entry["id"], int):
+        raise LayoutError(f"{where}.id must be an integer", source=source, fix="number the pads 1, 2, 3, ...")
+    pad_id = int(entry["id"])
+    where = f"pads[{index}] (id {pad_id})"
+    if "position_m" in entry:
+        position = np.array(_vector(entry["position_m"], f"{where}.position_m", source, (2, 3)) + (0.0,))[:3]
+        if "normal" not in entry:
+            raise LayoutError(f"{where} has position_m but no normal", source=source,
+                              fix="give the inward unit normal, e.g. normal: [-1, 0, 0].")
+        normal = np.array(_vector(entry["normal"], f"{where}.normal", source, (2, 3)) + (0.0,))[:3]
+    elif "angle_deg" in entry:
+        if radius is None:
+            raise LayoutError(f"{where} uses angle_deg but object.radius_m is missing", source=source,
+                              fix="add object: {shape: cylinder, radius_m: ...} or use position_m.")
+        theta = np.deg2rad(_number(entry["angle_deg"], f"{where}.angle_deg", source))
+        height = _number(entry.get("height_m", 0.0), f"{where}.height_m", source)
+        position = np.array([radius * np.cos(theta), radius * np.sin(theta), height])
+        normal = np.array([-np.cos(theta), -np.sin(theta), 0.0])
+        if "normal" in entry:
+            normal = np.array(_vector(entry["normal"], f"{where}.normal", source, (2, 3)) + (0.0,))[:3]
+    else:
+        raise LayoutError(f"{where} has neither angle_deg nor position_m", source=source,
+                          fix="give angle_deg (on the cylinder) or position_m with normal.")
+    norm = np.linalg.norm(normal[:dims])
+    if norm < 1e-12:
+        raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
+                          fix="give the inward surface normal as a non-zero vector.")
+    normal = normal / np.linalg.norm(normal)
+    frame = entry.get("frame", "pad")
+    if frame not in FRAMES:
+        raise LayoutError(f"{where}.frame must be 'pad' or 'object', got {frame!r}", source=source,
+                          fix="use frame: pad (reading in the pad frame) or frame: object.")
+    rotation = np.eye(3) if frame == "object" else _pad_rotation(normal)
+    topic = entry.get("topic", f"/pad{pad_id}/force")
+    if not isinstance(topic, str) or not topic:
+        raise LayoutError(f"{where}.topic must be a string", source=source, fix="e.g. topic: /pad1/force.")
+    columns = entry.get("columns", [f"pad{pad_id}_fx", f"pad{pad_id}_fy", f"pad{pad_id}_fz"])
+    if (not isinstance(columns, list) or len(columns) not in (2, 3)
+            or not all(isinstance(c, str) for c in columns)):
+        raise LayoutError(f"{where}.columns must list 2 or 3 column names", source=source,
+                          fix=f"e.g. columns: [pad{pad_id}_fx, pad{pad_id}_fy, pad{pad_id}_fz].")
+    gain_raw = entry.get("gain", 1.0)
+    gain = ((_number(gain_raw, f"{where}.gain", source),) * 3 if not isinstance(gain_raw, list)
+            else _vector(gain_raw, f"{where}.gain", source))
+    offset = _vector(entry.get("offset", [0.0, 0.0, 0.0]), f"{where}.offset", source)
+    sat = entry.get("saturation_n", default_sat)
+    if sat is not None:
+        sat = _number(sat, f"{where}.saturation_n", source, positive=True)
+    return Pad(id=pad_id, position=tuple(map(float, position)), normal=tuple(map(float, normal)),
+               rotation=tuple(tuple(map(float, row)) for row in rotation), frame=frame, topic=topic,
+               columns=tuple(columns), gain=tuple(gain), offset=tuple(offset), saturation_n=sat)
+
+
+def _pad_rotation(normal: np.ndarray) -> np.ndarray:
+    """Columns x_pad, y_pad, z_pad in the object frame: z_pad = inward normal, y_pad = object +z
+    made orthogonal to it (object +x if the normal is vertical), x_pad = y_pad x z_pad."""
+    z = normal / np.linalg.norm(normal)
+    up = np.array([0.0, 0.0, 1.0]) if abs(z[2]) < 0.999 else np.array([1.0, 0.0, 0.0])
+    y = up - (up @ z) * z
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])

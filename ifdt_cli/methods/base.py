@@ -1,0 +1,176 @@
+"""What every decomposition method shares: its output type, the result type and the registry.
+
+A method sees only valid samples (every reading finite) and returns their compensating forces
+with a status per sample; :func:`decompose` handles missing samples, derives the manipulating
+forces f_m = f - f_c (eq. 1), the objective |f_c|^2 (eq. 9) and the bounding-constraint check
+(eq. 6), so no method repeats them.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ..errors import MethodError
+
+OK, EMPTY, FAILED, MISSING = "ok", "empty", "failed", "missing"
+STATUSES = (OK, EMPTY, FAILED, MISSING)
+
+
+@dataclass(frozen=True)
+class MethodOutput:
+    """What a method returns for S valid samples.
+
+    compensating: (S, N, d) [N, object frame]; rows whose status is not ``ok`` may hold anything.
+    status: (S,) strings from STATUSES. iterations: (S,) int. solve_us: (S,) [microseconds].
+    diagnostics: extra per-sample columns, each of shape (S,), named as in the Parquet schema.
+    """
+
+    compensating: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray | None = None
+    solve_us: np.ndarray | None = None
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """Per-sample decomposition of S samples of N contacts in d dimensions.
+
+    forces, compensating, manipulating: (S, N, d) [N, object frame]; non-``ok`` samples carry
+    NaN in compensating and manipulating. objective: |f_c|^2 [N^2]. bound_violation:
+    max_i |f_c,i|^2 + |f_m,i|^2 - |f_i|^2 [N^2] (> 0: virtual forces). status: (S,) strings.
+    """
+
+    method: str
+    forces: np.ndarray
+    compensating: np.ndarray
+    manipulating: np.ndarray
+    status: np.ndarray
+    objective: np.ndarray
+    bound_violation: np.ndarray
+    iterations: np.ndarray
+    solve_us: np.ndarray
+    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
+    options: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.forces.shape[0])
+
+    def status_counts(self) -> dict[str, int]:
+        """Number of samples per status, in the order of STATUSES (zero counts left out)."""
+        return {s: int(np.sum(self.status == s)) for s in STATUSES if np.any(self.status == s)}
+
+
+class Method:
+    """A decomposition method. Subclasses set ``name`` and implement :meth:`solve`."""
+
+    name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    #: option names this method accepts, with defaults
+    defaults: ClassVar[dict[str, Any]] = {}
+
+    def check(self, n_contacts: int, dims: int) -> None:
+        """Raise MethodError if this method cannot handle the problem shape at all."""
+
+    def solve(self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
+              **options: Any) -> MethodOutput:
+        """Decompose valid samples.
+
+        forces: (S, N, d) [N, object frame]; contact_positions: (N, d) [m, object frame];
+        restart: (S,) bool, True where the sample does not follow the previous one (first sample,
+        after a gap or a failure), so a sequential solver must not warm-start from it.
+        """
+        raise NotImplementedError  # pragma: no cover - abstract
+
+
+METHODS: dict[str, Method] = {}
+
+
+def register(cls: type[Method]) -> type[Method]:
+    """Class decorator: add a method to the registry under its ``name``."""
+    METHODS[cls.name] = cls()
+    return cls
+
+
+def get_method(name: str) -> Method:
+    """The registered method called ``name``; MethodError lists the known ones otherwise."""
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise MethodError(f"unknown method '{name}'",
+                          fix=f"use one of: {', '.join(sorted(METHODS))}.") from None
+
+
+def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "ifdt",
+              **options: Any) -> Decomposition:
+    """Decompose interaction forces into compensating and manipulating forces.
+
+    forces: (S, N, d) or (N, d) [N, object frame]; samples with any non-finite value get status
+    ``missing``. contact_positions: (N, d) [m, object frame]. method: a registered name (``ifdt``,
+    ``vl``, ``yn``, ``two-finger``). options: method options (see each method's ``defaults``).
+    """
+    impl = get_method(method)
+    f = np.asarray(forces, dtype=float)
+    if f.ndim == 2:
+        f = f[None]
+    r = np.asarray(contact_positions, dtype=float)
+    if f.ndim != 3 or r.ndim != 2 or f.shape[1:] != r.shape or r.shape[1] not in (2, 3):
+        raise MethodError(
+            f"forces of shape {f.shape} do not match contact positions of shape {r.shape}",
+            fix="pass forces as (samples, contacts, d) and positions as (contacts, d) with d = 2 or 3.")
+    impl.check(r.shape[0], r.shape[1])
+    unknown = set(options) - set(impl.defaults)
+    if unknown:
+        raise MethodError(f"method '{method}' has no option {', '.join(sorted(unknown))}",
+                          fix=f"its options are: {', '.join(impl.defaults) or 'none'}.")
+    opts = {**impl.defaults, **options}
+    s = f.shape[0]
+    valid = np.all(np.isfinite(f), axis=(1, 2))
+    index = np.flatnonzero(valid)
+    restart = np.ones(index.size, dtype=bool)
+    restart[1:] = np.diff(index) > 1
+
+    status = np.full(s, MISSING, dtype=object)
+    fc = np.full(f.shape, np.nan)
+    iterations = np.zeros(s, dtype=np.int64)
+    solve_us = np.zeros(s)
+    diagnostics: dict[str, np.ndarray] = {}
+    if index.size:
+        start = time.perf_counter()
+        out = impl.solve(f[index], r, restart, **opts)
+        elapsed_us = (time.perf_counter() - start) * 1e6
+        status[index] = out.status
+        fc[index] = out.compensating
+        if out.iterations is not None:
+            iterations[index] = out.iterations
+        solve_us[index] = out.solve_us if out.solve_us is not None else elapsed_us / index.size
+        for key, values in out.diagnostics.items():
+            values = np.asarray(values)
+            fill = _missing_value(values.dtype)
+            column = np.full(s, fill, dtype=object if fill is None else values.dtype)
+            column[index] = values
+            diagnostics[key] = column
+    ok = status == OK
+    fc[~ok] = np.nan
+    fm = f - fc
+    objective = np.where(ok, np.sum(fc**2, axis=(1, 2)), np.nan)
+    violation = np.where(ok, np.max(np.sum(fc**2 + fm**2 - f**2, axis=2), axis=1), np.nan)
+    return Decomposition(method=impl.name, forces=f, compensating=fc, manipulating=fm,
+                         status=status, objective=objective, bound_violation=violation,
+                         iterations=iterations, solve_us=solve_us, diagnostics=diagnostics,
+                         options=opts)
+
+
+def _missing_value(dtype: np.dtype) -> Any:
+    if dtype.kind == "f":
+        return np.nan
+    if dtype.kind == "b":
+        return False
+    if dtype.kind in "iu":
+        return 0
+    return None

@@ -1,0 +1,1 @@
+"""Input readers: MCAP and CSV logs to per-pad force streams."""

@@ -1,0 +1,1 @@
+"""IFDT solvers: the convex relaxation (certificate), IPOPT, the batched solver, global search."""
