@@ -1,0 +1,24 @@
+"""IF Decomposition Theorem (paper eqs. 9-11): the largest compensating forces that respect the
+bounding constraint, with a certificate of global optimality per sample."""
+
+from __future__ import annotations
+
+from ..errors import MethodError
+from ..solvers.engine import SOLVERS, solve_ifdt
+from .base import Method, MethodOutput, register
+
+
+@register
+class Ifdt(Method):
+    name = "ifdt"
+    summary = "IFDT: maximal compensating forces under the bounding constraint (eqs. 9-11), certified"
+    defaults = {"solver": "batch", "search_starts": 8}
+
+    def solve(self, forces, contact_positions, restart, solver="batch", search_starts=8):
+        if solver not in SOLVERS:
+            raise MethodError(f"unknown IFDT solver '{solver}'", fix=f"use one of: {', '.join(SOLVERS)}.")
+        out = solve_ifdt(forces, contact_positions, restart, solver=solver, search_starts=int(search_starts))
+        return MethodOutput(compensating=out.compensating, status=out.status, iterations=out.iterations,
+                            solve_us=out.solve_us,
+                            diagnostics={"upper_bound": out.upper_bound, "gap": out.gap,
+                                         "certified": out.certified})

@@ -1,0 +1,125 @@
+"""IFDT for a batch of samples: relaxation bound, a solver's primal points, global search, assembly.
+
+Every solver (the registry SOLVERS) only proposes primal points in normalised null-space
+coordinates; the bound, the choice of the best point, the search where the bound is not met and
+the mapping back to newtons happen here once, so every solver's rows carry the same certificate.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .ipopt import solve_local
+from .problem import Group, ray_to_boundary, split_groups
+from .relaxation import RelaxationResult, shor_bound
+from .search import CERTIFIED_GAP, relative_gap, search_sample
+
+
+@dataclass(frozen=True)
+class Proposal:
+    """A solver's primal points for one group: z (S, m) normalised, status (S,) 'ok'/'failed',
+    iterations (S,), seconds (S,) spent per sample."""
+
+    z: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    seconds: np.ndarray
+
+
+def propose_batch(group: Group, relaxation: RelaxationResult, restart: np.ndarray) -> Proposal:
+    """The batched solver: the relaxation's own candidate (the Newton path of relaxation.py)."""
+    s = group.index.size
+    return Proposal(z=relaxation.candidate, status=np.full(s, "ok", dtype=object),
+                    iterations=relaxation.iterations, seconds=np.zeros(s))
+
+
+def propose_ipopt(group: Group, relaxation: RelaxationResult, restart: np.ndarray) -> Proposal:
+    """IPOPT sample by sample, warm-started from the previous sample's point and multipliers.
+
+    A sample that follows a gap or a failure starts cold from the projection of its forces onto
+    the null space, pushed to the boundary (never from f_c = 0, a stationary point).
+    """
+    s, m = group.index.size, group.basis.shape[1]
+    z = np.zeros((s, m))
+    status = np.full(s, "failed", dtype=object)
+    iterations = np.zeros(s, dtype=np.int64)
+    seconds = np.zeros(s)
+    previous = None
+    for k in range(s):
+        forces = group.forces[k]
+        warm = previous is not None and not restart[k]
+        start = ray_to_boundary(group.blocks, forces[None], (previous.z if warm else _cold_direction(group, k))[None])[0]
+        if not np.any(start):
+            start, warm = relaxation.candidate[k], False
+        local = solve_local(forces, group.basis, start, previous.lam_g if warm else None)
+        z[k], status[k], iterations[k], seconds[k] = local.z, local.status, local.iterations, local.seconds
+        previous = local if local.status == "ok" else None
+    return Proposal(z=z, status=status, iterations=iterations, seconds=seconds)
+
+
+def _cold_direction(group: Group, k: int) -> np.ndarray:
+    return np.einsum("ndm,nd->m", group.blocks, group.forces[k])
+
+
+SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = {
+    "batch": propose_batch,
+    "ipopt": propose_ipopt,
+}
+
+
+@dataclass(frozen=True)
+class IfdtSolution:
+    """IFDT results in newtons: compensating (S, N, d) [N, object frame], status, iterations,
+    solve_us [us], upper_bound [N^2], gap, certified (see DESIGN section 5)."""
+
+    compensating: np.ndarray
+    status: np.ndarray
+    iterations: np.ndarray
+    solve_us: np.ndarray
+    upper_bound: np.ndarray
+    gap: np.ndarray
+    certified: np.ndarray
+
+
+def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
+               solver: str = "batch", search_starts: int = 8) -> IfdtSolution:
+    """Certified IFDT for valid samples: forces (S, N, d) [N], contact_positions (N, d) [m]."""
+    propose = SOLVERS[solver]
+    s, n, d = forces.shape
+    compensating = np.zeros((s, n, d))
+    status = np.full(s, "ok", dtype=object)
+    iterations = np.zeros(s, dtype=np.int64)
+    solve_us = np.zeros(s)
+    upper = np.zeros(s)
+    objective = np.zeros(s)
+    for group in split_groups(forces, contact_positions):
+        start = time.perf_counter()
+        relaxation = shor_bound(group.blocks, group.forces)
+        shared = (time.perf_counter() - start) / group.index.size
+        proposal = propose(group, relaxation, restart[group.index])
+        ok = proposal.status == "ok"
+        z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0)
+        # the relaxation's candidate is feasible too: never return less than it
+        better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
+        z[better] = relaxation.candidate[better]
+        seconds = proposal.seconds + shared
+        gaps = relative_gap(relaxation.upper_bound, np.sum(z**2, axis=1))
+        for k in np.flatnonzero(gaps > CERTIFIED_GAP):
+            t0 = time.perf_counter()
+            z[k], spent = search_sample(group.blocks, group.basis, group.forces[k], z[k],
+                                        float(relaxation.upper_bound[k]), search_starts)
+            proposal.iterations[k] += spent
+            seconds[k] += time.perf_counter() - t0
+        scale2 = group.scale**2
+        compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
+        iterations[group.index] = proposal.iterations
+        solve_us[group.index] = seconds * 1e6
+        upper[group.index] = np.maximum(relaxation.upper_bound, np.sum(z**2, axis=1)) * scale2
+        objective[group.index] = np.sum(z**2, axis=1) * scale2
+    gap = relative_gap(upper, objective)
+    return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
+                        solve_us=solve_us, upper_bound=upper, gap=gap, certified=gap <= CERTIFIED_GAP)

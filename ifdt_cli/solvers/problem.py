@@ -1,0 +1,96 @@
+"""The IFDT problem in null-space coordinates, normalised, shared by every IFDT solver.
+
+With f_c = N z (N an orthonormal basis of the null space of W, eq. 10) and A_i the rows of N that
+belong to contact i, IFDT (eqs. 9-11) reads: maximise |z|^2 subject to
+g_i(z) = |A_i z|^2 - f_i . A_i z <= 0 for every contact i (the ball of centre f_i/2, radius |f_i|/2).
+Positions are centred and scaled (the null space does not change) and each sample's forces are
+divided by their largest contact force (the problem is 2-homogeneous in f), so forces of 1e-150 N
+and 1e150 N are solved alike. A contact whose force is zero (relative to the largest, below
+ZERO_FORCE) can only take f_c,i = 0: it is eliminated from the basis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..grasp import contact_blocks, null_space_basis
+
+#: contact forces below this fraction of the sample's largest are treated as exactly zero
+ZERO_FORCE = 1e-12
+
+
+@dataclass(frozen=True)
+class Group:
+    """Samples that share one reduced null-space basis (same set of zero-force contacts).
+
+    index: (S,) positions of these samples in the batch. blocks: (N, d, m) A_i.
+    forces: (S, N, d) normalised forces (largest contact force 1). scale: (S,) [N] the divisor.
+    """
+
+    index: np.ndarray
+    basis: np.ndarray
+    blocks: np.ndarray
+    forces: np.ndarray
+    scale: np.ndarray
+
+
+def force_scale(forces: np.ndarray) -> np.ndarray:
+    """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero."""
+    scale = np.max(np.linalg.norm(forces, axis=2), axis=1)
+    return np.where(scale > 0, scale, 1.0)
+
+
+def reduced_basis(basis: np.ndarray, dims: int, zero_contacts: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the null-space vectors whose blocks vanish at the given contacts."""
+    if not np.any(zero_contacts):
+        return basis
+    blocks = contact_blocks(basis, dims)
+    constraint = blocks[zero_contacts].reshape(-1, basis.shape[1])
+    _, s, vt = np.linalg.svd(constraint)
+    rank = int(np.sum(s > 1e-10))
+    return basis @ vt[rank:].T
+
+
+def split_groups(forces: np.ndarray, contact_positions: np.ndarray) -> list[Group]:
+    """Normalise a batch and group its samples by their zero-force contacts."""
+    dims = contact_positions.shape[1]
+    basis = null_space_basis(contact_positions)
+    scale = force_scale(forces)
+    normalised = forces / scale[:, None, None]
+    zero = np.linalg.norm(normalised, axis=2) <= ZERO_FORCE
+    normalised = np.where(zero[:, :, None], 0.0, normalised)
+    patterns, inverse = np.unique(zero, axis=0, return_inverse=True)
+    groups = []
+    for k, pattern in enumerate(patterns):
+        index = np.flatnonzero(inverse.ravel() == k)
+        b = reduced_basis(basis, dims, pattern)
+        groups.append(Group(index=index, basis=b, blocks=contact_blocks(b, dims),
+                            forces=normalised[index], scale=scale[index]))
+    return groups
+
+
+def constraint_values(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """g_i(z) = |A_i z|^2 - f_i . A_i z, shape (S, N) [normalised N^2]."""
+    x = np.einsum("ndm,sm->snd", blocks, z)
+    return np.sum(x * x, axis=2) - np.sum(forces * x, axis=2)
+
+
+def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The point of the feasible set farthest along the ray through z: t*(u) u, u = z/|z|.
+
+    t*(u) = min_i (f_i . A_i u) / |A_i u|^2 over contacts with A_i u != 0, and 0 if any of
+    those has f_i . A_i u < 0 (DESIGN section 8). The set is convex and contains 0, so the result
+    is feasible and at least as good as z whenever z is feasible. Shape (S, m).
+    """
+    length = np.linalg.norm(z, axis=1)
+    u = z / np.where(length > 0, length, 1.0)[:, None]
+    x = np.einsum("ndm,sm->snd", blocks, u)
+    quad = np.sum(x * x, axis=2)
+    lin = np.sum(forces * x, axis=2)
+    counts = quad > 1e-24
+    ratio = np.where(counts, lin / np.where(counts, quad, 1.0), np.inf)
+    t = np.min(ratio, axis=1)
+    t = np.where(np.isfinite(t) & (t > 0) & (length > 0), t, 0.0)
+    return t[:, None] * u

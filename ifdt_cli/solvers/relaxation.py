@@ -1,0 +1,128 @@
+"""Shor relaxation of IFDT: a proven upper bound and a candidate, for many samples at once.
+
+In null-space coordinates (see problem.py) IFDT maximises |z|^2 subject to
+g_i(z) = z^T G_i z - c_i . z <= 0 with G_i = A_i^T A_i and c_i = A_i^T f_i. For multipliers
+mu >= 0 the Lagrangian |z|^2 - sum_i mu_i g_i(z) is bounded above in z iff M(mu) = sum mu_i G_i
+is larger than the identity, and its supremum
+
+    phi(mu) = 1/4 b^T (M - I)^{-1} b,   b = sum_i mu_i c_i,
+
+is then an upper bound on the optimum of IFDT (weak duality: every feasible z has g_i(z) <= 0).
+This is the dual of the Shor semidefinite relaxation with one multiplier per contact. phi is
+convex, its gradient is -g(y) at the maximiser y = (M - I)^{-1} b / 2, and its Hessian is
+1/2 V (M - I)^{-1} V^T with rows v_i = 2 G_i y - c_i. We minimise phi - tau sum log mu_i by damped
+Newton steps while tau goes to 0. On that central path y is strictly feasible (g_i(y) = -tau/mu_i)
+and phi - |y|^2 = N tau, so when the relaxation is tight the bound and the candidate meet: a
+certified global optimum. Where it is not tight (the minimiser has M - I singular) phi still bounds
+the optimum and y is still feasible, but a local search must find better points.
+
+It dominates the bound of DESIGN section 8 that dualises W f_c = 0 only: that one is the same
+function restricted to mu_i > 1 for every contact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .problem import ray_to_boundary
+
+
+@dataclass(frozen=True)
+class RelaxationResult:
+    """Per sample, in normalised units: upper_bound (S,) >= the optimum of |z|^2; candidate (S, m)
+    a feasible point on the boundary; multipliers (S, N); iterations (S,) Newton steps."""
+
+    upper_bound: np.ndarray
+    candidate: np.ndarray
+    multipliers: np.ndarray
+    iterations: np.ndarray
+
+
+def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = 80,
+               tau_final: float = 1e-14) -> RelaxationResult:
+    """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised."""
+    s = forces.shape[0]
+    n, _, m = blocks.shape
+    gram = np.einsum("ndm,ndk->nmk", blocks, blocks)                 # G_i
+    lin = np.einsum("ndm,snd->snm", blocks, forces)                   # c_i
+    live = np.einsum("nmm->n", gram) > 1e-14                          # contacts that constrain z
+    mu = np.where(live, 2.0, 0.0) * np.ones((s, 1))                   # M = 2 I: inside the domain
+    tau = np.full(s, 1e-1)
+    iterations = np.zeros(s, dtype=np.int64)
+    active = np.arange(s)
+    eye = np.eye(m)
+    for _ in range(max_iter):
+        if active.size == 0:
+            break
+        mu_a, tau_a, lin_a = mu[active], tau[active], lin[active]
+        y, phi, shifted = _dual_point(gram, lin_a, mu_a, eye)
+        g = np.einsum("sm,nmk,sk->sn", y, gram, y) - np.einsum("snm,sm->sn", lin_a, y)
+        v = 2.0 * np.einsum("nmk,sk->snm", gram, y) - lin_a
+        solved = solve_batched(shifted, np.swapaxes(v, 1, 2))         # (M - I)^{-1} V^T
+        hess = 0.5 * np.einsum("snm,smk->snk", v, solved)
+        safe_mu = np.where(live, mu_a, 1.0)
+        grad = np.where(live, -g - tau_a[:, None] / safe_mu, 0.0)
+        hess += np.einsum("s,sn,nk->snk", tau_a, np.where(live, 1.0 / safe_mu**2, 1.0), np.eye(n))
+        hess[:, ~live, :] = 0.0
+        hess[:, :, ~live] = 0.0
+        hess[:, ~live, ~live] = 1.0
+        step = -solve_batched(hess, grad[:, :, None])[:, :, 0]
+        decrement = -np.sum(grad * step, axis=1)
+        value = phi - tau_a * np.sum(np.where(live, np.log(safe_mu), 0.0), axis=1)
+        alpha = _line_search(gram, lin_a, mu_a, step, value, decrement, tau_a, live, eye)
+        mu[active] = mu_a + alpha[:, None] * step
+        iterations[active] += 1
+        # Short steps mean the path was left: stay at this tau until Newton converges again.
+        centred = (decrement < 1e-3 * np.maximum(value, 1e-300)) | (alpha == 1.0)
+        tau[active] = np.where(centred, tau_a * 0.1, tau_a)
+        done = (tau[active] < tau_final) & (decrement < 1e-14) | (alpha == 0.0)
+        active = active[~done]
+    y, phi, _ = _dual_point(gram, lin, mu, eye)
+    candidate = ray_to_boundary(blocks, forces, y)
+    bound = np.maximum(phi, np.sum(candidate**2, axis=1))
+    return RelaxationResult(upper_bound=bound, candidate=candidate, multipliers=mu, iterations=iterations)
+
+
+def solve_batched(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve a stack of systems; singular ones (rare, at the edge of the domain) by least squares."""
+    try:
+        return np.linalg.solve(a, b)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(a) @ b
+
+
+def _dual_point(gram, lin, mu, eye):
+    """y = (M - I)^{-1} b / 2, phi = b . y / 2 and M - I for each sample."""
+    shifted = np.einsum("sn,nmk->smk", mu, gram) - eye
+    b = np.einsum("sn,snm->sm", mu, lin)
+    y = 0.5 * solve_batched(shifted, b[:, :, None])[:, :, 0]
+    return y, 0.5 * np.sum(b * y, axis=1), shifted
+
+
+def _line_search(gram, lin, mu, step, value, decrement, tau, live, eye, halvings: int = 40):
+    """Largest step 0.99-to-the-boundary of mu > 0, keeping M - I positive definite and
+    decreasing the barrier function (Armijo); 0 where none is found."""
+    ratio = np.where(step < 0, -mu / np.where(step < 0, step, -1.0), np.inf)
+    alpha = np.minimum(1.0, 0.99 * np.min(np.where(live, ratio, np.inf), axis=1))
+    accepted = np.zeros(mu.shape[0], dtype=bool)
+    result = np.zeros(mu.shape[0])
+    for _ in range(halvings):
+        todo = np.flatnonzero(~accepted)
+        if todo.size == 0:
+            break
+        trial = mu[todo] + alpha[todo, None] * step[todo]
+        shifted = np.einsum("sn,nmk->smk", trial, gram) - eye
+        pd = np.linalg.eigvalsh(shifted)[:, 0] > 0
+        ok = np.zeros(todo.size, dtype=bool)
+        if np.any(pd):
+            sub = todo[pd]
+            _, phi, _ = _dual_point(gram, lin[sub], trial[pd], eye)
+            logs = np.sum(np.where(live, np.log(np.where(live, trial[pd], 1.0)), 0.0), axis=1)
+            new = phi - tau[sub] * logs
+            ok[pd] = new <= value[sub] - 1e-4 * alpha[sub] * decrement[sub] + 1e-15 * np.abs(value[sub])
+        result[todo[ok]] = alpha[todo[ok]]
+        accepted[todo[ok]] = True
+        alpha[todo[~ok]] *= 0.5
+    return result

@@ -1,0 +1,105 @@
+"""Global search for samples whose candidate the relaxation cannot certify.
+
+The feasible set is convex and contains 0, so every direction u gives a boundary point t*(u) u
+and the optimum is the best of them (DESIGN section 8). The search scores many directions at once
+(the relaxation's candidate, one direction per contact that lets that contact's CF follow its force,
+the basis directions and quasi-random ones), runs IPOPT from the most promising, and where the
+live contacts are as many as the null-space dimension also solves for the corners where every
+ball constraint is active, which an interior path alone tends to miss. It stops as soon as a point
+meets the relaxation's bound (certified) or the budget of local solves is spent; the result is never
+below the best start.
+"""
+
+from __future__ import annotations
+
+import zlib
+
+import numpy as np
+
+from .ipopt import solve_local
+from .problem import constraint_values, ray_to_boundary
+
+#: gap at which a sample counts as certified (DESIGN section 5)
+CERTIFIED_GAP = 1e-6
+DIRECTIONS = 256
+
+
+def relative_gap(upper_bound: np.ndarray, objective: np.ndarray) -> np.ndarray:
+    """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0."""
+    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, 1e-300)
+
+
+def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, best: np.ndarray,
+                  upper_bound: float, starts: int) -> tuple[np.ndarray, int]:
+    """Improve one normalised sample's best point z (m,) towards the bound.
+
+    Returns the best feasible z found and the number of local-solver iterations spent.
+    """
+    m = basis.shape[1]
+    directions = _directions(blocks, forces, best, m)
+    points = ray_to_boundary(blocks, np.broadcast_to(forces, (len(directions),) + forces.shape), directions)
+    values = np.sum(points**2, axis=1)
+    top = points[np.argsort(-values)]
+    best_value = float(best @ best)
+    if values.max() > best_value:
+        best, best_value = top[0], float(values.max())
+    iterations = 0
+    live = np.einsum("ndm->n", np.abs(blocks)) > 0
+    for z0 in _distinct(top, starts):
+        if relative_gap(np.array(upper_bound), np.array(best_value)) <= CERTIFIED_GAP:
+            break
+        local = solve_local(forces, basis, z0)
+        iterations += local.iterations
+        for z in (local.z, _corner(blocks, forces, local.z, live)):
+            if z is None or not np.all(np.isfinite(z)):
+                continue
+            z = ray_to_boundary(blocks, forces[None], z[None])[0]
+            value = float(z @ z)
+            if value > best_value:
+                best, best_value = z, value
+    return best, iterations
+
+
+def _directions(blocks, forces, best, m):
+    """Starting directions: current best, per-contact force directions, +-basis, quasi-random."""
+    per_contact = np.einsum("ndm,nd->nm", blocks, forces)
+    seed = zlib.crc32(np.ascontiguousarray(forces).tobytes())  # same sample, same search
+    rng = np.random.default_rng(seed)
+    return np.vstack([best[None], per_contact, np.eye(m), -np.eye(m), rng.normal(size=(DIRECTIONS, m))])
+
+
+def _distinct(points: np.ndarray, count: int) -> list[np.ndarray]:
+    """Up to `count` points, skipping near-duplicates of points already chosen."""
+    chosen: list[np.ndarray] = []
+    for p in points:
+        norm = np.linalg.norm(p)
+        if norm == 0:
+            continue
+        if all(np.linalg.norm(p - q) > 1e-3 * max(norm, 1e-300) for q in chosen):
+            chosen.append(p)
+        if len(chosen) == count:
+            break
+    return chosen
+
+
+def _corner(blocks, forces, z, live, steps: int = 30):
+    """Newton's method on g_i(z) = 0 for every live contact, when that system is square."""
+    a = blocks[live]
+    f = forces[live]
+    if a.shape[0] != a.shape[2]:
+        return None
+    z = z.copy()
+    for _ in range(steps):
+        x = np.einsum("ndm,m->nd", a, z)
+        g = np.sum(x * x, axis=1) - np.sum(f * x, axis=1)
+        jac = np.einsum("nd,ndm->nm", 2 * x - f, a)
+        try:
+            dz = np.linalg.solve(jac, -g)
+        except np.linalg.LinAlgError:
+            return None
+        z = z + dz
+        if np.linalg.norm(dz) <= 1e-14 * max(np.linalg.norm(z), 1e-300):
+            break
+    if np.max(constraint_values(blocks, forces[None], z[None])) > 1e-9:
+        return None
+    return z
