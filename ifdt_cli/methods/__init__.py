@@ -5,7 +5,7 @@ from .base import METHODS, Decomposition, Method, MethodOutput, decompose, get_m
 
 def _load_all() -> None:
     """Import the built-in methods so that they register themselves."""
-    from . import ifdt, two_finger, vl  # noqa: F401
+    from . import ifdt, two_finger, vl, yn  # noqa: F401
 
 
 _load_all()
