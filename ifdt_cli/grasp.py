@@ -65,4 +65,4 @@ def null_space_basis(contact_positions: np.ndarray, rtol: float = 1e-10) -> np.n
 
 def contact_blocks(basis: np.ndarray, dims: int) -> np.ndarray:
     """The rows of the basis that belong to each contact: A_i with f_c,i = A_i z, shape (N, d, m)."""
-    return basis.reshape(-1, dims, basis.shape[1])
+    return basis.reshape(basis.shape[0] // dims, dims, basis.shape[1])

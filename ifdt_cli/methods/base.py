@@ -61,6 +61,19 @@ class Decomposition:
     def n_samples(self) -> int:
         return int(self.forces.shape[0])
 
+    @staticmethod
+    def concatenate(parts: "list[Decomposition]") -> "Decomposition":
+        """Join consecutive decompositions of one method along the sample axis."""
+        first = parts[0]
+        keys = list(first.diagnostics)
+        return Decomposition(
+            method=first.method,
+            **{name: np.concatenate([getattr(p, name) for p in parts])
+               for name in ("forces", "compensating", "manipulating", "status", "objective",
+                            "bound_violation", "iterations", "solve_us")},
+            diagnostics={k: np.concatenate([p.diagnostics[k] for p in parts]) for k in keys},
+            options=first.options)
+
     def status_counts(self) -> dict[str, int]:
         """Number of samples per status, in the order of STATUSES (zero counts left out)."""
         return {s: int(np.sum(self.status == s)) for s in STATUSES if np.any(self.status == s)}
@@ -73,9 +86,15 @@ class Method:
     summary: ClassVar[str] = ""
     #: option names this method accepts, with defaults
     defaults: ClassVar[dict[str, Any]] = {}
+    #: per-sample diagnostic columns this method adds, with their dtype (float, bool, int, str)
+    diagnostic_columns: ClassVar[dict[str, type]] = {}
 
     def check(self, n_contacts: int, dims: int) -> None:
         """Raise MethodError if this method cannot handle the problem shape at all."""
+
+    def layout_options(self, layout: Any) -> dict[str, Any]:
+        """Options this method takes from a sensor layout (e.g. normals and friction)."""
+        return {}
 
     def solve(self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
               **options: Any) -> MethodOutput:
@@ -139,7 +158,8 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     fc = np.full(f.shape, np.nan)
     iterations = np.zeros(s, dtype=np.int64)
     solve_us = np.zeros(s)
-    diagnostics: dict[str, np.ndarray] = {}
+    diagnostics = {key: np.full(s, _missing_value(kind), dtype=object if kind is str else kind)
+                   for key, kind in impl.diagnostic_columns.items()}
     if index.size:
         start = time.perf_counter()
         out = impl.solve(f[index], r, restart, **opts)
@@ -150,11 +170,7 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
             iterations[index] = out.iterations
         solve_us[index] = out.solve_us if out.solve_us is not None else elapsed_us / index.size
         for key, values in out.diagnostics.items():
-            values = np.asarray(values)
-            fill = _missing_value(values.dtype)
-            column = np.full(s, fill, dtype=object if fill is None else values.dtype)
-            column[index] = values
-            diagnostics[key] = column
+            diagnostics[key][index] = values
     ok = status == OK
     fc[~ok] = np.nan
     fm = f - fc
@@ -166,11 +182,6 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                          options=opts)
 
 
-def _missing_value(dtype: np.dtype) -> Any:
-    if dtype.kind == "f":
-        return np.nan
-    if dtype.kind == "b":
-        return False
-    if dtype.kind in "iu":
-        return 0
-    return None
+def _missing_value(kind: type) -> Any:
+    """What a diagnostic column holds for samples a method did not decompose."""
+    return {float: np.nan, bool: False, int: 0}.get(kind)

@@ -13,6 +13,7 @@ class Ifdt(Method):
     name = "ifdt"
     summary = "IFDT: maximal compensating forces under the bounding constraint (eqs. 9-11), certified"
     defaults = {"solver": "batch", "search_starts": 8}
+    diagnostic_columns = {"upper_bound": float, "gap": float, "certified": bool}
 
     def solve(self, forces, contact_positions, restart, solver="batch", search_starts=8):
         if solver not in SOLVERS:

@@ -13,6 +13,7 @@ class VirtualLinkage(Method):
     name = "vl"
     summary = "Virtual Linkage: minimum-norm manipulating forces (pseudo-inverse, eq. 4)"
     defaults = {}
+    diagnostic_columns = {"vl_condition": float}
 
     def solve(self, forces, contact_positions, restart, **options):
         s, n, d = forces.shape

@@ -15,7 +15,7 @@ import numpy as np
 
 from .ipopt import solve_local
 from .problem import Group, ray_to_boundary, split_groups
-from .relaxation import RelaxationResult, shor_bound
+from .relaxation import RelaxationResult, only_zero_feasible, shor_bound
 from .search import CERTIFIED_GAP, relative_gap, search_sample
 
 
@@ -96,7 +96,10 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     solve_us = np.zeros(s)
     upper = np.zeros(s)
     objective = np.zeros(s)
+    scale = np.ones(s)
     for group in split_groups(forces, contact_positions):
+        if group.basis.shape[1] == 0:
+            continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces)
         shared = (time.perf_counter() - start) / group.index.size
@@ -107,19 +110,24 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
         z[better] = relaxation.candidate[better]
         seconds = proposal.seconds + shared
-        gaps = relative_gap(relaxation.upper_bound, np.sum(z**2, axis=1))
+        bound = relaxation.upper_bound.copy()
+        gaps = relative_gap(bound, np.sum(z**2, axis=1))
         for k in np.flatnonzero(gaps > CERTIFIED_GAP):
             t0 = time.perf_counter()
-            z[k], spent = search_sample(group.blocks, group.basis, group.forces[k], z[k],
-                                        float(relaxation.upper_bound[k]), search_starts)
-            proposal.iterations[k] += spent
+            if only_zero_feasible(group.blocks, group.forces[k]):
+                z[k], bound[k] = 0.0, 0.0
+            else:
+                z[k], spent = search_sample(group.blocks, group.basis, group.forces[k], z[k],
+                                            float(bound[k]), search_starts, relaxation.maximiser[k])
+                proposal.iterations[k] += spent
             seconds[k] += time.perf_counter() - t0
         scale2 = group.scale**2
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
-        upper[group.index] = np.maximum(relaxation.upper_bound, np.sum(z**2, axis=1)) * scale2
+        upper[group.index] = np.maximum(bound, np.sum(z**2, axis=1)) * scale2
         objective[group.index] = np.sum(z**2, axis=1) * scale2
-    gap = relative_gap(upper, objective)
+        scale[group.index] = group.scale
+    gap = relative_gap(upper, objective, scale)
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
                         solve_us=solve_us, upper_bound=upper, gap=gap, certified=gap <= CERTIFIED_GAP)

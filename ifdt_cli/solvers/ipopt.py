@@ -43,6 +43,8 @@ IPOPT_OPTIONS = {
     "ipopt.mu_strategy": "adaptive",
     "ipopt.bound_push": 1e-9,
     "ipopt.bound_frac": 1e-9,
+    # IPOPT relaxes every inequality by 1e-8 by default; its answers must be feasible as they are.
+    "ipopt.bound_relax_factor": 0.0,
 }
 WARM_OPTIONS = {
     "ipopt.warm_start_init_point": "yes",

@@ -50,7 +50,9 @@ def reduced_basis(basis: np.ndarray, dims: int, zero_contacts: np.ndarray) -> np
     constraint = blocks[zero_contacts].reshape(-1, basis.shape[1])
     _, s, vt = np.linalg.svd(constraint)
     rank = int(np.sum(s > 1e-10))
-    return basis @ vt[rank:].T
+    reduced = contact_blocks(basis @ vt[rank:].T, dims)
+    reduced[zero_contacts] = 0.0  # exactly: such a contact can take no compensating force at all
+    return reduced.reshape(basis.shape[0], -1)
 
 
 def split_groups(forces: np.ndarray, contact_positions: np.ndarray) -> list[Group]:

@@ -29,20 +29,31 @@ import numpy as np
 from .problem import ray_to_boundary
 
 
+#: how fast the barrier weight falls once the path is reached again
+TAU_FACTOR = 0.1
+
+
 @dataclass(frozen=True)
 class RelaxationResult:
     """Per sample, in normalised units: upper_bound (S,) >= the optimum of |z|^2; candidate (S, m)
-    a feasible point on the boundary; multipliers (S, N); iterations (S,) Newton steps."""
+    a feasible point on the boundary; maximiser (S, m) the Lagrangian's maximiser y, which is
+    feasible where the relaxation is tight but may not be elsewhere; multipliers (S, N);
+    iterations (S,) Newton steps."""
 
     upper_bound: np.ndarray
     candidate: np.ndarray
+    maximiser: np.ndarray
     multipliers: np.ndarray
     iterations: np.ndarray
 
 
 def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = 80,
-               tau_final: float = 1e-14) -> RelaxationResult:
-    """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised."""
+               path_gap: float = 1e-10, floor: float = 1e-12) -> RelaxationResult:
+    """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
+
+    Newton steps stop when the barrier's own gap N tau is below path_gap x max(phi, floor),
+    so a bound of zero (no compensating force possible) is reached as closely as a bound of one.
+    """
     s = forces.shape[0]
     n, _, m = blocks.shape
     gram = np.einsum("ndm,ndk->nmk", blocks, blocks)                 # G_i
@@ -74,15 +85,17 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = 80,
         alpha = _line_search(gram, lin_a, mu_a, step, value, decrement, tau_a, live, eye)
         mu[active] = mu_a + alpha[:, None] * step
         iterations[active] += 1
-        # Short steps mean the path was left: stay at this tau until Newton converges again.
-        centred = (decrement < 1e-3 * np.maximum(value, 1e-300)) | (alpha == 1.0)
-        tau[active] = np.where(centred, tau_a * 0.1, tau_a)
-        done = (tau[active] < tau_final) & (decrement < 1e-14) | (alpha == 0.0)
+        # Only a full step that leaves a small Newton decrement (in units of tau) is back on the
+        # central path; partial steps stay at this tau.
+        centred = (alpha == 1.0) & (decrement <= n * tau_a)
+        tau[active] = np.where(centred, tau_a * TAU_FACTOR, tau_a)
+        done = centred & (n * tau_a < path_gap * np.maximum(phi, floor)) | (alpha == 0.0)
         active = active[~done]
     y, phi, _ = _dual_point(gram, lin, mu, eye)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
-    return RelaxationResult(upper_bound=bound, candidate=candidate, multipliers=mu, iterations=iterations)
+    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
+                            iterations=iterations)
 
 
 def solve_batched(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -126,3 +139,22 @@ def _line_search(gram, lin, mu, step, value, decrement, tau, live, eye, halvings
         accepted[todo[ok]] = True
         alpha[todo[~ok]] *= 0.5
     return result
+
+
+def only_zero_feasible(blocks: np.ndarray, forces: np.ndarray) -> bool:
+    """True when f_c = 0 is the only feasible point of one normalised sample (the optimum is 0).
+
+    Every feasible z satisfies c_i . z >= f_i-ball projections, i.e. c_i . z >= 0 (c_i = A_i^T f_i).
+    The cone {z : C z >= 0} is {0} exactly when C has full column rank and some y > 0 has
+    C^T y = 0 (Stiemke's alternative), which a small LP decides. The Shor bound only approaches
+    0 in the limit in such cases, so this settles them exactly.
+    """
+    from scipy.optimize import linprog
+
+    cone = np.einsum("ndm,nd->nm", blocks, forces)
+    cone = cone[np.linalg.norm(cone, axis=1) > 0]
+    if cone.shape[0] == 0 or np.linalg.matrix_rank(cone) < blocks.shape[2]:
+        return False
+    found = linprog(np.zeros(cone.shape[0]), A_eq=cone.T, b_eq=np.zeros(cone.shape[1]),
+                    bounds=[(1.0, None)] * cone.shape[0], method="highs")
+    return bool(found.status == 0)

@@ -21,28 +21,38 @@ from .problem import constraint_values, ray_to_boundary
 
 #: gap at which a sample counts as certified (DESIGN section 5)
 CERTIFIED_GAP = 1e-6
+#: the "tiny" of the gap's denominator, relative to the square of the largest contact force: a
+#: bound below it is zero to rounding (the objective of a normalised sample is of order 1)
+TINY_BOUND = 1e-12
 DIRECTIONS = 256
 
 
-def relative_gap(upper_bound: np.ndarray, objective: np.ndarray) -> np.ndarray:
-    """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0."""
-    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, 1e-300)
+def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarray | float = 1.0) -> np.ndarray:
+    """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0; scale [N] is the largest
+    contact force (1 for normalised samples)."""
+    tiny = TINY_BOUND * np.asarray(scale, dtype=float) ** 2
+    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, np.maximum(tiny, 1e-300))
 
 
 def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, best: np.ndarray,
-                  upper_bound: float, starts: int) -> tuple[np.ndarray, int]:
+                  upper_bound: float, starts: int, hint: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Improve one normalised sample's best point z (m,) towards the bound.
 
+    hint: a point worth starting from even if infeasible (the relaxation's maximiser).
     Returns the best feasible z found and the number of local-solver iterations spent.
     """
     m = basis.shape[1]
-    directions = _directions(blocks, forces, best, m)
+    directions = _directions(blocks, forces, best, m, hint)
     points = ray_to_boundary(blocks, np.broadcast_to(forces, (len(directions),) + forces.shape), directions)
     values = np.sum(points**2, axis=1)
-    top = points[np.argsort(-values)]
+    order = np.argsort(-values)
     best_value = float(best @ best)
     if values.max() > best_value:
-        best, best_value = top[0], float(values.max())
+        best, best_value = points[order[0]], float(values.max())
+    # Boundary points first; where a direction leaves the set at once, IPOPT starts from the
+    # direction itself (it accepts infeasible starts), never from 0.
+    lengths = np.linalg.norm(directions, axis=1, keepdims=True)
+    top = np.where(values[order, None] > 0, points[order], directions[order] / np.maximum(lengths[order], 1e-300))
     iterations = 0
     live = np.einsum("ndm->n", np.abs(blocks)) > 0
     for z0 in _distinct(top, starts):
@@ -60,12 +70,35 @@ def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, bes
     return best, iterations
 
 
-def _directions(blocks, forces, best, m):
-    """Starting directions: current best, per-contact force directions, +-basis, quasi-random."""
+def _directions(blocks, forces, best, m, hint=None):
+    """Starting directions: current best, the hint, the most interior direction of the cone every
+    feasible point lies in, per-contact force directions, +-basis, random ones."""
     per_contact = np.einsum("ndm,nd->nm", blocks, forces)
     seed = zlib.crc32(np.ascontiguousarray(forces).tobytes())  # same sample, same search
     rng = np.random.default_rng(seed)
-    return np.vstack([best[None], per_contact, np.eye(m), -np.eye(m), rng.normal(size=(DIRECTIONS, m))])
+    extra = [d[None] for d in (hint, _interior_direction(per_contact)) if d is not None]
+    return np.vstack([best[None], *extra, per_contact, np.eye(m), -np.eye(m), rng.normal(size=(DIRECTIONS, m))])
+
+
+def _interior_direction(cone: np.ndarray) -> np.ndarray | None:
+    """u maximising min_i c_i . u / |c_i| over the box |u| <= 1 (an LP), None if not positive.
+
+    Every feasible z has c_i . z >= 0, so where that cone is thin, random directions leave the
+    feasible set at once while this one does not.
+    """
+    from scipy.optimize import linprog
+
+    rows = cone[np.linalg.norm(cone, axis=1) > 0]
+    if rows.shape[0] == 0:
+        return None
+    unit = rows / np.linalg.norm(rows, axis=1, keepdims=True)
+    m = cone.shape[1]
+    # variables (u, s): maximise s subject to s - unit . u <= 0
+    res = linprog(np.r_[np.zeros(m), -1.0], A_ub=np.c_[-unit, np.ones(len(unit))], b_ub=np.zeros(len(unit)),
+                  bounds=[(-1, 1)] * m + [(None, 1)], method="highs")
+    if res.status != 0 or res.x[-1] <= 0:
+        return None
+    return res.x[:m]
 
 
 def _distinct(points: np.ndarray, count: int) -> list[np.ndarray]:

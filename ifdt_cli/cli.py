@@ -1,0 +1,184 @@
+"""The `ifdt` command: parses arguments and calls the library; prints, never computes."""
+
+from __future__ import annotations
+
+import functools
+import sys
+import traceback
+from pathlib import Path
+from typing import Callable, List, Optional
+
+import typer
+
+from . import __version__
+from .errors import IfdtError
+
+app = typer.Typer(
+    help="Decompose measured interaction forces on a rigid object into manipulating forces (MF, "
+         "they move it) and compensating forces (CF, they only squeeze it): IFDT, Virtual Linkage, "
+         "Yoshikawa-Nagai. Forces in N, positions in m, object frame.",
+    no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+    context_settings={"help_option_names": ["-h", "--help"]})
+
+_state = {"debug": False}
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"ifdt {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(debug: bool = typer.Option(False, "--debug", help="Show a traceback with errors."),
+          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print the version and exit.")) -> None:
+    _state["debug"] = debug
+
+
+def fail(message: str) -> None:
+    """Print one error paragraph on stderr and exit 2."""
+    typer.echo(f"ifdt: error: {message}", err=True)
+    raise typer.Exit(2)
+
+
+def user_errors(command: Callable) -> Callable:
+    """Turn IfdtError into a message and exit code 2; Ctrl-C into a short note and exit 130."""
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except IfdtError as err:
+            if _state["debug"]:
+                traceback.print_exc()
+            fail(str(err))
+        except KeyboardInterrupt:
+            typer.echo("ifdt: interrupted; no result was written under its final name.", err=True)
+            raise typer.Exit(130)
+    return wrapper
+
+
+LAYOUT_HELP = "Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's " \
+              "embedded ifdt.layout metadata, else <log stem>.layout.yaml beside it."
+
+
+@app.command()
+@user_errors
+def decompose(
+    logs: List[Path] = typer.Argument(..., help="MCAP or CSV logs."),
+    layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP),
+    method: str = typer.Option("ifdt", "--method", "-m", help="ifdt, vl, yn or two-finger."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o",
+                                          help="Result file (one log) or folder (several). "
+                                               "Default: <log stem>.ifdt.parquet beside the log."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Resample all pads to this rate [Hz]. "
+                                         "Default: the first pad's clock."),
+    solver: Optional[str] = typer.Option(None, "--solver", help="IFDT solver: batch (default) or ipopt."),
+    mu: Optional[float] = typer.Option(None, "--mu", help="Friction coefficient for yn (default: the layout's)."),
+    plot: bool = typer.Option(False, "--plot/--no-plot", help="Also write <result>.png."),
+    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+) -> None:
+    """Decompose each sample of a log into CF and MF per contact; write a tidy Parquet table.
+
+    Examples:
+
+      ifdt decompose sample_logs/dyad.mcap
+
+      ifdt decompose trial.csv --layout tripod-120 --method vl -o out/trial.vl.parquet
+    """
+    from .pipeline import default_output, load_trial, run_decompose
+    from .progress import progress_bar
+
+    if output is not None and len(logs) > 1 and output.suffix == ".parquet":
+        fail(f"{output}: -o names one file but {len(logs)} logs were given. Fix: give a folder.")
+    options = {"solver": solver, "mu": mu}
+    for log in logs:
+        target = output
+        if output is not None and (len(logs) > 1 or output.is_dir()):
+            target = default_output(log, folder=output)
+        total = load_trial(log, layout, rate).n_samples if progress and sys.stderr.isatty() else 0
+        with progress_bar(total, log.name, progress) as advance:
+            summary = run_decompose(log, layout, method, target, rate, options, progress=advance)
+        typer.echo(f"{summary.source}: {summary.status_line()}")
+        typer.echo(f"  wrote {summary.output} ({summary.seconds:.2f} s, "
+                   f"{summary.solve_seconds / max(summary.samples, 1) * 1e6:.0f} us per sample in the method)")
+        if summary.damage:
+            typer.echo(f"  warning: {summary.damage}", err=True)
+        if plot:
+            from .plots import plot_results
+
+            figure = plot_results(summary.output, summary.output.with_suffix(".png"))
+            typer.echo(f"  wrote {figure}")
+
+
+@app.command()
+@user_errors
+def layouts() -> None:
+    """List the layout presets shipped with ifdt, with their pads."""
+    from .layout import load_layout, preset_names
+
+    for name in preset_names():
+        lay = load_layout(name)
+        pads = ", ".join(f"{p.id}@({p.position[0]:+.4f}, {p.position[1]:+.4f}, {p.position[2]:+.4f}) m"
+                         for p in lay.pads)
+        typer.echo(f"{name}: {len(lay.pads)} pads, dims {lay.dims}, mu {lay.friction_coefficient}: {pads}")
+    typer.echo("Use one with --layout NAME, or write your own YAML (see README, 'Layouts').")
+
+
+@app.command()
+@user_errors
+def info(log: Path = typer.Argument(..., help="MCAP or CSV log."),
+         layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP)) -> None:
+    """Print a log's topics (or columns), message counts, rates, duration, and the layout it would use."""
+    from .layout import layout_to_yaml
+    from .pipeline import resolve_layout
+    from .readers import describe_log
+
+    description = describe_log(log)
+    typer.echo(description.text())
+    try:
+        lay, origin = resolve_layout(log, layout)
+    except IfdtError as err:
+        typer.echo(f"layout: none ({err})")
+        return
+    typer.echo(f"layout: {lay.name} ({origin}), {len(lay.pads)} pads, dims {lay.dims}")
+    typer.echo("  " + layout_to_yaml(lay).strip().replace("\n", "\n  "))
+
+
+@app.command()
+@user_errors
+def simulate(
+    output: Path = typer.Option(..., "--output", "-o", help="LOG.mcap or LOG.csv to write."),
+    layout: str = typer.Option("tripod-120", "--layout", "-l", help="Preset name or YAML file."),
+    duration: float = typer.Option(5.0, "--duration", help="Trial length [s]."),
+    rate: float = typer.Option(100.0, "--rate", help="Nominal sensor rate [Hz]."),
+    mass: float = typer.Option(5.0, "--mass", help="Simulated inertia of the object [kg] (paper: 5 or 10)."),
+    period: float = typer.Option(2.5, "--period", help="Time for one clockwise circle [s]."),
+    seed: int = typer.Option(0, "--seed", help="Random seed (noise, clocks)."),
+    encoding: Optional[str] = typer.Option(None, "--encoding",
+                                           help="MCAP: json (default) or ros2; CSV: wide (default) or long."),
+) -> None:
+    """Write a synthetic trial like the paper's experiments: a 5 cm cylinder driven clockwise
+    along a horizontal circle by the pads, with grip squeeze, sensor noise and per-pad clocks."""
+    from .layout import load_layout
+    from .simulate import simulate_trial
+    from .writers import write_log
+
+    lay = load_layout(layout)
+    for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period)):
+        if not value > 0:
+            fail(f"{name} must be positive, got {value}.")
+    trial = simulate_trial(lay, duration_s=duration, rate_hz=rate, mass_kg=mass, period_s=period, seed=seed)
+    default = "json" if output.suffix == ".mcap" else "wide"
+    path = write_log(output, trial, lay, encoding=encoding or default)
+    typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg")
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

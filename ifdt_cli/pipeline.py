@@ -1,0 +1,179 @@
+"""From a log file to results: read -> align -> map to the object frame -> decompose -> write.
+
+These are the functions the CLI calls and a user can import:
+
+>>> trial = load_trial("sample_logs/dyad.mcap")                  # doctest: +SKIP
+>>> result = decompose_trial(trial, "ifdt")                      # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import pandas as pd
+
+from .align import align_streams
+from .errors import InputError, LayoutError
+from .layout import Layout, load_layout, parse_layout, preset_names
+from .methods import Decomposition, decompose, get_method
+from .readers import embedded_layout_text, read_streams
+from .results import Provenance, to_frame, write_results
+
+#: samples per call to a method: the unit of progress reports and of parallel work
+CHUNK = 2000
+Progress = Callable[[int], None]
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One recorded trial on one clock, in the object frame.
+
+    t_ns: (S,) int64 [ns, the log's clock]; forces: (S, N, d) [N, object frame], NaN where a pad
+    had no reading; contact_positions: (N, d) [m]; layout_origin says where the layout came from.
+    """
+
+    source: Path
+    layout: Layout
+    t_ns: np.ndarray
+    forces: np.ndarray
+    layout_origin: str
+    damage: str | None = None
+    rate_hz: float | None = None
+
+    @property
+    def contact_positions(self) -> np.ndarray:
+        return self.layout.contact_positions
+
+    @property
+    def n_samples(self) -> int:
+        return int(self.t_ns.size)
+
+
+def sidecar_path(log: Path) -> Path:
+    """`trial3.layout.yaml` beside `trial3.mcap`."""
+    return log.with_name(f"{log.stem}.layout.yaml")
+
+
+def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -> tuple[Layout, str]:
+    """The layout to use for a log and where it came from (DESIGN section 3 order)."""
+    log = Path(log)
+    if isinstance(layout, Layout):
+        return layout, "given"
+    if layout is not None:
+        return load_layout(layout), f"--layout {layout}"
+    text = embedded_layout_text(log)
+    if text is not None:
+        return parse_layout(text, source=f"{log} (metadata ifdt.layout)"), "embedded in the log"
+    sidecar = sidecar_path(log)
+    if sidecar.exists():
+        return load_layout(sidecar), f"sidecar {sidecar.name}"
+    raise LayoutError(
+        "no sensor layout: the log carries no 'ifdt.layout' metadata and there is no sidecar "
+        f"{sidecar.name}", source=str(log),
+        fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).")
+
+
+def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
+               rate_hz: float | None = None) -> Trial:
+    """Read a log, align its pads onto one clock and map the readings to the object frame."""
+    log = Path(log)
+    if not log.exists():
+        raise InputError("no such file", source=str(log), fix="check the path of the log.")
+    resolved, origin = resolve_layout(log, layout)
+    if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
+        raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
+                         fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
+    streams = read_streams(log, resolved)
+    aligned = align_streams(streams.streams, resolved.pad_ids, rate_hz=rate_hz)
+    forces = resolved.to_object_frame(aligned.readings)
+    return Trial(source=log, layout=resolved, t_ns=aligned.t_ns, forces=forces,
+                 layout_origin=origin, damage=streams.damage, rate_hz=rate_hz)
+
+
+def method_options(method: str, layout: Layout, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A method's options: what it takes from the layout, then the user's overrides (None = unset)."""
+    impl = get_method(method)
+    options = impl.layout_options(layout)
+    options.update({k: v for k, v in (overrides or {}).items() if v is not None and k in impl.defaults})
+    return options
+
+
+def decompose_trial(trial: Trial, method: str = "ifdt", options: dict[str, Any] | None = None,
+                    progress: Progress | None = None, chunk: int = CHUNK) -> Decomposition:
+    """Decompose every sample of a trial, CHUNK samples at a time (each chunk starts cold)."""
+    opts = method_options(method, trial.layout, options)
+    positions = trial.contact_positions
+    if trial.n_samples == 0:
+        return decompose(trial.forces, positions, method, **opts)
+    parts = []
+    for start in range(0, trial.n_samples, chunk):
+        parts.append(decompose(trial.forces[start:start + chunk], positions, method, **opts))
+        if progress is not None:
+            progress(parts[-1].n_samples)
+    return Decomposition.concatenate(parts)
+
+
+def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataFrame:
+    """The tidy table of one or more methods on the same trial."""
+    frames = [to_frame(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
+    frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
+    if "certified" in frame:
+        frame["certified"] = frame["certified"].fillna(False).astype(bool)
+    return frame
+
+
+def provenance(trial: Trial, settings: dict[str, Any]) -> Provenance:
+    from .layout import layout_to_yaml
+
+    return Provenance(layout_yaml=layout_to_yaml(trial.layout), source=trial.source, damage=trial.damage,
+                      settings={"rate_hz": trial.rate_hz, "layout": trial.layout_origin, **settings})
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """What one decompose run did: output file, per-status counts, timings [s]."""
+
+    source: Path
+    output: Path
+    method: str
+    samples: int
+    statuses: dict[str, int]
+    seconds: float
+    solve_seconds: float
+    certified: int | None = None
+    damage: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def status_line(self) -> str:
+        counts = ", ".join(f"{n} {s}" for s, n in self.statuses.items()) or "no samples"
+        line = f"{self.samples} samples: {counts}"
+        if self.certified is not None:
+            line += f"; {self.certified} certified globally optimal"
+        return line
+
+
+def default_output(log: Path, suffix: str = ".ifdt.parquet", folder: Path | None = None) -> Path:
+    """`<stem>.ifdt.parquet` beside the log, or in the given folder."""
+    return (folder or log.parent) / f"{log.stem}{suffix}"
+
+
+def run_decompose(log: str | Path, layout: str | Path | None = None, method: str = "ifdt",
+                  output: str | Path | None = None, rate_hz: float | None = None,
+                  options: dict[str, Any] | None = None, progress: Progress | None = None) -> RunSummary:
+    """Decompose one log and write its results file."""
+    start = time.perf_counter()
+    trial = load_trial(log, layout, rate_hz)
+    out = Path(output) if output is not None else default_output(trial.source)
+    result = decompose_trial(trial, method, options, progress=progress)
+    frame = results_frame(trial, [result])
+    settings = {"method": method, "options": {k: v for k, v in result.options.items() if k != "normals"}}
+    write_results(out, frame, provenance(trial, settings))
+    certified = int(np.sum(result.diagnostics["certified"])) if "certified" in result.diagnostics else None
+    return RunSummary(source=trial.source, output=out, method=method, samples=trial.n_samples,
+                      statuses=result.status_counts(), seconds=time.perf_counter() - start,
+                      solve_seconds=float(np.sum(result.solve_us)) / 1e6, certified=certified,
+                      damage=trial.damage)

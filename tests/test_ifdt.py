@@ -1,0 +1,137 @@
+"""IFDT (eqs. 9-11) against the paper, Lemma 3, its constraints and independent solves."""
+
+import numpy as np
+import pytest
+
+from ifdt_cli.grasp import grasp_matrix
+from ifdt_cli.layout import load_layout
+from ifdt_cli.methods import decompose
+from reference import PAPER_POSITIONS, multistart_ifdt, paper_forces, random_case
+
+SOLVERS = ["batch", "ipopt"]
+
+
+def assert_feasible(result, positions, rtol=1e-9):
+    """W f_c = 0 and |f_c,i|^2 <= f_i . f_c,i on every ok sample, relative to the forces."""
+    ok = result.status == "ok"
+    w = grasp_matrix(positions)
+    f = result.forces[ok]
+    fc = result.compensating[ok]
+    scale = np.max(np.linalg.norm(f, axis=2), axis=1)
+    lever = max(1.0, np.max(np.abs(positions)))
+    residual = np.abs(fc.reshape(len(fc), -1) @ w.T).max(axis=1)
+    assert np.all(residual <= rtol * scale * lever * 10)
+    excess = np.sum(fc * fc, axis=2) - np.sum(f * fc, axis=2)
+    assert np.all(excess <= rtol * scale[:, None] ** 2)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_paper_example(solver):
+    # Paper section III, eps = 0: f_c1 = [0, 2], f_c2 = f_c3 = [0, -1], f_m1 = [1, 0]; exact.
+    result = decompose(paper_forces(0.0), PAPER_POSITIONS, "ifdt", solver=solver)
+    np.testing.assert_allclose(result.compensating[0], [[0, 2], [0, -1], [0, -1]], atol=1e-7)
+    np.testing.assert_allclose(result.manipulating[0], [[1, 0], [0, 0], [0, 0]], atol=1e-7)
+    assert result.diagnostics["certified"][0]
+    assert result.objective[0] == pytest.approx(6.0, rel=1e-9)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_zero_trap(solver):
+    # f_c = 0 is feasible and stationary; a solver started there reports success with nothing.
+    # All-zero previous results must not pull the next sample to zero either.
+    forces = np.stack([np.zeros((3, 2)), paper_forces(0.0), paper_forces(0.2)])
+    result = decompose(forces, PAPER_POSITIONS, "ifdt", solver=solver)
+    assert result.objective[0] == 0
+    assert result.objective[1] == pytest.approx(6.0, rel=1e-9)
+    assert result.objective[2] > 6.0
+
+
+def test_lemma3_two_fingers_equal_closed_form():
+    rng = np.random.default_rng(3)
+    for d in (2, 3):
+        positions = rng.normal(size=(2, d))
+        forces = rng.normal(size=(200, 2, d))
+        ifdt = decompose(forces, positions, "ifdt")
+        closed = decompose(forces, positions, "two-finger")
+        np.testing.assert_allclose(ifdt.compensating, closed.compensating, atol=1e-6)
+        assert np.all(ifdt.diagnostics["certified"])
+
+
+@pytest.mark.parametrize("n,d", [(3, 2), (3, 3), (4, 2), (4, 3), (5, 3), (6, 2)])
+def test_feasible_and_never_below_multistart(n, d):
+    rng = np.random.default_rng(10 * n + d)
+    for _ in range(6):
+        positions, forces = random_case(rng, n, d)
+        result = decompose(forces, positions, "ifdt")
+        assert_feasible(result, positions)
+        reference = multistart_ifdt(forces, positions, starts=25)
+        assert result.objective[0] >= reference * (1 - 1e-6) - 1e-12
+        if result.diagnostics["certified"][0]:
+            assert reference <= result.diagnostics["upper_bound"][0] * (1 + 1e-6) + 1e-12
+
+
+def test_certificate_never_claimed_against_a_better_point():
+    rng = np.random.default_rng(7)
+    checked = 0
+    for _ in range(30):
+        positions, forces = random_case(rng, 3, 3, squeeze=0.3)
+        result = decompose(forces, positions, "ifdt")
+        upper = result.diagnostics["upper_bound"][0]
+        reference = multistart_ifdt(forces, positions, starts=20, seed=1)
+        assert reference <= upper * (1 + 1e-7) + 1e-12        # the bound is a bound
+        if result.diagnostics["certified"][0]:
+            checked += 1
+            assert reference <= result.objective[0] * (1 + 1e-6) + 1e-12
+    assert checked > 5
+
+
+def test_wrong_branch_trajectory_still_global():
+    # Along this path the global optimum jumps from one local maximum to another: a solver that
+    # only follows the previous sample's branch ends below it after the jump.
+    positions = PAPER_POSITIONS
+    eps = np.linspace(-1.5, 1.5, 61)
+    forces = np.stack([[[1.0, 2.0], [-e, -1.0 + 0.5 * e], [e, -1.0 - 0.5 * e]] for e in eps])
+    for solver in SOLVERS:
+        result = decompose(forces, positions, "ifdt", solver=solver)
+        for k in range(0, len(eps), 6):
+            reference = multistart_ifdt(forces[k], positions, starts=20)
+            assert result.objective[k] >= reference * (1 - 1e-6)
+
+
+def test_invariant_under_shift_of_object_frame():
+    rng = np.random.default_rng(5)
+    positions, forces = random_case(rng, 4, 3)
+    forces = np.stack([forces, forces * 0.5 + 0.1])
+    base = decompose(forces, positions, "ifdt")
+    shifted = decompose(forces, positions + np.array([0.3, -2.0, 7.0]), "ifdt")
+    np.testing.assert_allclose(shifted.compensating, base.compensating, atol=1e-7)
+    np.testing.assert_allclose(shifted.objective, base.objective, rtol=1e-9)
+
+
+@pytest.mark.parametrize("magnitude", [1e-150, 1e-6, 1e6, 1e150])
+def test_scale_free(magnitude):
+    result = decompose(paper_forces(0.3) * magnitude, PAPER_POSITIONS * 1e-3, "ifdt")
+    base = decompose(paper_forces(0.3), PAPER_POSITIONS, "ifdt")
+    np.testing.assert_allclose(result.compensating / magnitude, base.compensating, rtol=1e-7, atol=1e-9)
+    assert result.diagnostics["certified"][0]
+
+
+def test_zero_force_contact_is_eliminated():
+    forces = paper_forces(0.0)
+    forces[2] = 0.0
+    result = decompose(forces, PAPER_POSITIONS, "ifdt")
+    np.testing.assert_array_equal(result.compensating[0, 2], [0.0, 0.0])
+    assert_feasible(result, PAPER_POSITIONS)
+
+
+def test_batch_and_ipopt_agree():
+    # a squeezing tripod grasp moved around a circle, the kind of trial the tool is for
+    layout = load_layout("tripod-120")
+    positions = layout.contact_positions
+    t = np.linspace(0, 2 * np.pi, 120)
+    forces = 2 * layout.inward_normals[None] + 0.8 * np.stack([np.cos(t), np.sin(t), 0 * t], 1)[:, None, :]
+    batch = decompose(forces, positions, "ifdt", solver="batch")
+    ipopt = decompose(forces, positions, "ifdt", solver="ipopt")
+    both = batch.diagnostics["certified"] & ipopt.diagnostics["certified"]
+    assert both.mean() > 0.9
+    np.testing.assert_allclose(batch.objective[both], ipopt.objective[both], rtol=1e-8)
