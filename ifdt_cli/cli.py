@@ -114,6 +114,57 @@ def decompose(
 
 @app.command()
 @user_errors
+def compare(
+    log: Path = typer.Argument(..., help="MCAP or CSV log."),
+    layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP),
+    methods: str = typer.Option("vl,yn,ifdt", "--methods", help="Comma-separated methods to compare."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Folder for <stem>.compare.parquet "
+                                          "and <stem>.compare.png. Default: beside the log."),
+    rate: Optional[float] = typer.Option(None, "--rate", help="Resample all pads to this rate [Hz]."),
+    mu: Optional[float] = typer.Option(None, "--mu", help="Friction coefficient for yn (default: the layout's)."),
+    solver: Optional[str] = typer.Option(None, "--solver", help="IFDT solver: batch (default) or ipopt."),
+    fmt: Optional[str] = typer.Option(None, "--format", help="table (default on a terminal), text, csv or json."),
+    plot: bool = typer.Option(True, "--plot/--no-plot", help="Write the compare figure."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+) -> None:
+    """Run several methods on the same samples and print one row per method: samples decomposed,
+    empty-set rate, share with virtual forces, mean |f_c| and |f_m| per contact, time per sample.
+
+    Example:
+
+      ifdt compare sample_logs/tripod_fast.mcap --methods vl,yn,ifdt
+    """
+    from .compare import RENDERERS, render_rich
+    from .methods import get_method
+    from .pipeline import load_trial, run_compare
+    from .progress import progress_bar
+
+    names = [m.strip() for m in methods.split(",") if m.strip()]
+    if not names:
+        fail("--methods is empty. Fix: give e.g. --methods vl,yn,ifdt.")
+    for name in names:
+        get_method(name)
+    choice = fmt or ("table" if sys.stdout.isatty() else "text")
+    if choice not in ("table", *RENDERERS):
+        fail(f"--format {choice} is not known. Fix: use table, text, csv or json.")
+    total = load_trial(log, layout, rate).n_samples * len(names) if progress and sys.stderr.isatty() else 0
+    with progress_bar(total, log.name, progress) as advance:
+        run = run_compare(log, layout, names, output, rate, {"mu": mu, "solver": solver},
+                          figure=plot, progress=advance)
+    if choice == "table":
+        from rich.console import Console
+
+        Console().print(render_rich(run.summaries))
+    else:
+        typer.echo(RENDERERS[choice](run.summaries))
+    notes = [f"wrote {run.output}"] + ([f"wrote {run.figure}"] if run.figure else [])
+    typer.echo("\n".join(notes), err=choice in ("csv", "json"))
+    if run.damage:
+        typer.echo(f"warning: {run.damage}", err=True)
+
+
+@app.command()
+@user_errors
 def layouts() -> None:
     """List the layout presets shipped with ifdt, with their pads."""
     from .layout import load_layout, preset_names

@@ -177,3 +177,46 @@ def run_decompose(log: str | Path, layout: str | Path | None = None, method: str
                       statuses=result.status_counts(), seconds=time.perf_counter() - start,
                       solve_seconds=float(np.sum(result.solve_us)) / 1e6, certified=certified,
                       damage=trial.damage)
+
+
+@dataclass(frozen=True)
+class CompareRun:
+    """What one compare run did: the summaries per method, the files written."""
+
+    source: Path
+    summaries: list
+    output: Path
+    figure: Path | None
+    damage: str | None = None
+
+
+def run_compare(log: str | Path, layout: str | Path | None = None, methods: list[str] | None = None,
+                output_dir: str | Path | None = None, rate_hz: float | None = None,
+                options: dict[str, Any] | None = None, figure: bool = True,
+                progress: Progress | None = None) -> CompareRun:
+    """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png)."""
+    from .compare import summarise
+
+    methods = methods or ["vl", "yn", "ifdt"]
+    for name in methods:
+        get_method(name)
+    trial = load_trial(log, layout, rate_hz)
+    folder = Path(output_dir) if output_dir is not None else trial.source.parent
+    if not folder.is_dir():
+        from .errors import OutputError
+
+        raise OutputError("the output folder does not exist", source=str(folder),
+                          fix="create it first or choose another -o.")
+    results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
+    frame = results_frame(trial, results)
+    out = default_output(trial.source, ".compare.parquet", folder)
+    settings = {"methods": methods,
+                "options": {r.method: {k: v for k, v in r.options.items() if k != "normals"} for r in results}}
+    write_results(out, frame, provenance(trial, settings))
+    picture = None
+    if figure:
+        from .plots import plot_compare
+
+        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout)
+    return CompareRun(source=trial.source, summaries=[summarise(r, trial.layout.pad_ids) for r in results],
+                      output=out, figure=picture, damage=trial.damage)

@@ -29,8 +29,10 @@ import numpy as np
 from .problem import ray_to_boundary
 
 
-#: how fast the barrier weight falls once the path is reached again
-TAU_FACTOR = 0.1
+#: Newton path settings, chosen by measurement (scripts/bench.py): the barrier weight starts at
+#: TAU_START and falls by TAU_FACTOR at each return to the path; once it is below POLISH_BELOW an
+#: active-set Newton polish (kernel.py) is tried, which ends most samples at an exact KKT point.
+TAU_START, TAU_FACTOR, POLISH_BELOW = 0.1, 0.01, 0.05
 
 
 @dataclass(frozen=True)
@@ -47,20 +49,40 @@ class RelaxationResult:
     iterations: np.ndarray
 
 
-def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = 80,
-               path_gap: float = 1e-10, floor: float = 1e-12) -> RelaxationResult:
+MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
+
+
+def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
-    Newton steps stop when the barrier's own gap N tau is below path_gap x max(phi, floor),
+    The compiled kernel (kernel.py) runs the same Newton path as shor_bound_numpy, sample by
+    sample. Newton steps stop when the barrier's own gap N tau is below PATH_GAP x max(phi, FLOOR),
     so a bound of zero (no compensating force possible) is reached as closely as a bound of one.
     """
+    from .kernel import shor_path
+
+    gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
+    lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
+    live = np.einsum("nmm->n", gram) > 1e-14
+    phi, y, mu, iterations = shor_path(gram, lin, live, MAX_ITER, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
+                                       POLISH_BELOW if polish else 0.0)
+    candidate = ray_to_boundary(blocks, forces, y)
+    bound = np.maximum(phi, np.sum(candidate**2, axis=1))
+    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
+                            iterations=iterations)
+
+
+def shor_bound_numpy(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = MAX_ITER,
+                     path_gap: float = PATH_GAP, floor: float = FLOOR) -> RelaxationResult:
+    """The same Newton path as shor_bound(polish=False), batched over samples in numpy: the
+    readable reference for the compiled kernel, and the measure of what compiling it gains."""
     s = forces.shape[0]
     n, _, m = blocks.shape
     gram = np.einsum("ndm,ndk->nmk", blocks, blocks)                 # G_i
     lin = np.einsum("ndm,snd->snm", blocks, forces)                   # c_i
     live = np.einsum("nmm->n", gram) > 1e-14                          # contacts that constrain z
     mu = np.where(live, 2.0, 0.0) * np.ones((s, 1))                   # M = 2 I: inside the domain
-    tau = np.full(s, 1e-1)
+    tau = np.full(s, TAU_START)
     iterations = np.zeros(s, dtype=np.int64)
     active = np.arange(s)
     eye = np.eye(m)

@@ -1,0 +1,321 @@
+"""The Shor-dual Newton path of relaxation.py compiled per sample with numba.
+
+Same algorithm, same stopping rules and same results as the batched numpy version
+(`relaxation.shor_bound_numpy`, kept as the readable reference and checked against this one in
+the tests); this one avoids numpy's per-call overhead on tiny matrices, which dominates there
+(see `make bench`). Sizes are tiny (m <= 3N - 6, N contacts), so the linear algebra is written
+out: a Cholesky factorisation with a success flag doubles as the positive-definiteness test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, error_model="numpy")
+def _cholesky(a, out):
+    """Lower Cholesky factor of a into out; False if a is not positive definite."""
+    n = a.shape[0]
+    for j in range(n):
+        s = a[j, j]
+        for k in range(j):
+            s -= out[j, k] * out[j, k]
+        if not s > 0.0:
+            return False
+        out[j, j] = np.sqrt(s)
+        for i in range(j + 1, n):
+            t = a[i, j]
+            for k in range(j):
+                t -= out[i, k] * out[j, k]
+            out[i, j] = t / out[j, j]
+        for i in range(j):
+            out[i, j] = 0.0
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _cho_solve(low, b, out):
+    """Solve (L L^T) x = b for one right-hand side."""
+    n = low.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= low[i, k] * out[k]
+        out[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * out[k]
+        out[i] = s / low[i, i]
+
+
+@njit(cache=True, error_model="numpy")
+def _dual(gram, lin, live, mu, shifted, low, b, y):
+    """Fill M - I, its factor, b and y = (M - I)^{-1} b / 2; return (ok, phi)."""
+    n, m = lin.shape
+    for p in range(m):
+        b[p] = 0.0
+        for q in range(m):
+            shifted[p, q] = -1.0 if p == q else 0.0
+    for i in range(n):
+        if live[i]:
+            for p in range(m):
+                b[p] += mu[i] * lin[i, p]
+                for q in range(m):
+                    shifted[p, q] += mu[i] * gram[i, p, q]
+    if not _cholesky(shifted, low):
+        return False, np.inf
+    _cho_solve(low, b, y)
+    phi = 0.0
+    for p in range(m):
+        y[p] *= 0.5
+        phi += b[p] * y[p]
+    return True, 0.5 * phi
+
+
+@njit(cache=True, error_model="numpy")
+def _barrier(mu, live, tau):
+    s = 0.0
+    for i in range(mu.shape[0]):
+        if live[i]:
+            s += np.log(mu[i])
+    return tau * s
+
+
+@njit(cache=True, error_model="numpy")
+def _constraints(gram, lin, live, y, g, v):
+    """g_i(y) = y^T G_i y - c_i . y and v_i = 2 G_i y - c_i for every contact."""
+    n, m = lin.shape
+    for i in range(n):
+        gi = 0.0
+        for p in range(m):
+            gy = 0.0
+            for q in range(m):
+                gy += gram[i, p, q] * y[q]
+            gi += y[p] * gy - lin[i, p] * y[p]
+            v[i, p] = 2.0 * gy - lin[i, p]
+        g[i] = gi if live[i] else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm, work_nn, work_n, steps):
+    """Newton on g_i(y(mu)) = 0 over the active contacts with the others' multipliers at 0.
+
+    Near the end of the path the active set is known; without the barrier Newton converges
+    quadratically. Accepted only if it lands on an exact KKT point: multipliers > 0, M - I
+    positive definite, active constraints at 0 and the rest satisfied. Then phi = |y|^2 and the
+    bound is met exactly. mu and y are changed only when accepted; returns (accepted, iterations).
+    """
+    n, m = lin.shape
+    shifted, low = work_mm[0], work_mm[1]
+    b, col = work_m[0], work_m[1]
+    v, w = work_nm[0], work_nm[1]
+    hess, hlow = work_nn[0], work_nn[1]
+    g, step, trial = work_n[0], work_n[1], work_n[2]
+    ytrial = np.empty(m)
+    for i in range(n):
+        trial[i] = mu[i] if active[i] else 0.0
+    for it in range(steps):
+        ok, phi = _dual(gram, lin, live, trial, shifted, low, b, ytrial)
+        if not ok:
+            return False, it
+        _constraints(gram, lin, live, ytrial, g, v)
+        worst = 0.0
+        for i in range(n):
+            if active[i]:
+                worst = max(worst, abs(g[i]))
+            elif g[i] > 1e-13:
+                return False, it
+        if worst <= 1e-14:
+            for i in range(n):
+                mu[i] = trial[i]
+            for p in range(m):
+                y[p] = ytrial[p]
+            return True, it
+        for i in range(n):
+            _cho_solve(low, v[i], col)
+            for p in range(m):
+                w[i, p] = col[p]
+        for i in range(n):
+            for j in range(n):
+                if active[i] and active[j]:
+                    h = 0.0
+                    for p in range(m):
+                        h += v[i, p] * w[j, p]
+                    hess[i, j] = 0.5 * h
+                else:
+                    hess[i, j] = 1.0 if i == j else 0.0
+            g[i] = g[i] if active[i] else 0.0
+        if not _cholesky(hess, hlow):
+            return False, it
+        _cho_solve(hlow, g, step)   # grad = -g, so the Newton step is +H^{-1} g
+        for i in range(n):
+            trial[i] += step[i]
+            if active[i] and not trial[i] > 0.0:
+                return False, it
+    return False, steps
+
+
+@njit(cache=True, error_model="numpy")
+def _snap_to_corner(gram, lin, live, y, steps=6):
+    """Where as many constraints are (nearly) active as z has dimensions, Newton on g_A(z) = 0.
+
+    At such a corner a constraint can be active with a zero multiplier, and then the objective
+    pins y down only to the square root of its accuracy; the corner itself is an isolated root
+    of a square system, found to machine precision in a few steps. y is replaced only by a
+    feasible corner next to it (y itself may be infeasible by rounding where the path stopped).
+    """
+    n, m = lin.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _constraints(gram, lin, live, y, g, v)
+    rows = np.empty(m, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        if live[i] and abs(g[i]) <= 1e-7:
+            if count == m:
+                return
+            rows[count] = i
+            count += 1
+    if count != m:
+        return
+    z = y.copy()
+    jac = np.empty((m, m))
+    rhs = np.empty(m)
+    for _ in range(steps):
+        _constraints(gram, lin, live, z, g, v)
+        for a in range(m):
+            rhs[a] = -g[rows[a]]
+            for p in range(m):
+                jac[a, p] = v[rows[a], p]
+        dz = np.linalg.solve(jac, rhs)
+        size = 0.0
+        for p in range(m):
+            z[p] += dz[p]
+            size += dz[p] * dz[p]
+        if size <= 1e-30:
+            break
+    _constraints(gram, lin, live, z, g, v)
+    length = 0.0
+    moved = 0.0
+    for p in range(m):
+        length += y[p] * y[p]
+        moved += (z[p] - y[p]) ** 2
+    for i in range(n):
+        if live[i] and not g[i] <= 1e-14:
+            return
+    if moved <= 1e-10 * length:
+        for p in range(m):
+            y[p] = z[p]
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+                  mu, y, work_mm, work_m, work_nm, work_nn, work_n):
+    """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
+
+    work_*: scratch arrays allocated once per batch: (2, m, m), (3, m), (2, n, m), (2, n, n), (3, n).
+    """
+    n, m = lin.shape
+    shifted, low = work_mm[0], work_mm[1]
+    b, col, ytrial = work_m[0], work_m[1], work_m[2]
+    v, w = work_nm[0], work_nm[1]
+    hess, hlow = work_nn[0], work_nn[1]
+    grad, step, trial = work_n[0], work_n[1], work_n[2]
+    active = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        mu[i] = 2.0 if live[i] else 0.0
+    tau = tau_start
+    iterations = 0
+    for _ in range(max_iter):
+        ok, phi = _dual(gram, lin, live, mu, shifted, low, b, y)
+        if not ok:
+            break
+        for i in range(n):
+            g = 0.0
+            for p in range(m):
+                gy = 0.0
+                for q in range(m):
+                    gy += gram[i, p, q] * y[q]
+                g += y[p] * gy - lin[i, p] * y[p]
+                v[i, p] = 2.0 * gy - lin[i, p]
+            grad[i] = -g - tau / mu[i] if live[i] else 0.0
+            _cho_solve(low, v[i], col)
+            for p in range(m):
+                w[i, p] = col[p]
+        for i in range(n):
+            for j in range(n):
+                if live[i] and live[j]:
+                    h = 0.0
+                    for p in range(m):
+                        h += v[i, p] * w[j, p]
+                    hess[i, j] = 0.5 * h + (tau / mu[i] ** 2 if i == j else 0.0)
+                else:
+                    hess[i, j] = 1.0 if i == j else 0.0
+        if not _cholesky(hess, hlow):
+            break
+        _cho_solve(hlow, grad, step)
+        decrement = 0.0
+        alpha = 1.0
+        for i in range(n):
+            step[i] = -step[i]
+            decrement -= grad[i] * step[i]
+            if live[i] and step[i] < 0.0:
+                alpha = min(alpha, -0.99 * mu[i] / step[i])
+        value = phi - _barrier(mu, live, tau)
+        accepted = False
+        for _h in range(40):
+            for i in range(n):
+                trial[i] = mu[i] + alpha * step[i]
+            ok_t, phi_t = _dual(gram, lin, live, trial, shifted, low, b, ytrial)
+            if ok_t and phi_t - _barrier(trial, live, tau) <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value):
+                accepted = True
+                break
+            alpha *= 0.5
+        if not accepted:
+            alpha = 0.0
+        for i in range(n):
+            mu[i] += alpha * step[i]
+        iterations += 1
+        centred = alpha == 1.0 and decrement <= n * tau
+        tau_old = tau
+        if centred:
+            tau *= tau_factor
+        if (centred and n * tau_old < path_gap * max(phi, floor)) or alpha == 0.0:
+            break
+        if centred and tau_old < polish_below:
+            # active: multipliers well above the barrier's scale (mu_i s_i = tau on the path)
+            for i in range(n):
+                active[i] = live[i] and mu[i] > np.sqrt(tau_old)
+            accepted, spent = _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm,
+                                      work_nn, work_n, 6)
+            iterations += spent
+            if accepted:
+                break
+    ok, phi = _dual(gram, lin, live, mu, shifted, low, b, y)
+    if ok:
+        _snap_to_corner(gram, lin, live, y)
+    return phi if ok else np.inf, iterations
+
+
+@njit(cache=True, error_model="numpy")
+def shor_path(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below):
+    """Run the Newton path for every sample: gram (N, m, m), lin (S, N, m), live (N,).
+
+    Returns phi (S,), y (S, m), mu (S, N), iterations (S,).
+    """
+    s, n, m = lin.shape
+    phi = np.empty(s)
+    ys = np.zeros((s, m))
+    mus = np.zeros((s, n))
+    iterations = np.zeros(s, dtype=np.int64)
+    work_mm = np.empty((2, m, m))
+    work_m = np.empty((3, m))
+    work_nm = np.empty((2, n, m))
+    work_nn = np.empty((2, n, n))
+    work_n = np.empty((3, n))
+    for k in range(s):
+        phi[k], iterations[k] = _solve_sample(gram, lin[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+                                              mus[k], ys[k], work_mm, work_m, work_nm, work_nn, work_n)
+    return phi, ys, mus, iterations
