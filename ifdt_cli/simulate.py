@@ -1,0 +1,240 @@
+"""Synthetic trials like the paper's experiments (section IV): pads on a cylinder moved by hand
+clockwise along a horizontal circle while a haptic interface renders a mass.
+
+Model, in the object frame (the object does not rotate, so its axes stay the world axes; z up):
+
+- The object's centre runs clockwise (seen from above) along a circle of radius R, starting at
+  rest at its top (+y) and reaching the angular speed 2 pi / period over ``RAMP_S`` with a
+  smooth (C2) speed-up, so the forces start at zero instead of jumping.
+- The fingers' forces sum to the resultant F = m a, horizontal (the interface carries the
+  weight and any torque: it lets the object translate only).
+- Pad i applies f_i = s_i F + g_i. The shares s_i >= 0 sum to 1 and favour the pads whose
+  inward normal points along F (weight max(0, n_i . F/|F|)^2 + ``SHARE_FLOOR``). With four pads
+  (the dyad) pads 1-2 are partner one and pads 3-4 partner two; the leader takes
+  ``LEADER_SHARE`` of F and the roles swap after every circle. The grip g (the squeeze) is a
+  level times the inward normals projected onto the null space of the grasp matrix W, so
+  W g = 0. The level is grip_n varied slowly by +-``GRIP_VARIATION``, raised where a pad would
+  otherwise pull (pads can only press) or slip (friction_coefficient of the layout), as a hand
+  squeezes harder when it has to.
+- Each sensor samples on its own clock (rate within +-``RATE_SPREAD``, start a few ms late,
+  jitter), adds Gaussian noise and records raw = R_i^T f_i / gain + offset: the inverse of
+  :meth:`Layout.to_object_frame`, clipped at the pad's saturation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import IfdtError
+from .grasp import null_space_basis
+from .layout import Layout, Pad
+from .readers.streams import Stream
+
+RAMP_S = 0.5            # speed-up from rest [s]
+SHARE_FLOOR = 0.05      # share weight every pad keeps, so no share drops to exactly zero
+LEADER_SHARE = 0.8      # dyad: the leading partner's part of the resultant
+ROLE_SHARPNESS = 6.0    # dyad: how abruptly the roles swap at the end of a circle
+GRIP_VARIATION = 0.2    # relative amplitude of the slow change of the squeeze
+GRIP_PERIOD_S = 1.9     # period of that change [s]
+MIN_NORMAL_N = 0.2      # every pad presses at least this hard [N]
+FRICTION_USE = 0.8      # pads use at most this fraction of the friction cone
+RATE_SPREAD = 0.02      # sensor rates differ from the nominal one by up to this fraction
+START_SPREAD_S = 0.005  # sensors start up to this late [s]
+JITTER_PERIODS = 0.02   # timestamp jitter, standard deviation in sample periods (clipped at 0.2)
+
+
+@dataclass(frozen=True)
+class SimulatedTrial:
+    """A simulated trial.
+
+    streams: raw readings by pad id, as each sensor would record them (pad frame, own clock
+    [ns], noise). truth: noise-free values on the nominal clock, shapes S samples x N pads:
+    ``t_ns`` (S,) int64 [ns], ``t_s`` (S,) [s], ``object_position``, ``object_velocity``,
+    ``object_acceleration`` (S, 2) [m, m/s, m/s^2, world = object axes], ``laps`` (S,) circles
+    travelled, ``resultant_force`` (S, 3) [N], ``manipulating_share`` (S, N),
+    ``manipulating_force``, ``grip_force``, ``pad_force`` (S, N, 3) [N, object frame], and for
+    four pads ``leader`` (S,) 1 or 2. settings: the arguments of :func:`simulate_trial`.
+    """
+
+    layout: Layout
+    streams: dict[int, Stream]
+    truth: dict[str, np.ndarray]
+    settings: dict[str, float | int | bool | str] = field(default_factory=dict)
+
+
+def simulate_trial(layout: Layout, duration_s: float = 5.0, rate_hz: float = 100.0,
+                   mass_kg: float = 5.0, circle_radius_m: float = 0.1, period_s: float = 2.5,
+                   grip_n: float = 2.0, noise_n: float = 0.02, seed: int = 0,
+                   clock_jitter: bool = True) -> SimulatedTrial:
+    """Simulate one trial (see the module docstring for the model).
+
+    duration_s [s], rate_hz nominal sensor rate [Hz], mass_kg rendered mass [kg],
+    circle_radius_m [m], period_s time per circle [s], grip_n squeeze per pad [N], noise_n
+    sensor noise, standard deviation per component [N]. clock_jitter False puts every sensor
+    on the nominal clock exactly (no rate, start or jitter differences). Deterministic in seed.
+
+    >>> from ifdt_cli.layout import load_layout
+    >>> trial = simulate_trial(load_layout("tripod-120"), duration_s=1.0, noise_n=0.0)
+    >>> sorted(trial.streams), trial.truth["pad_force"].shape
+    ([1, 2, 3], (100, 3, 3))
+    """
+    _check(duration_s=duration_s, rate_hz=rate_hz, period_s=period_s)
+    _check(mass_kg=mass_kg, circle_radius_m=circle_radius_m, grip_n=grip_n, noise_n=noise_n,
+           positive=False)
+    rng = np.random.default_rng(seed)
+    n_pads = len(layout.pads)
+    grip_phase = rng.uniform(0.0, 2.0 * np.pi)
+    model = _Model(layout, mass_kg, circle_radius_m, period_s, grip_n, grip_phase)
+
+    n = max(1, int(round(duration_s * rate_hz)))
+    t_ns = np.rint(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+    truth = model.evaluate(t_ns * 1e-9)
+    truth = {"t_ns": t_ns, "t_s": t_ns * 1e-9, **truth}
+
+    t_end_ns = int(round(duration_s * 1e9))
+    rates = rate_hz * (1.0 + rng.uniform(-RATE_SPREAD, RATE_SPREAD, n_pads))
+    starts = rng.uniform(0.0, START_SPREAD_S, n_pads)
+    streams = {}
+    for k, pad in enumerate(layout.pads):
+        if clock_jitter:
+            count = max(1, int(np.ceil((duration_s - starts[k]) * rates[k])))
+            period = 1.0 / rates[k]
+            jitter = np.clip(rng.normal(0.0, JITTER_PERIODS, count), -0.2, 0.2) * period
+            stamps = np.rint((starts[k] + np.arange(count) * period + jitter) * 1e9).astype(np.int64)
+            # jitter may push the last stamp past the end
+            stamps = stamps[: max(1, int(np.sum(stamps < t_end_ns)))]
+            force = model.evaluate(stamps * 1e-9)["pad_force"][:, k]
+        else:
+            stamps, force = t_ns, truth["pad_force"][:, k]
+        noise = np.zeros_like(force)
+        noise[:, : layout.dims] = rng.normal(0.0, noise_n, (force.shape[0], layout.dims))
+        streams[pad.id] = Stream(t_ns=stamps, values=raw_reading(pad, force + noise))
+    settings = {"duration_s": duration_s, "rate_hz": rate_hz, "mass_kg": mass_kg,
+                "circle_radius_m": circle_radius_m, "period_s": period_s, "grip_n": grip_n,
+                "noise_n": noise_n, "seed": seed, "clock_jitter": clock_jitter,
+                "layout": layout.name}
+    return SimulatedTrial(layout=layout, streams=streams, truth=truth, settings=settings)
+
+
+def raw_reading(pad: Pad, force: np.ndarray) -> np.ndarray:
+    """What the pad's sensor records for forces (n, 3) [N, object frame]: R^T f / gain + offset
+    (the inverse of the layout's calibration), clipped at the pad's saturation."""
+    rot = np.array(pad.rotation)
+    gain = np.array(pad.gain)
+    local = force @ rot  # row-wise R^T f
+    # a zero gain makes the reading carry no force: record the offset alone
+    scaled = np.divide(local, gain, out=np.zeros_like(local), where=gain != 0)
+    raw = scaled + np.array(pad.offset)
+    if pad.saturation_n is not None:
+        raw = np.clip(raw, -pad.saturation_n, pad.saturation_n)
+    return raw
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The noise-free trial as functions of time [s]."""
+
+    layout: Layout
+    mass_kg: float
+    radius_m: float
+    period_s: float
+    grip_n: float
+    grip_phase: float
+
+    def evaluate(self, t: np.ndarray) -> dict[str, np.ndarray]:
+        """Motion and pad forces at times t (S,) [s]; see SimulatedTrial.truth for the keys."""
+        position, velocity, acceleration, laps = circle_motion(t, self.radius_m, self.period_s)
+        resultant = np.zeros((t.size, 3))
+        resultant[:, :2] = self.mass_kg * acceleration
+        shares, leader = self.shares(resultant, laps)
+        manipulating = shares[:, :, None] * resultant[:, None, :]
+        pattern = self.grip_pattern()
+        grip = self.grip_level(t, manipulating, pattern)[:, None, None] * pattern[None]
+        out = {"object_position": position, "object_velocity": velocity,
+               "object_acceleration": acceleration, "laps": laps, "resultant_force": resultant,
+               "manipulating_share": shares, "manipulating_force": manipulating,
+               "grip_force": grip, "pad_force": manipulating + grip}
+        if leader is not None:
+            out["leader"] = leader
+        return out
+
+    def grip_pattern(self) -> np.ndarray:
+        """The inward unit normals projected onto null(W): (N, 3) [per newton of squeeze,
+        object frame]; for the symmetric presets exactly the normals."""
+        d = self.layout.dims
+        basis = null_space_basis(self.layout.contact_positions)
+        squeeze = self.layout.inward_normals.reshape(-1)
+        pattern = np.zeros((len(self.layout.pads), 3))
+        pattern[:, :d] = (basis @ (basis.T @ squeeze)).reshape(-1, d)
+        return pattern
+
+    def grip_level(self, t: np.ndarray, manipulating: np.ndarray, pattern: np.ndarray) -> np.ndarray:
+        """Squeeze (S,) [N]: grip_n varied slowly by +-GRIP_VARIATION, raised where a pad would
+        otherwise pull (pads only press) or slip (beyond FRICTION_USE x the friction cone)."""
+        level = self.grip_n * (1.0 + GRIP_VARIATION * np.sin(2.0 * np.pi * t / GRIP_PERIOD_S
+                                                             + self.grip_phase))
+        normals = np.array([p.normal for p in self.layout.pads])
+        press = np.sum(pattern * normals, axis=1)           # normal force per newton of squeeze
+        along = np.einsum("snd,nd->sn", manipulating, normals)
+        need = np.full(along.shape, MIN_NORMAL_N)
+        mu = self.layout.friction_coefficient
+        if mu > 0:
+            across = np.linalg.norm(manipulating - along[..., None] * normals, axis=2)
+            need = need + across / (FRICTION_USE * mu)
+        usable = press > 1e-9  # a pad the squeeze does not press cannot be helped by it
+        if usable.any():
+            level = np.maximum(level, np.max((need - along)[:, usable] / press[usable], axis=1))
+        return level
+
+    def shares(self, resultant: np.ndarray, laps: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Shares of the resultant (S, N), >= 0, summing to 1; for four pads also the leader."""
+        magnitude = np.linalg.norm(resultant, axis=1, keepdims=True)
+        direction = np.divide(resultant, magnitude, out=np.zeros_like(resultant),
+                              where=magnitude > 1e-12)
+        normals = np.array([p.normal for p in self.layout.pads])
+        weight = np.maximum(0.0, direction @ normals.T) ** 2 + SHARE_FLOOR
+        if len(self.layout.pads) != 4:
+            return weight / weight.sum(axis=1, keepdims=True), None
+        # dyad: partner one leads during odd circles (1st, 3rd, ...), partner two during even ones
+        lead_one = 0.5 + 0.5 * np.tanh(ROLE_SHARPNESS * np.sin(np.pi * laps))
+        partner_one = (1.0 - LEADER_SHARE) + (2.0 * LEADER_SHARE - 1.0) * lead_one
+        shares = np.empty_like(weight)
+        for part, cols in ((partner_one, slice(0, 2)), (1.0 - partner_one, slice(2, 4))):
+            within = weight[:, cols] / weight[:, cols].sum(axis=1, keepdims=True)
+            shares[:, cols] = part[:, None] * within
+        return shares, np.where(lead_one >= 0.5, 1, 2).astype(np.int8)
+
+
+def circle_motion(t: np.ndarray, radius_m: float, period_s: float,
+                  ramp_s: float = RAMP_S) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Clockwise circle from rest at the top: position, velocity, acceleration (S, 2)
+    [m, m/s, m/s^2] and circles travelled (S,), at times t (S,) [s].
+
+    The angular speed rises as omega * smoothstep5(t / ramp_s) (zero speed and acceleration at
+    t = 0), then stays omega = 2 pi / period_s.
+    """
+    t = np.asarray(t, dtype=float)
+    omega = 2.0 * np.pi / period_s
+    u = np.clip(t / ramp_s, 0.0, 1.0) if ramp_s > 0 else np.ones_like(t)
+    speed = omega * (10 * u**3 - 15 * u**4 + 6 * u**5)
+    accel = np.where(u < 1.0, omega * 30 * u**2 * (1 - u) ** 2 / max(ramp_s, 1e-300), 0.0)
+    # travelled angle: the integral of the speed, closed form on the ramp
+    travelled = np.where(u < 1.0, omega * ramp_s * (2.5 * u**4 - 3 * u**5 + u**6),
+                         omega * (t - ramp_s / 2))
+    phi = np.pi / 2 - travelled  # clockwise seen from above: the angle decreases
+    radial = np.column_stack([np.cos(phi), np.sin(phi)])
+    tangent = np.column_stack([np.sin(phi), -np.cos(phi)])  # direction of motion
+    position = radius_m * radial
+    velocity = radius_m * speed[:, None] * tangent
+    acceleration = radius_m * (accel[:, None] * tangent - speed[:, None] ** 2 * radial)
+    return position, velocity, acceleration, travelled / (2.0 * np.pi)
+
+
+def _check(positive: bool = True, **values: float) -> None:
+    for name, value in values.items():
+        if not np.isfinite(value) or value < 0 or (positive and value == 0):
+            need = "> 0" if positive else ">= 0"
+            raise IfdtError(f"simulation setting {name} must be a number {need}, got {value!r}",
+                            fix=f"give {name} {need}.")

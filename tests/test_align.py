@@ -1,0 +1,126 @@
+"""Aligning per-pad streams onto one clock: exact for linear signals, NaN only where a pad has
+no reading (DESIGN section 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ifdt_cli.align import align_streams
+from ifdt_cli.errors import IfdtError
+from ifdt_cli.readers import Stream
+
+SLOPE = np.array([2.0, -1.0, 0.5])      # [N/s]
+INTERCEPT = np.array([1.0, 3.0, -2.0])  # [N]
+
+
+def linear(t_ns: np.ndarray, base_ns: int = 0) -> np.ndarray:
+    """A linear signal in time, (n, 3) [N]."""
+    t_s = (np.asarray(t_ns) - base_ns)[:, None] * 1e-9
+    return INTERCEPT + SLOPE * t_s
+
+
+def clock(rate_hz: float, start_ns: int, duration_s: float) -> np.ndarray:
+    return start_ns + np.rint(np.arange(int(duration_s * rate_hz)) * 1e9 / rate_hz).astype(np.int64)
+
+
+def two_rates(base_ns: int = 0):
+    t1 = clock(100.0, base_ns + 2_000_000, 1.0)   # starts 2 ms late
+    t2 = clock(137.0, base_ns, 1.0)
+    return {1: Stream(t1, linear(t1, base_ns)), 2: Stream(t2, 2 * linear(t2, base_ns))}
+
+
+@pytest.mark.parametrize("base_ns", [0, 1_700_000_000_000_000_000])  # large epoch stamps too
+def test_default_clock_is_first_pad_and_linear_is_exact(base_ns):
+    streams = two_rates(base_ns)
+    out = align_streams(streams, [1, 2])
+    np.testing.assert_array_equal(out.t_ns, streams[1].t_ns)
+    assert out.t_ns.dtype == np.int64 and out.readings.shape == (100, 2, 3)
+    np.testing.assert_allclose(out.readings[:, 0], streams[1].values, rtol=0, atol=1e-12)
+    inside = out.t_ns <= streams[2].t_ns[-1]
+    np.testing.assert_allclose(out.readings[inside, 1], 2 * linear(out.t_ns[inside], base_ns),
+                               rtol=0, atol=1e-9)
+    # pad 2 ends 7.3 ms - 2 ms before pad 1; beyond half its period (3.65 ms) it has no reading
+    gap = out.t_ns - streams[2].t_ns[-1]
+    assert np.all(np.isnan(out.readings[gap > 1e9 / 137 / 2, 1]))
+    assert np.all(np.isfinite(out.readings[gap <= 1e9 / 137 / 2, 1]))
+    assert out.missing.sum() == np.sum(gap > 1e9 / 137 / 2)
+
+
+def test_order_of_pads_picks_the_clock():
+    streams = two_rates()
+    out = align_streams(streams, [2, 1])
+    np.testing.assert_array_equal(out.t_ns, streams[2].t_ns)
+    # pad 1 starts 2 ms after pad 2: the first sample (0 ms) is within half its 10 ms period
+    assert np.isfinite(out.readings[0, 1]).all()
+    np.testing.assert_allclose(out.readings[0, 1], streams[1].values[0])
+
+
+def test_resampling_at_a_fixed_rate():
+    streams = two_rates()
+    out = align_streams(streams, [1, 2], rate_hz=50.0)
+    start = max(s.t_ns[0] for s in streams.values())
+    end = min(s.t_ns[-1] for s in streams.values())
+    assert out.t_ns[0] == start and out.t_ns[-1] <= end < out.t_ns[-1] + 20_000_000
+    np.testing.assert_array_equal(np.diff(out.t_ns), 20_000_000)
+    assert not out.missing.any()
+    np.testing.assert_allclose(out.readings[:, 0], linear(out.t_ns), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out.readings[:, 1], 2 * linear(out.t_ns), rtol=0, atol=1e-9)
+
+
+def test_resampling_without_common_span_keeps_first_pad_span():
+    t1, t2 = clock(100.0, 0, 0.5), clock(100.0, 1_000_000_000, 0.5)
+    streams = {1: Stream(t1, linear(t1)), 2: Stream(t2, linear(t2))}
+    out = align_streams(streams, [1, 2], rate_hz=100.0)
+    np.testing.assert_array_equal(out.t_ns, t1)
+    assert np.all(np.isnan(out.readings[:, 1])) and np.all(np.isfinite(out.readings[:, 0]))
+
+
+def test_gap_gives_nan_only_inside_the_gap():
+    t = clock(100.0, 0, 2.0)
+    keep = (t < 1_000_000_000) | (t > 1_300_000_000)  # pad 2 drops readings for 0.3 s
+    streams = {1: Stream(t, linear(t)), 2: Stream(t[keep], linear(t[keep]))}
+    out = align_streams(streams, [1, 2])
+    in_gap = ~keep
+    assert np.all(np.isnan(out.readings[in_gap, 1]))
+    np.testing.assert_allclose(out.readings[~in_gap, 1], linear(t[~in_gap]), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out.missing, in_gap)
+    # a tolerance wider than the gap bridges it (linearly: exact here)
+    wide = align_streams(streams, [1, 2], max_gap_s=0.5)
+    np.testing.assert_allclose(wide.readings[:, 1], linear(t), rtol=0, atol=1e-9)
+
+
+def test_small_gap_within_tolerance_is_interpolated():
+    t = clock(100.0, 0, 1.0)
+    keep = np.ones(t.size, dtype=bool)
+    keep[[40, 41, 42]] = False  # 40 ms between readings: < 5 periods
+    streams = {1: Stream(t, linear(t)), 2: Stream(t[keep], linear(t[keep]))}
+    out = align_streams(streams, [1, 2])
+    assert not out.missing.any()
+    assert np.isnan(align_streams(streams, [1, 2], max_gap_s=0.03).readings[40, 1]).all()
+
+
+def test_single_sample_log():
+    streams = {1: Stream(np.array([5]), np.array([[1.0, 2.0, 3.0]])),
+               2: Stream(np.array([5]), np.array([[4.0, 5.0, 6.0]]))}
+    for rate in (None, 100.0):
+        out = align_streams(streams, [1, 2], rate_hz=rate)
+        np.testing.assert_array_equal(out.t_ns, [5])
+        np.testing.assert_array_equal(out.readings, [[[1, 2, 3], [4, 5, 6]]])
+    other = {1: streams[1], 2: Stream(np.array([9]), np.array([[4.0, 5.0, 6.0]]))}
+    assert align_streams(other, [1, 2]).missing.tolist() == [True]
+
+
+def test_unsorted_and_duplicate_timestamps():
+    t = np.array([30, 10, 20, 20, 40])
+    v = np.array([[3.0] * 3, [1.0] * 3, [2.0] * 3, [2.5] * 3, [4.0] * 3])
+    out = align_streams({1: Stream(t, v)}, [1])
+    np.testing.assert_array_equal(out.t_ns, [10, 20, 30, 40])
+    np.testing.assert_array_equal(out.readings[:, 0, 0], [1.0, 2.5, 3.0, 4.0])  # last at t = 20
+
+
+def test_bad_rate_is_an_error():
+    with pytest.raises(IfdtError, match="resampling rate must be a positive number"):
+        align_streams(two_rates(), [1, 2], rate_hz=0.0)
+    with pytest.raises(IfdtError, match="gap tolerance must be positive"):
+        align_streams(two_rates(), [1, 2], max_gap_s=-1.0)
