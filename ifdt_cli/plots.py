@@ -1,0 +1,678 @@
+"""Figures of decomposition results, like the paper's Figs. 8 and 9 (section IV).
+
+:func:`plot_results` shows one method: on top the object seen from above with the measured
+interaction forces (IFs) f_i drawn at the pads at a few instants, below one panel per contact with
+|f|, |f_m| and |f_c| [N] over time t [s]. :func:`plot_compare` puts methods side by side: per
+method the manipulating and the compensating force magnitudes of every contact over time.
+
+Both read a results table (DESIGN section 5) from a Parquet file or a DataFrame, never modify it,
+and write PNG, PDF or SVG (chosen by the output's suffix) atomically. Forces are in newtons in the
+object frame; the top view shows their x-y components. Long logs are thinned for display only
+(a min/max envelope per bucket, see :func:`decimate`); the data are never changed.
+
+>>> plot_results("sample_logs/dyad.ifdt.parquet", "dyad.png")           # doctest: +SKIP
+>>> plot_compare("sample_logs/tripod_fast.compare.parquet", "cmp.pdf")  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import textwrap
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import matplotlib
+
+# Agg before pyplot: figures are written in batch runs and CI without any display.
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.gridspec import SubplotSpec  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # noqa: E402
+
+from .errors import LayoutError, OutputError  # noqa: E402
+from .layout import Layout, parse_layout  # noqa: E402
+from .methods.base import EMPTY, FAILED, MISSING, OK  # noqa: E402
+from .results import BASE_COLUMNS, read_results  # noqa: E402
+
+# --- The house style, defined once -------------------------------------------------------------
+#: figure width [in]: a double column of a two-column paper; fonts stay readable at half of it
+WIDTH_IN = 7.0
+#: height of the top row (object seen from above) and of one time panel [in]
+TOP_IN, PANEL_IN, COMPARE_PANEL_IN = 2.3, 1.05, 1.55
+DPI = 200
+STYLE: dict[str, object] = {
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 7,
+    "ytick.labelsize": 7, "legend.fontsize": 7, "legend.title_fontsize": 7.5,
+    "axes.linewidth": 0.6, "lines.linewidth": 1.0, "patch.linewidth": 0.6,
+    "xtick.major.width": 0.6, "ytick.major.width": 0.6, "xtick.major.size": 2.5,
+    "ytick.major.size": 2.5, "axes.spines.top": False, "axes.spines.right": False,
+    "axes.grid": True, "grid.color": "#d9d9d9", "grid.linewidth": 0.4,
+    "legend.frameon": False, "mathtext.fontset": "dejavusans",
+    "savefig.dpi": DPI, "savefig.bbox": "tight", "savefig.pad_inches": 0.03,
+    # a fixed salt and no dates keep SVG/PDF output byte-stable, so regenerated docs diff cleanly
+    "svg.hashsalt": "ifdt", "svg.fonttype": "path",
+}
+#: colour per contact, indexed by the contact's place in the layout (Okabe-Ito, no yellow:
+#: distinguishable with colour-blindness and on grey print)
+PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
+MEASURED_COLOUR = "#8c8c8c"
+#: shade and legend text of each status that is not ``ok``
+STATUS_STYLE = {EMPTY: ("#f0b44c", "empty set"), FAILED: ("#d7263d", "solver failed"),
+                MISSING: ("#9e9e9e", "input missing")}
+STATUS_ALPHA = 0.28
+#: height of the solid status strip at the bottom of a time panel [axes fraction]
+RUG_HEIGHT = 0.05
+METHOD_NAMES = {"ifdt": "IFDT", "vl": "Virtual Linkage", "yn": "Yoshikawa-Nagai",
+                "two-finger": "two-finger"}
+#: the paper's order of methods in a comparison (Figs. 8 and 9)
+METHOD_ORDER = ("vl", "yn", "ifdt", "two-finger")
+#: points per drawn line above which it is thinned to a min/max envelope (display only)
+MAX_LINE_POINTS = 4000
+#: instants at which the IF vectors are drawn in the top view
+N_INSTANTS = 8
+FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
+_SAVE_METADATA = {"png": {"Software": "ifdt"}, "pdf": {"Creator": "ifdt", "CreationDate": None},
+                  "svg": {"Creator": "ifdt", "Date": None}}
+#: dash pattern of |f_c| where it shares a panel with |f_m| (on/off lengths [pt])
+FC_DASH = (0, (3.5, 1.5))
+LABEL_F, LABEL_FM, LABEL_FC = r"$|f|$ measured", r"$|f_m|$ manipulating", r"$|f_c|$ compensating"
+
+
+# --- Public API --------------------------------------------------------------------------------
+def plot_results(results: str | Path | pd.DataFrame, output: str | Path, *, method: str | None = None,
+                 contacts: list[int] | None = None, start: float | None = None,
+                 end: float | None = None, layout: Layout | None = None) -> Path:
+    """Figure of one method's decomposition; returns the written file.
+
+    results: a results Parquet file or its table (DESIGN section 5). output: .png, .pdf or .svg.
+    method: which method to show (default ``ifdt`` if present, else the file's first).
+    contacts: pad ids to show (default all). start, end: time window [s] on the ``t`` column.
+    layout: the sensor layout for the top view (default: the file's ``ifdt.layout`` metadata,
+    else the pads' r_x, r_y columns). Raises OutputError for an unknown method or contact, an
+    empty window or an unsupported suffix.
+    """
+    target, fmt = _check_output(output)
+    data = _load(results, layout)
+    name = _pick_method(data, method)
+    rows = data.frame[data.frame["method"] == name]
+    shown = _pick_contacts(data, contacts)
+    rows = _window(rows[rows["contact"].isin(shown)], start, end, data.source)
+    series = _series(rows, name, shown)
+    colours = [data.colour(c) for c in shown]
+
+    with _figure(TOP_IN + PANEL_IN * len(shown) + 0.35) as fig:
+        grid = fig.add_gridspec(len(shown) + 1, 1, height_ratios=[TOP_IN] + [PANEL_IN] * len(shown))
+        ax_map, ax_key = _top_row(grid[0])
+        good = series.ok if np.any(series.ok) else series.measured
+        instants = _draw_object(ax_map, data.geometry(shown), series.f, good, colours)
+
+        first = None
+        for k, contact in enumerate(shown):
+            ax = fig.add_subplot(grid[k + 1], sharex=first, sharey=first)
+            first = first or ax
+            _shade_status(ax, series.t, series.status)
+            mag = series.magnitudes(k)
+            _line(ax, series.t, mag["f"], color=MEASURED_COLOUR, lw=0.8)
+            _line(ax, series.t, mag["fm"], color=colours[k])
+            _line(ax, series.t, mag["fc"], color=colours[k], ls=FC_DASH)
+            ax.set_ylabel(f"pad {contact}\nforce [N]", color=colours[k])
+            if k < len(shown) - 1:
+                ax.tick_params(labelbottom=False)
+        _mark_instants(first, series.t[instants])
+        _finish_time_axes(first, series.t)
+        ax.set_xlabel("t [s]")
+
+        handles = [Line2D([], [], color=MEASURED_COLOUR, lw=0.8, label=LABEL_F),
+                   Line2D([], [], color="0.15", label=LABEL_FM),
+                   Line2D([], [], color="0.15", ls=FC_DASH, label=LABEL_FC)]
+        handles += _status_handles(series.status, counted=True)
+        heading = (f"{METHOD_NAMES.get(name, name)} ({name}): {data.title}\n"
+                   f"{len(shown)} pads, {_samples_text(series)}")
+        _draw_key(ax_key, handles, heading, len(instants))
+        return _save(fig, target, fmt)
+
+
+def plot_compare(results: str | Path | pd.DataFrame, output: str | Path, *,
+                 methods: list[str] | None = None, layout: Layout | None = None) -> Path:
+    """Methods side by side (like the paper's Figs. 8 and 9); returns the written file.
+
+    One column per method, rows |f_m| and |f_c| [N] of every contact over t [s], one colour per
+    contact in every panel and one y scale per row. Samples a method did not decompose (empty,
+    failed, missing) are gaps, shaded, and counted in the column title. A top row shows the
+    object from above with the measured IFs. methods: which and in what order (default: all in
+    the file, in the paper's order vl, yn, ifdt). Raises OutputError for an unknown method.
+    """
+    target, fmt = _check_output(output)
+    data = _load(results, layout)
+    names = _pick_methods(data, methods)
+    shown = data.contacts
+    columns = [_series(data.frame[data.frame["method"] == name], name, shown) for name in names]
+    colours = [data.colour(c) for c in shown]
+    height = TOP_IN + 2 * COMPARE_PANEL_IN + 0.6
+
+    with _figure(height) as fig:
+        grid = fig.add_gridspec(3, len(names), height_ratios=[TOP_IN] + [COMPARE_PANEL_IN] * 2)
+        ax_map, ax_key = _top_row(grid[0, :])
+        # the IFs are measured, the same for every method: draw them where all pads read
+        instants = _draw_object(ax_map, data.geometry(shown), columns[0].f, columns[0].measured,
+                                colours)
+
+        rows: list[list[plt.Axes]] = [[], []]
+        for j, series in enumerate(columns):
+            for i, (key, label) in enumerate((("fm", LABEL_FM), ("fc", LABEL_FC))):
+                share_y = rows[i][0] if rows[i] else None
+                share_x = rows[0][0] if rows[0] else None
+                ax = fig.add_subplot(grid[i + 1, j], sharex=share_x, sharey=share_y)
+                rows[i].append(ax)
+                _shade_status(ax, series.t, series.status)
+                for k in range(len(shown)):
+                    _line(ax, series.t, series.magnitudes(k)[key], color=colours[k])
+                if j == 0:
+                    ax.set_ylabel(f"{label}\n[N]")
+                else:
+                    ax.tick_params(labelleft=False)
+                if i == 0:
+                    ax.tick_params(labelbottom=False)
+                    ax.set_title(f"{METHOD_NAMES.get(series.method, series.method)} ({series.method})\n"
+                                 + _gap_note(series.status, len(names)))
+                else:
+                    ax.set_xlabel("t [s]")
+                if not np.any(series.ok):
+                    ax.text(0.5, 0.5, "no decomposition", transform=ax.transAxes, ha="center",
+                            va="center", color="0.35")
+        # after every column is drawn: one y scale per row must fit all methods
+        for row in rows:
+            _finish_time_axes(row[0], columns[0].t)
+        for ax in rows[0]:
+            _mark_instants(ax, columns[0].t[instants])
+
+        handles = [Line2D([], [], color=colours[k], label=f"pad {c}") for k, c in enumerate(shown)]
+        # counts differ per method: they are in the column titles, the key only names the shades
+        handles += _status_handles(np.concatenate([s.status for s in columns]), counted=False)
+        heading = f"{data.title}\n{len(shown)} pads, {_samples_text(columns[0])}"
+        _draw_key(ax_key, handles, heading, len(instants), ncol=2)
+        return _save(fig, target, fmt)
+
+
+def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """Thin a line for display: at most ``max_points`` of its own samples, in time order.
+
+    The series is cut into buckets of equal length; each keeps its minimum, its maximum and, if
+    it holds NaN, its first NaN, so spikes survive and gaps still break the line. Series of at
+    most ``max_points`` samples come back unchanged. t: (S,) [s]; y: (S,) [N].
+    """
+    t = np.asarray(t)
+    y = np.asarray(y, dtype=float)
+    n = y.size
+    if n <= max_points:
+        return t, y
+    size = -(-n // max(1, max_points // 3))          # samples per bucket, rounded up
+    buckets = -(-n // size)
+    block = np.full(buckets * size, np.nan)
+    block[:n] = y
+    block = block.reshape(buckets, size)
+    real = (np.arange(buckets * size) < n).reshape(buckets, size)
+    nan = np.isnan(block)
+    low = np.where(nan, np.inf, block).argmin(axis=1)
+    high = np.where(nan, -np.inf, block).argmax(axis=1)
+    gap = nan & real
+    has_value = ~np.all(nan, axis=1)
+    base = np.arange(buckets)[:, None] * size
+    candidates = np.stack([low, high, gap.argmax(axis=1)], axis=1) + base
+    keep = np.stack([has_value, has_value, gap.any(axis=1)], axis=1)
+    index = np.unique(candidates[keep])               # sorted: time order, low == high once
+    return t[index], y[index]
+
+
+# --- Reading and selecting ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Geometry:
+    """The object seen from above: pad ids and positions (N, 2) [m], centre (2,) [m] and either
+    the radius of a circular outline [m] or the outline polygon (K, 2) [m]."""
+
+    ids: list[int]
+    positions: np.ndarray
+    centre: np.ndarray
+    radius: float | None
+    outline: np.ndarray
+
+    @property
+    def size(self) -> float:
+        """A length that sets the drawing's scale [m]: the radius or the farthest pad."""
+        if self.radius is not None:
+            return self.radius
+        far = float(np.max(np.linalg.norm(self.positions - self.centre, axis=1)))
+        return far if far > 0 else 1.0
+
+
+@dataclass(frozen=True)
+class _Data:
+    """A results table with what the figures need from its metadata."""
+
+    frame: pd.DataFrame
+    source: str
+    title: str
+    methods: list[str]
+    contacts: list[int]
+    layout: Layout | None
+
+    def colour(self, contact: int) -> str:
+        """A contact's colour: by its place among all contacts, so a selection keeps colours."""
+        return PALETTE[self.contacts.index(contact) % len(PALETTE)]
+
+    def geometry(self, contacts: list[int]) -> _Geometry:
+        """Pad positions from the layout where it knows every contact, else the r_x, r_y columns;
+        a cylinder's outline is its circle, any other shape the convex hull of the pads."""
+        lay = self.layout
+        if lay is not None and set(contacts) <= set(lay.pad_ids):
+            known = {p.id: p.position[:2] for p in lay.pads}
+            positions = np.array([known[c] for c in contacts], dtype=float)
+            every = np.array([p.position[:2] for p in lay.pads], dtype=float)
+            if lay.shape == "cylinder" and lay.radius_m is not None:
+                return _Geometry(contacts, positions, np.zeros(2), lay.radius_m, np.zeros((0, 2)))
+        else:
+            first = self.frame.groupby("contact")[["r_x", "r_y"]].first()
+            every = first.to_numpy(dtype=float)
+            positions = first.loc[contacts].to_numpy(dtype=float)
+            # The object frame has its origin on the object's axis (DESIGN 2): pads at one
+            # distance from it sit on a cylinder, which is the natural outline to draw.
+            dist = np.linalg.norm(every, axis=1)
+            if lay is None and dist.size and dist.min() > 0 and np.ptp(dist) <= 0.01 * dist.max():
+                return _Geometry(contacts, positions, np.zeros(2), float(dist.mean()), np.zeros((0, 2)))
+        hull = _convex_hull(every)
+        return _Geometry(contacts, positions, hull.mean(axis=0), None, hull)
+
+
+def _load(results: str | Path | pd.DataFrame, layout: Layout | None) -> _Data:
+    """The table, a name for messages and titles, its methods, contacts and layout."""
+    if isinstance(results, pd.DataFrame):
+        # a table may carry the file's metadata in DataFrame.attrs, under the same keys
+        meta = {k: str(v) for k, v in results.attrs.items() if str(k).startswith("ifdt.")}
+        frame, source = results, "results table"
+        title = f"layout {layout.name}" if layout is not None else source
+        missing = [c for c in BASE_COLUMNS if c not in frame]
+        if missing:
+            raise OutputError(f"not an ifdt results table (no column {missing[0]})", source=source,
+                              fix="pass the table of ifdt_cli.results.to_frame or read_results.")
+    else:
+        frame, meta = read_results(results)
+        source, title = str(results), Path(results).name
+    try:
+        title = json.loads(meta.get("ifdt.source", "{}")).get("name") or title
+    except (json.JSONDecodeError, AttributeError):
+        pass  # a damaged source record only costs the figure its heading
+    if frame.empty:
+        raise OutputError("the results table has no rows", source=source,
+                          fix="decompose a log with at least one sample first.")
+    if layout is None and "ifdt.layout" in meta:
+        try:
+            layout = parse_layout(meta["ifdt.layout"], source=f"{source} (metadata ifdt.layout)")
+        except LayoutError:
+            # The figure can still be drawn from the r_x, r_y columns; a damaged layout record
+            # is for `ifdt info` to report, not a reason to refuse a plot.
+            layout = None
+    found = pd.unique(frame["contact"]).tolist()
+    order = [p for p in layout.pad_ids if p in found] if layout is not None else []
+    contacts = order + sorted(c for c in found if c not in order)
+    return _Data(frame=frame, source=source, title=title, methods=pd.unique(frame["method"]).tolist(),
+                 contacts=[int(c) for c in contacts], layout=layout)
+
+
+def _pick_method(data: _Data, method: str | None) -> str:
+    if method is None:
+        return "ifdt" if "ifdt" in data.methods else data.methods[0]
+    return _pick_methods(data, [method])[0]
+
+
+def _pick_methods(data: _Data, methods: list[str] | None) -> list[str]:
+    if methods is None:
+        ranked = [m for m in METHOD_ORDER if m in data.methods]
+        return ranked + [m for m in data.methods if m not in ranked]
+    unknown = [m for m in methods if m not in data.methods]
+    if unknown or not methods:
+        what = f"method {', '.join(unknown)} is not" if unknown else "no method is"
+        raise OutputError(f"{what} in the results", source=data.source,
+                          fix=f"choose from the methods in the file: {', '.join(data.methods)}.")
+    return list(methods)
+
+
+def _pick_contacts(data: _Data, contacts: list[int] | None) -> list[int]:
+    if contacts is None:
+        return data.contacts
+    unknown = [c for c in contacts if c not in data.contacts]
+    if unknown or not contacts:
+        what = f"contact {', '.join(map(str, unknown))} is not" if unknown else "no contact is"
+        raise OutputError(f"{what} in the results", source=data.source,
+                          fix=f"choose from the pad ids in the file: {', '.join(map(str, data.contacts))}.")
+    return list(dict.fromkeys(int(c) for c in contacts))
+
+
+def _window(rows: pd.DataFrame, start: float | None, end: float | None, source: str) -> pd.DataFrame:
+    """Rows with start <= t <= end [s]; OutputError when none are left."""
+    keep = np.ones(len(rows), dtype=bool)
+    t = rows["t"].to_numpy(dtype=float)
+    if start is not None:
+        keep &= t >= start
+    if end is not None:
+        keep &= t <= end
+    if not keep.any():
+        span = f"{np.nanmin(t):g} s to {np.nanmax(t):g} s" if t.size else "no samples"
+        lo = "start" if start is None else f"{start:g} s"
+        hi = "end" if end is None else f"{end:g} s"
+        raise OutputError(f"no samples between {lo} and {hi}", source=source,
+                          fix=f"choose a window inside the recording ({span}) with start <= end.")
+    return rows[keep]
+
+
+@dataclass(frozen=True)
+class _Series:
+    """One method's samples as arrays: t (S,) [s], status (S,), f, fc, fm (S, N, 3) [N]."""
+
+    method: str
+    t: np.ndarray
+    status: np.ndarray
+    f: np.ndarray
+    fc: np.ndarray
+    fm: np.ndarray
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status == OK
+
+    @property
+    def measured(self) -> np.ndarray:
+        """Samples where every shown pad has a reading."""
+        return np.all(np.isfinite(self.f), axis=(1, 2))
+
+    def magnitudes(self, k: int) -> dict[str, np.ndarray]:
+        """|f|, |f_c|, |f_m| of contact k [N]; NaN where there is none (gaps in the lines)."""
+        return {key: np.linalg.norm(getattr(self, key)[:, k], axis=1) for key in ("f", "fc", "fm")}
+
+
+def _series(rows: pd.DataFrame, method: str, contacts: list[int]) -> _Series:
+    """Scatter the tidy rows onto (sample, contact) arrays; absent rows become NaN / missing."""
+    sample = rows["sample"].to_numpy()
+    samples = np.unique(sample)
+    s_idx = np.searchsorted(samples, sample)
+    c_idx = pd.Index(contacts).get_indexer(rows["contact"])
+    n = len(samples)
+    t = np.full(n, np.nan)
+    t[s_idx] = rows["t"].to_numpy(dtype=float)
+    status = np.full(n, MISSING, dtype=object)
+    status[s_idx] = rows["status"].astype(str).to_numpy()
+    vectors = {}
+    for prefix in ("f", "fc", "fm"):
+        values = np.full((n, len(contacts), 3), np.nan)
+        values[s_idx, c_idx] = rows[[f"{prefix}_{a}" for a in "xyz"]].to_numpy(dtype=float)
+        vectors[prefix] = values
+    return _Series(method=method, t=t, status=status, **vectors)
+
+
+# --- Drawing -----------------------------------------------------------------------------------
+@contextmanager
+def _figure(height_in: float) -> Iterator[plt.Figure]:
+    """A figure of the house width and style (only inside this block: global rcParams stay
+    untouched); closed if drawing fails, and by _save otherwise."""
+    with matplotlib.rc_context(STYLE):
+        fig = plt.figure(figsize=(WIDTH_IN, height_in), layout="constrained")
+        try:
+            yield fig
+        except BaseException:
+            plt.close(fig)
+            raise
+
+
+def _top_row(spec: SubplotSpec) -> tuple[plt.Axes, plt.Axes]:
+    """The top row: the object seen from above on the left, the key on the right."""
+    ax_map, ax_key = spec.subgridspec(1, 2, width_ratios=[1.0, 1.25]).subplots()
+    return ax_map, ax_key
+
+
+def _line(ax: plt.Axes, t: np.ndarray, y: np.ndarray, **style: object) -> None:
+    """One line, thinned for display; a single sample is drawn as a dot so it stays visible."""
+    x, v = decimate(t, y)
+    ax.plot(x, v, marker="." if x.size == 1 else None, **style)
+
+
+def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last index of every run of True."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+
+
+def _shade_status(ax: plt.Axes, t: np.ndarray, status: np.ndarray) -> None:
+    """Mark the samples of every non-ok status, one colour each: a light shade over the full
+    panel height and a solid strip along the bottom edge, which keeps single samples visible.
+
+    Each sample covers half a sampling period either side, and every run at least 1/250 of the
+    time span (two pixels of a narrow panel); runs closer than that are merged, which
+    changes nothing visible but bounds the number of rectangles.
+    """
+    if t.size == 0:
+        return
+    step = np.diff(t)
+    half = 0.5 * float(np.median(step)) if step.size else 0.5
+    least = (float(np.ptp(t)) or 1.0) / 250
+    for name, (colour, _) in STATUS_STYLE.items():
+        first, last = _runs(status == name)
+        if first.size == 0:
+            continue
+        middle, width = 0.5 * (t[first] + t[last]), np.maximum(t[last] - t[first] + 2 * half, least)
+        lo, hi = middle - 0.5 * width, middle + 0.5 * width
+        joined = np.concatenate([[True], lo[1:] - hi[:-1] > least])
+        starts = np.flatnonzero(joined)
+        spans = list(zip(lo[joined], np.maximum.reduceat(hi, starts) - lo[joined]))
+        ax.broken_barh(spans, (0, 1), transform=ax.get_xaxis_transform(), facecolor=colour,
+                       alpha=STATUS_ALPHA, linewidth=0, zorder=0)
+        ax.broken_barh(spans, (0, RUG_HEIGHT), transform=ax.get_xaxis_transform(), facecolor=colour,
+                       linewidth=0, zorder=1)
+
+
+def _finish_time_axes(ax: plt.Axes, t: np.ndarray) -> None:
+    """Shared limits: the whole window in x, forces from 0 N in y."""
+    lo, hi = float(np.nanmin(t)), float(np.nanmax(t))
+    pad = 0.5 * (hi - lo) / max(t.size - 1, 1) if hi > lo else 0.5
+    ax.set_xlim(lo - pad, hi + pad)
+    # data lines of every panel sharing this y axis; markers placed in axes units do not count
+    lines = [line for other in ax.get_shared_y_axes().get_siblings(ax) for line in other.get_lines()
+             if line.get_transform() == other.transData and np.any(np.isfinite(line.get_ydata()))]
+    top = max((float(np.nanmax(line.get_ydata())) for line in lines), default=0.0)
+    ax.set_ylim(0.0, 1.06 * top if top > 0 else 1.0)
+
+
+def _mark_instants(ax: plt.Axes, times: np.ndarray) -> None:
+    """Small triangles on the top edge where the top view draws the IFs, faded like the arrows."""
+    for time, alpha in zip(times, _fades(times.size)):
+        ax.plot([time], [1.0], marker="v", ms=4, color="0.2", alpha=alpha, clip_on=False,
+                transform=ax.get_xaxis_transform(), zorder=5)
+
+
+def _fades(count: int) -> np.ndarray:
+    """Opacity per instant: early ones faint, the last one solid."""
+    return np.linspace(0.25, 1.0, count) if count > 1 else np.ones(count)
+
+
+def _draw_object(ax: plt.Axes, geometry: _Geometry, forces: np.ndarray, usable: np.ndarray,
+                 colours: list[str]) -> np.ndarray:
+    """The object from above, pads marked and numbered, and the IFs (x-y parts) at up to
+    N_INSTANTS evenly spaced usable samples, each arrow ending at its pad (the finger pushes
+    there), faded by time; a scale bar in N. Returns the sample indices drawn."""
+    size = geometry.size
+    centre = geometry.centre
+    if geometry.radius is not None:
+        ax.add_patch(Circle(centre, geometry.radius, facecolor="#f2f2f2", edgecolor="0.35", lw=0.8))
+    elif len(geometry.outline) >= 3:
+        ax.add_patch(Polygon(geometry.outline, closed=True, facecolor="#f2f2f2", edgecolor="0.35", lw=0.8))
+    else:
+        ax.plot(*geometry.outline.T, color="0.35", lw=0.8)
+    # a small object frame at the centre: the reader needs x and y to relate vectors to the data
+    for direction, name in (((1, 0), "x"), ((0, 1), "y")):
+        tip = centre + 0.28 * size * np.array(direction)
+        ax.annotate("", xy=tip, xytext=centre, arrowprops={"arrowstyle": "-|>", "color": "0.55",
+                                                           "lw": 0.6, "shrinkA": 0, "shrinkB": 0})
+        ax.text(*(centre + 0.36 * size * np.array(direction)), name, color="0.45", fontsize=6,
+                ha="center", va="center")
+
+    candidates = np.flatnonzero(usable)
+    count = min(N_INSTANTS, candidates.size)
+    picked = candidates[np.unique(np.round(np.linspace(0, candidates.size - 1, count)).astype(int))] \
+        if count else candidates
+    vectors = np.nan_to_num(forces[picked][:, :, :2])                    # (K, N, 2) [N]
+    longest = float(np.max(np.linalg.norm(vectors, axis=2), initial=0.0))
+    metres_per_newton = 1.1 * size / longest if longest > 0 else 0.0
+    reach = [geometry.positions, centre[None] + size * np.array([[-1, -1], [1, 1]])]
+    if picked.size and longest > 0:
+        tails = geometry.positions[None] - metres_per_newton * vectors
+        rgba = np.array([[matplotlib.colors.to_rgba(c, a) for c in colours] for a in _fades(picked.size)])
+        ax.quiver(tails[..., 0].ravel(), tails[..., 1].ravel(),
+                  (metres_per_newton * vectors[..., 0]).ravel(), (metres_per_newton * vectors[..., 1]).ravel(),
+                  color=rgba.reshape(-1, 4), angles="xy", scale_units="xy", scale=1, width=0.007,
+                  headwidth=4.0, headlength=5.0, headaxislength=4.5, zorder=5)
+        reach.append(tails.reshape(-1, 2))
+    ax.scatter(*geometry.positions.T, s=14, c=colours, edgecolors="black", linewidths=0.6, zorder=4)
+    for (x, y), colour, contact in zip(geometry.positions, colours, geometry.ids):
+        # the number goes inside the outline: the arrows arrive from outside
+        inward = centre - (x, y)
+        length = np.linalg.norm(inward)
+        inward = inward / length if length > 1e-12 else np.array([0.0, -1.0])
+        ax.text(x + 0.22 * size * inward[0], y + 0.22 * size * inward[1], str(contact), color=colour,
+                fontsize=7, fontweight="bold", ha="center", va="center", zorder=4)
+
+    points = np.concatenate(reach)
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    margin = 0.12 * size
+    ax.set_xlim(lo[0] - margin, hi[0] + margin)
+    # room below for the scale bar, so it never sits on an arrow
+    ax.set_ylim(lo[1] - margin - 0.45 * size, hi[1] + margin)
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+    if metres_per_newton > 0:
+        value = _nice(0.5 * longest)
+        ax.add_artist(AnchoredSizeBar(ax.transData, value * metres_per_newton, f"{value:g} N",
+                                      loc="lower center", frameon=False, size_vertical=0,
+                                      pad=0.1, borderpad=0.2, sep=2,
+                                      fontproperties={"size": 7}))
+    return picked
+
+
+def _nice(value: float) -> float:
+    """The largest 1, 2 or 5 times a power of ten not above value (value > 0)."""
+    exponent = np.floor(np.log10(value))
+    for mantissa in (5.0, 2.0, 1.0):
+        if mantissa * 10**exponent <= value:
+            return float(mantissa * 10**exponent)
+    return float(10**exponent)
+
+
+def _draw_key(ax: plt.Axes, handles: list, heading: str, instants: int, ncol: int = 1) -> None:
+    """The legend area beside the top view: what is shown, the legend and how to read the arrows."""
+    ax.set_axis_off()
+    ax.text(0.0, 1.0, heading, transform=ax.transAxes, ha="left", va="top", fontsize=8)
+    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(0.0, 0.48), ncol=ncol,
+              handlelength=2.2, borderaxespad=0.0, columnspacing=1.2)
+    when = f"{instants} instants\n(\u25bc on the time axis, faint = early)" if instants > 1 else \
+        "one instant\n(\u25bc on the time axis)"
+    note = f"Top view: measured IFs $f_i$ (x-y part) at {when}; arrows end at the pads."
+    ax.text(0.0, 0.0, note if instants else "Top view: no sample with readings at every pad.",
+            transform=ax.transAxes, ha="left", va="bottom", fontsize=7, color="0.3")
+
+
+def _status_counts(status: np.ndarray) -> dict[str, int]:
+    return {s: int(np.sum(status == s)) for s in STATUS_STYLE if np.any(status == s)}
+
+
+def _status_handles(status: np.ndarray, counted: bool) -> list[Patch]:
+    """Legend entries for the non-ok statuses present, with their sample counts if counted."""
+    return [Patch(facecolor=STATUS_STYLE[s][0], alpha=STATUS_ALPHA,
+                  label=f"{STATUS_STYLE[s][1]}: {n} of {status.size} samples" if counted else STATUS_STYLE[s][1])
+            for s, n in _status_counts(status).items()]
+
+
+def _gap_note(status: np.ndarray, columns: int) -> str:
+    """Column title: how many samples this method left without a decomposition, wrapped to
+    the column's width (about 4.6 pt per character at 8 pt)."""
+    counts = _status_counts(status)
+    if not counts:
+        note = f"all {status.size} samples decomposed"
+    else:
+        note = ", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {status.size} samples"
+    return textwrap.fill(note, width=max(16, int(WIDTH_IN * 72 / columns / 4.6)))
+
+
+def _samples_text(series: _Series) -> str:
+    lo, hi = float(np.nanmin(series.t)), float(np.nanmax(series.t))
+    if series.t.size == 1:
+        return f"1 sample at t = {lo:.3g} s"
+    return f"{series.t.size} samples, t = {lo:.3g} to {hi:.3g} s"
+
+
+def _convex_hull(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise hull of (K, 2) points (Andrew's monotone chain); fewer than three
+    distinct or collinear points come back as the segment between the extremes."""
+    pts = np.unique(np.round(np.asarray(points, dtype=float), 12), axis=0)
+    if len(pts) < 3:
+        return pts
+
+    def half(sequence: np.ndarray) -> list[np.ndarray]:
+        chain: list[np.ndarray] = []
+        for p in sequence:
+            while len(chain) >= 2 and _turn(chain[-2], chain[-1], p) <= 0:
+                chain.pop()
+            chain.append(p)
+        return chain
+
+    lower, upper = half(pts), half(pts[::-1])
+    hull = np.array(lower[:-1] + upper[:-1])
+    return hull if len(hull) >= 3 else pts[[0, -1]]
+
+
+def _turn(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
+    """z of (b - a) x (c - a): > 0 for a left turn a -> b -> c."""
+    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+
+# --- Writing -----------------------------------------------------------------------------------
+def _check_output(output: str | Path) -> tuple[Path, str]:
+    """The target and its format; OutputError before any work for a bad suffix or folder."""
+    path = Path(output)
+    fmt = FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        raise OutputError(f"cannot write a figure with suffix '{path.suffix}'", source=str(path),
+                          fix=f"name the output with one of: {', '.join(FORMATS)}.")
+    folder = path.parent if str(path.parent) else Path(".")
+    if not folder.is_dir():
+        raise OutputError("the output folder does not exist", source=str(path),
+                          fix=f"create {folder} first or choose another output file.")
+    return path, fmt
+
+
+def _save(fig: plt.Figure, path: Path, fmt: str) -> Path:
+    """Save beside the target and rename, so a crash never leaves half a picture; close fig."""
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
+    except OSError as err:
+        plt.close(fig)
+        raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
+                          fix="choose a writable output location.") from err
+    os.close(handle)
+    try:
+        fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
+        os.replace(temp, path)
+    except OSError as err:
+        raise OutputError(f"cannot write the figure ({err.strerror})", source=str(path),
+                          fix="choose a writable output location.") from err
+    finally:
+        plt.close(fig)
+        if os.path.exists(temp):
+            os.unlink(temp)
+    return path
