@@ -65,18 +65,21 @@ LAYOUT_HELP = "Sensor layout: a preset name (see `ifdt layouts`) or a YAML file.
 @app.command()
 @user_errors
 def decompose(
-    logs: List[Path] = typer.Argument(..., help="MCAP or CSV logs."),
+    logs: List[str] = typer.Argument(..., help="MCAP or CSV logs, folders of logs, or glob patterns."),
     layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP),
     method: str = typer.Option("ifdt", "--method", "-m", help="ifdt, vl, yn or two-finger."),
     output: Optional[Path] = typer.Option(None, "--output", "-o",
                                           help="Result file (one log) or folder (several). "
-                                               "Default: <log stem>.ifdt.parquet beside the log."),
+                                               "Default: <log stem>.ifdt.parquet beside each log."),
     rate: Optional[float] = typer.Option(None, "--rate", help="Resample all pads to this rate [Hz]. "
                                          "Default: the first pad's clock."),
     solver: Optional[str] = typer.Option(None, "--solver", help="IFDT solver: batch (default) or ipopt."),
     mu: Optional[float] = typer.Option(None, "--mu", help="Friction coefficient for yn (default: the layout's)."),
-    plot: bool = typer.Option(False, "--plot/--no-plot", help="Also write <result>.png."),
-    jobs: int = typer.Option(1, "--jobs", "-j", min=1, help="Parallel processes."),
+    plot: bool = typer.Option(False, "--plot/--no-plot", help="Also write <result>.png beside each result."),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
+                                       help="Parallel processes (default: the number of cores)."),
+    dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler",
+                                                 help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log."),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
 ) -> None:
     """Decompose each sample of a log into CF and MF per contact; write a tidy Parquet table.
@@ -86,20 +89,38 @@ def decompose(
       ifdt decompose sample_logs/dyad.mcap
 
       ifdt decompose trial.csv --layout tripod-120 --method vl -o out/trial.vl.parquet
+
+      ifdt decompose trials/ -o results/ --jobs 2
     """
-    from .pipeline import default_output, load_trial, run_decompose
+    from .parallel import Failure, default_jobs, expand_inputs, run_batch, run_on_dask
     from .progress import progress_bar
 
-    if output is not None and len(logs) > 1 and output.suffix == ".parquet":
-        fail(f"{output}: -o names one file but {len(logs)} logs were given. Fix: give a folder.")
+    paths = expand_inputs(logs)
+    outputs = None
+    folder = None
+    if output is not None:
+        if len(paths) == 1 and not output.is_dir():
+            outputs = [output]
+        else:
+            if output.suffix == ".parquet":
+                fail(f"{output}: -o names one file but {len(paths)} logs were given. Fix: give a folder.")
+            output.mkdir(parents=True, exist_ok=True)
+            folder = output
     options = {"solver": solver, "mu": mu}
-    for log in logs:
-        target = output
-        if output is not None and (len(logs) > 1 or output.is_dir()):
-            target = default_output(log, folder=output)
-        total = load_trial(log, layout, rate).n_samples if progress and sys.stderr.isatty() else 0
-        with progress_bar(total, log.name, progress) as advance:
-            summary = run_decompose(log, layout, method, target, rate, options, progress=advance)
+    with progress_bar("decompose", progress) as reporter:
+        if dask_scheduler:
+            summaries = run_on_dask(dask_scheduler, paths, layout, method, folder, rate, options,
+                                    outputs=outputs, progress=reporter)
+        else:
+            summaries = run_batch(paths, layout, method, folder, rate, options, jobs or default_jobs(),
+                                  progress=reporter, outputs=outputs, on_total=reporter.set_total)
+    failures = [s for s in summaries if isinstance(s, Failure)]
+    if len(paths) == 1 and failures:
+        fail(failures[0].message)
+    for summary in summaries:
+        if isinstance(summary, Failure):
+            typer.echo(f"ifdt: error: {summary.message}", err=True)
+            continue
         typer.echo(f"{summary.source}: {summary.status_line()}")
         typer.echo(f"  wrote {summary.output} ({summary.seconds:.2f} s, "
                    f"{summary.solve_seconds / max(summary.samples, 1) * 1e6:.0f} us per sample in the method)")
@@ -110,6 +131,24 @@ def decompose(
 
             figure = plot_results(summary.output, summary.output.with_suffix(".png"))
             typer.echo(f"  wrote {figure}")
+    if len(paths) > 1:
+        typer.echo(_batch_table(summaries))
+    if failures:
+        raise typer.Exit(2)
+
+
+def _batch_table(summaries) -> str:
+    from .parallel import Failure
+
+    rows = [["file", "samples", "statuses", "time s"]]
+    for s in summaries:
+        if isinstance(s, Failure):
+            rows.append([s.source.name, "-", "FAILED (see above)", "-"])
+        else:
+            rows.append([s.source.name, str(s.samples), ", ".join(f"{n} {k}" for k, n in s.statuses.items()),
+                         f"{s.seconds:.2f}"])
+    widths = [max(len(r[k]) for r in rows) for k in range(4)]
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
 
 @app.command()
@@ -136,7 +175,7 @@ def compare(
     """
     from .compare import RENDERERS, render_rich
     from .methods import get_method
-    from .pipeline import load_trial, run_compare
+    from .pipeline import run_compare
     from .progress import progress_bar
 
     names = [m.strip() for m in methods.split(",") if m.strip()]
@@ -147,10 +186,9 @@ def compare(
     choice = fmt or ("table" if sys.stdout.isatty() else "text")
     if choice not in ("table", *RENDERERS):
         fail(f"--format {choice} is not known. Fix: use table, text, csv or json.")
-    total = load_trial(log, layout, rate).n_samples * len(names) if progress and sys.stderr.isatty() else 0
-    with progress_bar(total, log.name, progress) as advance:
+    with progress_bar("compare", progress) as reporter:
         run = run_compare(log, layout, names, output, rate, {"mu": mu, "solver": solver},
-                          figure=plot, progress=advance)
+                          figure=plot, progress=reporter, on_total=reporter.set_total)
     if choice == "table":
         from rich.console import Console
 
@@ -187,7 +225,7 @@ def info(log: Path = typer.Argument(..., help="MCAP or CSV log."),
     from .readers import describe_log
 
     description = describe_log(log)
-    typer.echo(description.text())
+    typer.echo("\n".join(description.lines()))
     try:
         lay, origin = resolve_layout(log, layout)
     except IfdtError as err:

@@ -20,7 +20,7 @@ from .align import align_streams
 from .errors import InputError, LayoutError
 from .layout import Layout, load_layout, parse_layout, preset_names
 from .methods import Decomposition, decompose, get_method
-from .readers import embedded_layout_text, read_streams
+from .readers import embedded_layout_text, read_streams, sidecar_layout_path
 from .results import Provenance, to_frame, write_results
 
 #: samples per call to a method: the unit of progress reports and of parallel work
@@ -53,11 +53,6 @@ class Trial:
         return int(self.t_ns.size)
 
 
-def sidecar_path(log: Path) -> Path:
-    """`trial3.layout.yaml` beside `trial3.mcap`."""
-    return log.with_name(f"{log.stem}.layout.yaml")
-
-
 def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -> tuple[Layout, str]:
     """The layout to use for a log and where it came from (DESIGN section 3 order)."""
     log = Path(log)
@@ -68,7 +63,7 @@ def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -
     text = embedded_layout_text(log)
     if text is not None:
         return parse_layout(text, source=f"{log} (metadata ifdt.layout)"), "embedded in the log"
-    sidecar = sidecar_path(log)
+    sidecar = sidecar_layout_path(log)
     if sidecar.exists():
         return load_layout(sidecar), f"sidecar {sidecar.name}"
     raise LayoutError(
@@ -161,6 +156,21 @@ def default_output(log: Path, suffix: str = ".ifdt.parquet", folder: Path | None
     return (folder or log.parent) / f"{log.stem}{suffix}"
 
 
+def write_decomposition(trial: Trial, result: Decomposition, target: str | Path,
+                        started: float | None = None) -> RunSummary:
+    """Write one method's results for a trial and say what was written."""
+    target = Path(target)
+    frame = results_frame(trial, [result])
+    settings = {"method": result.method, "options": {k: v for k, v in result.options.items() if k != "normals"}}
+    write_results(target, frame, provenance(trial, settings))
+    certified = int(np.sum(result.diagnostics["certified"])) if "certified" in result.diagnostics else None
+    return RunSummary(source=trial.source, output=target, method=result.method, samples=trial.n_samples,
+                      statuses=result.status_counts(),
+                      seconds=time.perf_counter() - started if started is not None else 0.0,
+                      solve_seconds=float(np.sum(result.solve_us)) / 1e6, certified=certified,
+                      damage=trial.damage)
+
+
 def run_decompose(log: str | Path, layout: str | Path | None = None, method: str = "ifdt",
                   output: str | Path | None = None, rate_hz: float | None = None,
                   options: dict[str, Any] | None = None, progress: Progress | None = None) -> RunSummary:
@@ -169,14 +179,7 @@ def run_decompose(log: str | Path, layout: str | Path | None = None, method: str
     trial = load_trial(log, layout, rate_hz)
     out = Path(output) if output is not None else default_output(trial.source)
     result = decompose_trial(trial, method, options, progress=progress)
-    frame = results_frame(trial, [result])
-    settings = {"method": method, "options": {k: v for k, v in result.options.items() if k != "normals"}}
-    write_results(out, frame, provenance(trial, settings))
-    certified = int(np.sum(result.diagnostics["certified"])) if "certified" in result.diagnostics else None
-    return RunSummary(source=trial.source, output=out, method=method, samples=trial.n_samples,
-                      statuses=result.status_counts(), seconds=time.perf_counter() - start,
-                      solve_seconds=float(np.sum(result.solve_us)) / 1e6, certified=certified,
-                      damage=trial.damage)
+    return write_decomposition(trial, result, out, start)
 
 
 @dataclass(frozen=True)
@@ -193,7 +196,7 @@ class CompareRun:
 def run_compare(log: str | Path, layout: str | Path | None = None, methods: list[str] | None = None,
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
-                progress: Progress | None = None) -> CompareRun:
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> CompareRun:
     """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png)."""
     from .compare import summarise
 
@@ -207,6 +210,8 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
 
         raise OutputError("the output folder does not exist", source=str(folder),
                           fix="create it first or choose another -o.")
+    if on_total is not None:
+        on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
     frame = results_frame(trial, results)
     out = default_output(trial.source, ".compare.parquet", folder)

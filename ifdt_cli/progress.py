@@ -3,33 +3,43 @@
 from __future__ import annotations
 
 import sys
+import threading
 from contextlib import contextmanager
 from typing import Iterator
 
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TaskProgressColumn, TextColumn,
+                           TimeRemainingColumn)
 
 
-class _Quiet:
-    def __call__(self, n: int) -> None:
-        return None
+class Reporter:
+    """Told the total once it is known, then how many samples each finished piece held."""
+
+    def __init__(self, bar: Progress | None = None):
+        self._bar = bar
+        self._task = bar.add_task("", total=None, rate="") if bar is not None else None
+        self._lock = threading.Lock()   # process-pool callbacks arrive on another thread
+
+    def set_total(self, total: int) -> None:
+        if self._bar is not None:
+            self._bar.update(self._task, total=total)
+
+    def __call__(self, samples: int) -> None:
+        if self._bar is None:
+            return
+        with self._lock:
+            self._bar.advance(self._task, samples)
+            speed = self._bar.tasks[0].speed
+            self._bar.update(self._task, rate=f"{speed:,.0f} samples/s" if speed else "")
 
 
 @contextmanager
-def progress_bar(total: int, label: str, enabled: bool = True) -> Iterator:
-    """Yield a callable advance(n_samples). Silent when disabled or stderr is not a terminal."""
-    if not enabled or not sys.stderr.isatty() or total <= 0:
-        yield _Quiet()
+def progress_bar(label: str, enabled: bool = True) -> Iterator[Reporter]:
+    """A Reporter drawing on stderr; silent when disabled or stderr is not a terminal."""
+    if not enabled or not sys.stderr.isatty():
+        yield Reporter()
         return
-    columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-               TextColumn("samples"), TaskProgressColumn(),
+    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TaskProgressColumn(),
                TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-        task = bar.add_task(label, total=total, rate="")
-
-        def advance(n: int) -> None:
-            bar.advance(task, n)
-            speed = bar.tasks[0].speed
-            bar.update(task, rate=f"{speed:,.0f}/s" if speed else "")
-
-        yield advance
+        yield Reporter(bar)

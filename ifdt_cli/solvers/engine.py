@@ -112,14 +112,18 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, np.sum(z**2, axis=1))
+        previous, pool = -2, []
         for k in np.flatnonzero(gaps > CERTIFIED_GAP):
             t0 = time.perf_counter()
             if only_zero_feasible(group.blocks, group.forces[k]):
                 z[k], bound[k] = 0.0, 0.0
             else:
-                z[k], spent = search_sample(group.blocks, group.basis, group.forces[k], z[k],
-                                            float(bound[k]), search_starts, relaxation.maximiser[k])
+                # local maxima of the previous sample, if this one follows it directly
+                carried = pool if previous == k - 1 and not restart[group.index[k]] else []
+                z[k], spent, pool = search_sample(group.blocks, group.basis, group.forces[k], z[k],
+                                                  float(bound[k]), search_starts, relaxation.maximiser[k], carried)
                 proposal.iterations[k] += spent
+            previous = k
             seconds[k] += time.perf_counter() - t0
         scale2 = group.scale**2
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]

@@ -25,6 +25,10 @@ CERTIFIED_GAP = 1e-6
 #: bound below it is zero to rounding (the objective of a normalised sample is of order 1)
 TINY_BOUND = 1e-12
 DIRECTIONS = 256
+#: local solves from other starts that must end at the best value before the search stops
+CONFIRMATIONS = 2
+#: local maxima carried from one sample to the next
+POOL = 4
 
 
 def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarray | float = 1.0) -> np.ndarray:
@@ -35,11 +39,17 @@ def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarr
 
 
 def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, best: np.ndarray,
-                  upper_bound: float, starts: int, hint: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+                  upper_bound: float, starts: int, hint: np.ndarray | None = None,
+                  previous: list[np.ndarray] | None = None) -> tuple[np.ndarray, int, list[np.ndarray]]:
     """Improve one normalised sample's best point z (m,) towards the bound.
 
-    hint: a point worth starting from even if infeasible (the relaxation's maximiser).
-    Returns the best feasible z found and the number of local-solver iterations spent.
+    hint: a point worth starting from even if infeasible (the relaxation's maximiser);
+    previous: the local maxima found for the previous sample, tried first: along a trial every
+    branch moves little between samples, and the global optimum jumps between known branches.
+    The search ends when the bound is met, when CONFIRMATIONS further local solves from other
+    starts end at the best value found (to 1e-9), or after `starts` local solves (not counting
+    those from `previous`). Returns the best feasible z, the local-solver iterations spent and the
+    distinct local maxima found (best first, at most POOL), to pass on to the next sample.
     """
     m = basis.shape[1]
     directions = _directions(blocks, forces, best, m, hint)
@@ -53,21 +63,31 @@ def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, bes
     # direction itself (it accepts infeasible starts), never from 0.
     lengths = np.linalg.norm(directions, axis=1, keepdims=True)
     top = np.where(values[order, None] > 0, points[order], directions[order] / np.maximum(lengths[order], 1e-300))
+    carried = [p for p in (previous or []) if np.any(p)]
     iterations = 0
+    confirmed = -1       # local solves, after the first, that ended at the best value
+    optima: list[np.ndarray] = []
     live = np.einsum("ndm->n", np.abs(blocks)) > 0
-    for z0 in _distinct(top, starts):
-        if relative_gap(np.array(upper_bound), np.array(best_value)) <= CERTIFIED_GAP:
+    for z0 in carried + _distinct(top, starts):
+        if relative_gap(np.array(upper_bound), np.array(best_value)) <= CERTIFIED_GAP or confirmed >= CONFIRMATIONS:
             break
         local = solve_local(forces, basis, z0)
         iterations += local.iterations
+        reached = 0.0
         for z in (local.z, _corner(blocks, forces, local.z, live)):
             if z is None or not np.all(np.isfinite(z)):
                 continue
             z = ray_to_boundary(blocks, forces[None], z[None])[0]
             value = float(z @ z)
+            reached = max(reached, value)
+            if value > 0 and all(np.linalg.norm(z - q) > 1e-6 * np.sqrt(value) for q in optima):
+                optima.append(z)
             if value > best_value:
                 best, best_value = z, value
-    return best, iterations
+        if reached > best_value * (1 - 1e-9):
+            confirmed = confirmed + 1 if reached <= best_value * (1 + 1e-9) and confirmed >= 0 else max(confirmed, 0)
+    optima.sort(key=lambda q: -float(q @ q))
+    return best, iterations, optima[:POOL]
 
 
 def _directions(blocks, forces, best, m, hint=None):
