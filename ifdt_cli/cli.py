@@ -203,6 +203,37 @@ def compare(
 
 @app.command()
 @user_errors
+def plot(
+    results: Path = typer.Argument(..., help="A .parquet file written by `ifdt decompose` or `ifdt compare`."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="PNG, PDF or SVG to write. "
+                                          "Default: the results file with .png."),
+    method: Optional[str] = typer.Option(None, "--method", "-m", help="Method to draw (default: ifdt if present)."),
+    contacts: Optional[str] = typer.Option(None, "--contacts", help="Pad ids to draw, e.g. 1,2."),
+    start: Optional[float] = typer.Option(None, "--start", help="First time to draw [s]."),
+    end: Optional[float] = typer.Option(None, "--end", help="Last time to draw [s]."),
+) -> None:
+    """Draw |f|, |f_m| and |f_c| of every contact over time, under the object seen from above
+    with the measured forces at the pads (like the paper's Fig. 8).
+
+    Example:
+
+      ifdt plot sample_logs/dyad.ifdt.parquet -o dyad.pdf --contacts 1,2 --start 1 --end 3
+    """
+    from .plots import plot_results
+
+    pads = None
+    if contacts:
+        try:
+            pads = [int(c) for c in contacts.split(",") if c.strip()]
+        except ValueError:
+            fail(f"--contacts {contacts}: not a list of pad ids. Fix: give e.g. --contacts 1,2.")
+    target = output or results.with_suffix(".png")
+    figure = plot_results(results, target, method=method, contacts=pads, start=start, end=end)
+    typer.echo(f"wrote {figure}")
+
+
+@app.command()
+@user_errors
 def layouts() -> None:
     """List the layout presets shipped with ifdt, with their pads."""
     from .layout import load_layout, preset_names

@@ -13,10 +13,10 @@ class IfdtError(Exception):
     def __init__(self, message: str, *, source: str | None = None, fix: str | None = None):
         self.source = source
         self.fix = fix
-        parts = [f"{source}: {message}" if source else message]
+        text = f"{source}: {message}" if source else message
         if fix:
-            parts.append(f"Fix: {fix}")
-        super().__init__(" ".join(parts))
+            text = f"{text.rstrip('.')}. Fix: {fix}"
+        super().__init__(text)
 
 
 class LayoutError(IfdtError):
