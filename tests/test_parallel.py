@@ -1,0 +1,86 @@
+"""--jobs and Dask give the same data as one process; folders and globs expand to their logs."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from ifdt_cli.errors import InputError
+from ifdt_cli.layout import load_layout
+from ifdt_cli.parallel import Failure, expand_inputs, run_batch, run_on_dask
+from ifdt_cli.pipeline import decompose_trial, load_trial
+from ifdt_cli.results import read_results
+from ifdt_cli.simulate import simulate_trial
+from ifdt_cli.writers import write_log
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def trials(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("trials")
+    layout = load_layout("tripod-120")
+    # long enough for several chunks (pipeline.CHUNK samples each)
+    write_log(folder / "long.mcap", simulate_trial(layout, duration_s=4.5, rate_hz=1000, seed=1), layout)
+    shutil.copy(SAMPLES / "dyad.mcap", folder / "dyad.mcap")
+    shutil.copy(SAMPLES / "tripod_long.csv", folder / "tripod_long.csv")
+    shutil.copy(SAMPLES / "tripod_long.layout.yaml", folder / "tripod_long.layout.yaml")
+    return folder
+
+
+def frames(summaries):
+    return {s.source.name: read_results(s.output)[0] for s in summaries}
+
+
+def batch(logs, folder: Path, **options):
+    folder.mkdir()
+    return frames(run_batch(logs, output_dir=folder, **options))
+
+
+def test_two_jobs_same_data_as_one(trials, tmp_path):
+    logs = expand_inputs([trials])
+    assert [p.name for p in logs] == ["dyad.mcap", "long.mcap", "tripod_long.csv"]
+    one = batch(logs, tmp_path / "one", jobs=1)
+    two = batch(logs, tmp_path / "two", jobs=2)
+    assert set(one) == set(two) == {p.name for p in logs}
+    for name in one:
+        pd.testing.assert_frame_equal(one[name].drop(columns="solve_us"), two[name].drop(columns="solve_us"))
+
+
+def test_chunk_boundaries_are_invisible(trials):
+    trial = load_trial(trials / "long.mcap")
+    assert trial.n_samples > 4000
+    chunked = decompose_trial(trial, "ifdt")
+    whole = decompose_trial(trial, "ifdt", chunk=trial.n_samples)
+    np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9, equal_nan=True)
+    np.testing.assert_allclose(chunked.compensating, whole.compensating, atol=1e-7, equal_nan=True)
+
+
+def test_a_bad_log_fails_alone(trials, tmp_path):
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"not an mcap file at all")
+    summaries = run_batch([trials / "dyad.mcap", bad], output_dir=tmp_path, jobs=2)
+    assert not isinstance(summaries[0], Failure) and summaries[0].output.exists()
+    assert isinstance(summaries[1], Failure) and "broken.mcap" in summaries[1].message
+
+
+def test_globs_and_empty_folders(trials, tmp_path):
+    assert [p.name for p in expand_inputs([str(trials / "*.mcap")])] == ["dyad.mcap", "long.mcap"]
+    with pytest.raises(InputError, match="no .mcap or .csv"):
+        expand_inputs([tmp_path])
+
+
+def test_dask_cluster_gives_the_local_result(trials, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    logs = [trials / "dyad.mcap", trials / "tripod_long.csv"]
+    local = batch(logs, tmp_path / "local", jobs=1)
+    (tmp_path / "dask").mkdir()
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = frames(run_on_dask(cluster.scheduler_address, logs, output_dir=tmp_path / "dask"))
+    for name in local:
+        pd.testing.assert_frame_equal(local[name].drop(columns="solve_us"), remote[name].drop(columns="solve_us"))

@@ -1,0 +1,83 @@
+"""The Python API: layouts found the way DESIGN section 3 says, trials in the object frame,
+decompositions that do not depend on the units or the origin of the object frame."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import ifdt_cli
+from ifdt_cli.errors import LayoutError
+from ifdt_cli.layout import load_layout, parse_layout
+from ifdt_cli.pipeline import decompose_trial, load_trial, resolve_layout
+from ifdt_cli.simulate import simulate_trial
+from ifdt_cli.writers import write_log
+
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+def test_readme_api_example():
+    forces = np.array([[[1, 2], [0, -1], [0, -1]]], float)
+    positions = np.array([[0, -2], [3**.5, 1], [-3**.5, 1]])
+    result = ifdt_cli.decompose(forces, positions, method="ifdt")
+    np.testing.assert_allclose(result.compensating[0], [[0, 2], [0, -1], [0, -1]], atol=1e-7)
+
+
+def test_layout_resolution_order(tmp_path):
+    shutil.copy(SAMPLES / "dyad.mcap", tmp_path / "dyad.mcap")
+    layout, origin = resolve_layout(tmp_path / "dyad.mcap")
+    assert origin == "embedded in the log" and layout.name == "dyad-120-60-120-60"
+    shutil.copy(SAMPLES / "dyad.csv", tmp_path / "trial.csv")
+    with pytest.raises(LayoutError, match="tripod-120"):            # no layout: the presets are listed
+        resolve_layout(tmp_path / "trial.csv")
+    shutil.copy(SAMPLES / "dyad.layout.yaml", tmp_path / "trial.layout.yaml")
+    assert resolve_layout(tmp_path / "trial.csv")[1] == "sidecar trial.layout.yaml"
+    assert resolve_layout(tmp_path / "trial.csv", "dyad-120-60-120-60")[1].startswith("--layout")
+
+
+def test_trial_is_in_the_object_frame_and_matches_the_simulation():
+    layout = load_layout("tripod-120")
+    sim = simulate_trial(layout, duration_s=0.5, rate_hz=100, noise_n=0.0, clock_jitter=False)
+    aligned_forces = layout.to_object_frame(np.stack([sim.streams[p].values for p in layout.pad_ids], axis=1))
+    np.testing.assert_allclose(aligned_forces, sim.truth["pad_force"], atol=1e-12)
+
+
+def test_json_mcap_and_csv_of_one_trial_give_the_same_decomposition(tmp_path):
+    layout = load_layout("dyad-120-60-120-60")
+    sim = simulate_trial(layout, duration_s=0.4, rate_hz=100, seed=5)
+    results = []
+    for name in ("a.mcap", "b.csv"):
+        write_log(tmp_path / name, sim, layout)
+        trial = load_trial(tmp_path / name)
+        results.append(decompose_trial(trial, "ifdt"))
+    np.testing.assert_allclose(results[0].objective, results[1].objective, rtol=1e-6)
+
+
+def test_decomposition_invariant_to_units_and_origin():
+    layout = load_layout("tripod-120")
+    text = layout.yaml_text.replace("radius_m: 0.025", "radius_m: 25.0")  # millimetres as metres
+    big = parse_layout(text)
+    trial = load_trial(SAMPLES / "tripod_slow_ros2.mcap")
+    ref = decompose_trial(trial, "ifdt")
+    shifted = decompose_trial(trial.__class__(**{**trial.__dict__, "layout": big}), "ifdt")
+    np.testing.assert_allclose(shifted.compensating, ref.compensating, atol=1e-7, equal_nan=True)
+
+
+def test_missing_samples_are_kept_not_dropped(tmp_path):
+    layout = load_layout("tripod-120")
+    sim = simulate_trial(layout, duration_s=1.0, rate_hz=100, seed=2)
+    stream = sim.streams[2]
+    keep = (stream.t_ns < 0.3e9) | (stream.t_ns > 0.6e9)            # pad 2 drops out for 0.3 s
+    streams = {**sim.streams, 2: stream.__class__(t_ns=stream.t_ns[keep], values=stream.values[keep])}
+    write_log(tmp_path / "gap.mcap", streams, layout)
+    trial = load_trial(tmp_path / "gap.mcap")
+    result = decompose_trial(trial, "ifdt")
+    t = (trial.t_ns - trial.t_ns[0]) / 1e9
+    inside = (t > 0.33) & (t < 0.57)
+    assert np.all(result.status[inside] == "missing")
+    outside = (t < 0.28) | (t > 0.62)
+    assert np.all(result.status[outside & (t > 0.02)] == "ok")
+    assert result.n_samples == trial.n_samples
