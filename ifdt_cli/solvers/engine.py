@@ -13,6 +13,7 @@ from typing import Callable
 
 import numpy as np
 
+from .branch import branch_and_bound
 from .ipopt import solve_local
 from .problem import Group, ray_to_boundary, split_groups
 from .relaxation import RelaxationResult, only_zero_feasible, shor_bound
@@ -86,8 +87,11 @@ class IfdtSolution:
 
 
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
-               solver: str = "batch", search_starts: int = 8) -> IfdtSolution:
-    """Certified IFDT for valid samples: forces (S, N, d) [N], contact_positions (N, d) [m]."""
+               solver: str = "batch", search_starts: int = 8, branch_nodes: int = 200) -> IfdtSolution:
+    """Certified IFDT for valid samples: forces (S, N, d) [N], contact_positions (N, d) [m].
+
+    Samples the relaxation does not certify get a global search (at most search_starts local
+    solves) and then branch and bound (at most branch_nodes relaxations)."""
     propose = SOLVERS[solver]
     s, n, d = forces.shape
     compensating = np.zeros((s, n, d))
@@ -95,8 +99,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     iterations = np.zeros(s, dtype=np.int64)
     solve_us = np.zeros(s)
     upper = np.zeros(s)
-    objective = np.zeros(s)
-    scale = np.ones(s)
+    gap = np.zeros(s)
     for group in split_groups(forces, contact_positions):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
@@ -123,15 +126,19 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
                 z[k], spent, pool = search_sample(group.blocks, group.basis, group.forces[k], z[k],
                                                   float(bound[k]), search_starts, relaxation.maximiser[k], carried)
                 proposal.iterations[k] += spent
+                if relative_gap(bound[k], float(z[k] @ z[k])) > CERTIFIED_GAP and branch_nodes > 0:
+                    z[k], bound[k], nodes = branch_and_bound(group.blocks, group.forces[k], z[k], float(bound[k]),
+                                                             branch_nodes, CERTIFIED_GAP)
+                    proposal.iterations[k] += nodes
             previous = k
             seconds[k] += time.perf_counter() - t0
-        scale2 = group.scale**2
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
-        upper[group.index] = np.maximum(bound, np.sum(z**2, axis=1)) * scale2
-        objective[group.index] = np.sum(z**2, axis=1) * scale2
-        scale[group.index] = group.scale
-    gap = relative_gap(upper, objective, scale)
+        reached = np.sum(z**2, axis=1)
+        with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf
+            upper[group.index] = np.maximum(bound, reached) * group.scale**2
+        # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
+        gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
                         solve_us=solve_us, upper_bound=upper, gap=gap, certified=gap <= CERTIFIED_GAP)

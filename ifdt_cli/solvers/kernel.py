@@ -51,8 +51,9 @@ def _cho_solve(low, b, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _dual(gram, lin, live, mu, shifted, low, b, y):
-    """Fill M - I, its factor, b and y = (M - I)^{-1} b / 2; return (ok, phi)."""
+def _dual(gram, lin, const, live, mu, shifted, low, b, y):
+    """Fill M - I, its factor, b and y = (M - I)^{-1} b / 2; return (ok, phi) with
+    phi = b . y / 2 - sum mu_k e_k (e_k: the constant terms of the constraints)."""
     n, m = lin.shape
     for p in range(m):
         b[p] = 0.0
@@ -71,7 +72,11 @@ def _dual(gram, lin, live, mu, shifted, low, b, y):
     for p in range(m):
         y[p] *= 0.5
         phi += b[p] * y[p]
-    return True, 0.5 * phi
+    shift = 0.0
+    for i in range(n):
+        if live[i]:
+            shift += mu[i] * const[i]
+    return True, 0.5 * phi - shift
 
 
 @njit(cache=True, error_model="numpy")
@@ -84,8 +89,8 @@ def _barrier(mu, live, tau):
 
 
 @njit(cache=True, error_model="numpy")
-def _constraints(gram, lin, live, y, g, v):
-    """g_i(y) = y^T G_i y - c_i . y and v_i = 2 G_i y - c_i for every contact."""
+def _constraints(gram, lin, const, live, y, g, v):
+    """g_k(y) = y^T G_k y - c_k . y + e_k and v_k = 2 G_k y - c_k for every constraint."""
     n, m = lin.shape
     for i in range(n):
         gi = 0.0
@@ -95,11 +100,11 @@ def _constraints(gram, lin, live, y, g, v):
                 gy += gram[i, p, q] * y[q]
             gi += y[p] * gy - lin[i, p] * y[p]
             v[i, p] = 2.0 * gy - lin[i, p]
-        g[i] = gi if live[i] else 0.0
+        g[i] = gi + const[i] if live[i] else 0.0
 
 
 @njit(cache=True, error_model="numpy")
-def _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm, work_nn, work_n, steps):
+def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, work_nn, work_n, steps):
     """Newton on g_i(y(mu)) = 0 over the active contacts with the others' multipliers at 0.
 
     Near the end of the path the active set is known; without the barrier Newton converges
@@ -117,10 +122,10 @@ def _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm, work_nn, w
     for i in range(n):
         trial[i] = mu[i] if active[i] else 0.0
     for it in range(steps):
-        ok, phi = _dual(gram, lin, live, trial, shifted, low, b, ytrial)
+        ok, phi = _dual(gram, lin, const, live, trial, shifted, low, b, ytrial)
         if not ok:
             return False, it
-        _constraints(gram, lin, live, ytrial, g, v)
+        _constraints(gram, lin, const, live, ytrial, g, v)
         worst = 0.0
         for i in range(n):
             if active[i]:
@@ -158,7 +163,7 @@ def _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm, work_nn, w
 
 
 @njit(cache=True, error_model="numpy")
-def _snap_to_corner(gram, lin, live, y, steps=6):
+def _snap_to_corner(gram, lin, const, live, y, steps=6):
     """Where as many constraints are (nearly) active as z has dimensions, Newton on g_A(z) = 0.
 
     At such a corner a constraint can be active with a zero multiplier, and then the objective
@@ -169,7 +174,7 @@ def _snap_to_corner(gram, lin, live, y, steps=6):
     n, m = lin.shape
     g = np.empty(n)
     v = np.empty((n, m))
-    _constraints(gram, lin, live, y, g, v)
+    _constraints(gram, lin, const, live, y, g, v)
     rows = np.empty(m, dtype=np.int64)
     count = 0
     for i in range(n):
@@ -184,7 +189,7 @@ def _snap_to_corner(gram, lin, live, y, steps=6):
     jac = np.empty((m, m))
     rhs = np.empty(m)
     for _ in range(steps):
-        _constraints(gram, lin, live, z, g, v)
+        _constraints(gram, lin, const, live, z, g, v)
         for a in range(m):
             rhs[a] = -g[rows[a]]
             for p in range(m):
@@ -196,7 +201,7 @@ def _snap_to_corner(gram, lin, live, y, steps=6):
             size += dz[p] * dz[p]
         if size <= 1e-30:
             break
-    _constraints(gram, lin, live, z, g, v)
+    _constraints(gram, lin, const, live, z, g, v)
     length = 0.0
     moved = 0.0
     for p in range(m):
@@ -211,8 +216,17 @@ def _snap_to_corner(gram, lin, live, y, steps=6):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
-                  mu, y, work_mm, work_m, work_nm, work_nn, work_n):
+def _logdet(low):
+    """log det of L L^T."""
+    s = 0.0
+    for p in range(low.shape[0]):
+        s += np.log(low[p, p])
+    return 2.0 * s
+
+
+@njit(cache=True, error_model="numpy")
+def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+                  logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
     work_*: scratch arrays allocated once per batch: (2, m, m), (3, m), (2, n, m), (2, n, n), (3, n).
@@ -228,19 +242,29 @@ def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_st
         mu[i] = 2.0 if live[i] else 0.0
     tau = tau_start
     iterations = 0
+    inverse = np.empty((m, m))
+    unit = np.zeros(m)
+    prods = np.empty((n, m, m))
+    weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
     for _ in range(max_iter):
-        ok, phi = _dual(gram, lin, live, mu, shifted, low, b, y)
+        ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
         if not ok:
             break
-        for i in range(n):
-            g = 0.0
+        _constraints(gram, lin, const, live, y, grad, v)
+        if logdet:
             for p in range(m):
-                gy = 0.0
-                for q in range(m):
-                    gy += gram[i, p, q] * y[q]
-                g += y[p] * gy - lin[i, p] * y[p]
-                v[i, p] = 2.0 * gy - lin[i, p]
-            grad[i] = -g - tau / mu[i] if live[i] else 0.0
+                unit[:] = 0.0
+                unit[p] = 1.0
+                _cho_solve(low, unit, col)
+                inverse[:, p] = col
+            for i in range(n):
+                prods[i] = inverse @ gram[i]
+        for i in range(n):
+            trace = 0.0
+            if logdet:
+                for p in range(m):
+                    trace += prods[i, p, p]
+            grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace if live[i] else 0.0
             _cho_solve(low, v[i], col)
             for p in range(m):
                 w[i, p] = col[p]
@@ -250,7 +274,12 @@ def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_st
                     h = 0.0
                     for p in range(m):
                         h += v[i, p] * w[j, p]
-                    hess[i, j] = 0.5 * h + (tau / mu[i] ** 2 if i == j else 0.0)
+                    curvature = 0.0
+                    if logdet:
+                        for p in range(m):
+                            for q in range(m):
+                                curvature += prods[i, p, q] * prods[j, q, p]
+                    hess[i, j] = 0.5 * h + (tau / mu[i] ** 2 if i == j else 0.0) + weight * tau * curvature
                 else:
                     hess[i, j] = 1.0 if i == j else 0.0
         if not _cholesky(hess, hlow):
@@ -263,13 +292,14 @@ def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_st
             decrement -= grad[i] * step[i]
             if live[i] and step[i] < 0.0:
                 alpha = min(alpha, -0.99 * mu[i] / step[i])
-        value = phi - _barrier(mu, live, tau)
+        value = phi - _barrier(mu, live, tau) - weight * tau * _logdet(low)
         accepted = False
         for _h in range(40):
             for i in range(n):
                 trial[i] = mu[i] + alpha * step[i]
-            ok_t, phi_t = _dual(gram, lin, live, trial, shifted, low, b, ytrial)
-            if ok_t and phi_t - _barrier(trial, live, tau) <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value):
+            ok_t, phi_t = _dual(gram, lin, const, live, trial, shifted, low, b, ytrial)
+            if ok_t and (phi_t - _barrier(trial, live, tau) - weight * tau * _logdet(low)
+                         <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value)):
                 accepted = True
                 break
             alpha *= 0.5
@@ -278,30 +308,34 @@ def _solve_sample(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_st
         for i in range(n):
             mu[i] += alpha * step[i]
         iterations += 1
-        centred = alpha == 1.0 and decrement <= n * tau
+        # barrier parameter count: one per multiplier, plus m for the log det term
+        count = n + (m if logdet else 0)
+        centred = alpha == 1.0 and decrement <= count * tau
         tau_old = tau
         if centred:
             tau *= tau_factor
-        if (centred and n * tau_old < path_gap * max(phi, floor)) or alpha == 0.0:
+        if (centred and count * tau_old < path_gap * max(phi, floor)) or alpha == 0.0:
             break
         if centred and tau_old < polish_below:
             # active: multipliers well above the barrier's scale (mu_i s_i = tau on the path)
             for i in range(n):
                 active[i] = live[i] and mu[i] > np.sqrt(tau_old)
-            accepted, spent = _polish(gram, lin, live, mu, y, active, work_mm, work_m, work_nm,
+            accepted, spent = _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm,
                                       work_nn, work_n, 6)
             iterations += spent
             if accepted:
                 break
-    ok, phi = _dual(gram, lin, live, mu, shifted, low, b, y)
+    ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
     if ok:
-        _snap_to_corner(gram, lin, live, y)
+        _snap_to_corner(gram, lin, const, live, y)
     return phi if ok else np.inf, iterations
 
 
 @njit(cache=True, error_model="numpy")
-def shor_path(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below):
-    """Run the Newton path for every sample: gram (N, m, m), lin (S, N, m), live (N,).
+def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+              logdet=False):
+    """Run the Newton path for every sample: constraints k = 1..K of the form
+    z^T G_k z - c_k . z + e_k <= 0 with gram (K, m, m), lin (S, K, m), const (S, K), live (K,).
 
     Returns phi (S,), y (S, m), mu (S, N), iterations (S,).
     """
@@ -316,6 +350,6 @@ def shor_path(gram, lin, live, max_iter, path_gap, floor, tau_factor, tau_start,
     work_nn = np.empty((2, n, n))
     work_n = np.empty((3, n))
     for k in range(s):
-        phi[k], iterations[k] = _solve_sample(gram, lin[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+        phi[k], iterations[k] = _solve_sample(gram, lin[k], const[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below, logdet,
                                               mus[k], ys[k], work_mm, work_m, work_nm, work_nn, work_n)
     return phi, ys, mus, iterations

@@ -6,7 +6,9 @@ g_i(z) = |A_i z|^2 - f_i . A_i z <= 0 for every contact i (the ball of centre f_
 Positions are centred and scaled (the null space does not change) and each sample's forces are
 divided by their largest contact force (the problem is 2-homogeneous in f), so forces of 1e-150 N
 and 1e150 N are solved alike. A contact whose force is zero (relative to the largest, below
-ZERO_FORCE) can only take f_c,i = 0: it is eliminated from the basis.
+ZERO_FORCE) can only take f_c,i = 0: it is eliminated from the basis. So is a contact whose force
+is subnormal (below SUBNORMAL N, about 2.2e-308): such a number carries too few bits for a
+compensating force of the same size to meet the constraints, and f_c,i = 0 meets them exactly.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from ..grasp import contact_blocks, null_space_basis
 
 #: contact forces below this fraction of the sample's largest are treated as exactly zero
 ZERO_FORCE = 1e-12
+#: contact forces below this magnitude [N] are subnormal doubles, treated as exactly zero
+SUBNORMAL = float(np.finfo(float).tiny)
 
 
 @dataclass(frozen=True)
@@ -36,9 +40,17 @@ class Group:
     scale: np.ndarray
 
 
+def contact_norms(forces: np.ndarray) -> np.ndarray:
+    """|f_i| per sample and contact, (S, N) [N], without overflow or underflow in the squares
+    (a plain norm is inf for components above ~1e154 N and 0 below ~1e-162 N)."""
+    big = np.max(np.abs(forces), axis=2)
+    safe = np.where(big > 0, big, 1.0)
+    return big * np.linalg.norm(forces / safe[:, :, None], axis=2)
+
+
 def force_scale(forces: np.ndarray) -> np.ndarray:
     """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero."""
-    scale = np.max(np.linalg.norm(forces, axis=2), axis=1)
+    scale = np.max(contact_norms(forces), axis=1)
     return np.where(scale > 0, scale, 1.0)
 
 
@@ -59,9 +71,10 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray) -> list[Grou
     """Normalise a batch and group its samples by their zero-force contacts."""
     dims = contact_positions.shape[1]
     basis = null_space_basis(contact_positions)
+    norms = contact_norms(forces)
     scale = force_scale(forces)
     normalised = forces / scale[:, None, None]
-    zero = np.linalg.norm(normalised, axis=2) <= ZERO_FORCE
+    zero = (norms <= ZERO_FORCE * scale[:, None]) | (norms < SUBNORMAL)
     normalised = np.where(zero[:, :, None], 0.0, normalised)
     patterns, inverse = np.unique(zero, axis=0, return_inverse=True)
     groups = []

@@ -64,7 +64,8 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True) -
     gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
     live = np.einsum("nmm->n", gram) > 1e-14
-    phi, y, mu, iterations = shor_path(gram, lin, live, MAX_ITER, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
+    const = np.zeros(lin.shape[:2])
+    phi, y, mu, iterations = shor_path(gram, lin, const, live, MAX_ITER, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
                                        POLISH_BELOW if polish else 0.0)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))

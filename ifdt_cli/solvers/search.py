@@ -96,8 +96,14 @@ def _directions(blocks, forces, best, m, hint=None):
     per_contact = np.einsum("ndm,nd->nm", blocks, forces)
     seed = zlib.crc32(np.ascontiguousarray(forces).tobytes())  # same sample, same search
     rng = np.random.default_rng(seed)
-    extra = [d[None] for d in (hint, _interior_direction(per_contact)) if d is not None]
-    return np.vstack([best[None], *extra, per_contact, np.eye(m), -np.eye(m), rng.normal(size=(DIRECTIONS, m))])
+    extra = [d[None] for d in (hint,) if d is not None]
+    directions = np.vstack([best[None], *extra, per_contact, np.eye(m), -np.eye(m), rng.normal(size=(DIRECTIONS, m))])
+    points = ray_to_boundary(blocks, np.broadcast_to(forces, (len(directions),) + forces.shape), directions)
+    if not np.any(points):
+        interior = _interior_direction(per_contact)
+        if interior is not None:
+            directions = np.vstack([interior[None], directions])
+    return directions
 
 
 def _interior_direction(cone: np.ndarray) -> np.ndarray | None:
