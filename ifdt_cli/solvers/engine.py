@@ -17,7 +17,7 @@ from .branch import branch_and_bound
 from .ipopt import solve_local
 from .problem import Group, ray_to_boundary, split_groups
 from .relaxation import RelaxationResult, only_zero_feasible, shor_bound
-from .search import CERTIFIED_GAP, relative_gap, search_sample
+from .search import CERTIFIED_GAP, POOL, relative_gap, search_sample
 
 
 @dataclass(frozen=True)
@@ -72,6 +72,31 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 }
 
 
+def _certify(group: Group, k: int, z: np.ndarray, bound: float, hint: np.ndarray, carried: list,
+             starts: int, nodes: int) -> tuple[np.ndarray, float, int, list]:
+    """Best point and proven bound for one sample the relaxation left open.
+
+    Cheap first: local solves from the previous sample's local maxima, then branch and bound.
+    Only if that does not certify: the full multi-start search, then branch and bound again.
+    Returns z, the bound, the iterations and nodes spent, and the local maxima to carry on.
+    """
+    blocks, basis, forces = group.blocks, group.basis, group.forces[k]
+    if only_zero_feasible(blocks, forces):
+        return np.zeros_like(z), 0.0, 0, []
+    spent, pool = 0, []
+    rounds = ([(0, carried)] if carried else []) + [(starts, [])]
+    for count, previous in rounds:
+        z, iterations, found = search_sample(blocks, basis, forces, z, bound, count, hint, previous)
+        pool = sorted(pool + found, key=lambda q: -float(q @ q))[:POOL]
+        spent += iterations
+        if relative_gap(bound, float(z @ z)) > CERTIFIED_GAP and nodes > 0:
+            z, bound, used = branch_and_bound(blocks, forces, z, bound, nodes, CERTIFIED_GAP)
+            spent += used
+        if relative_gap(bound, float(z @ z)) <= CERTIFIED_GAP:
+            break
+    return z, bound, spent, pool
+
+
 @dataclass(frozen=True)
 class IfdtSolution:
     """IFDT results in newtons: compensating (S, N, d) [N, object frame], status, iterations,
@@ -118,18 +143,11 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         previous, pool = -2, []
         for k in np.flatnonzero(gaps > CERTIFIED_GAP):
             t0 = time.perf_counter()
-            if only_zero_feasible(group.blocks, group.forces[k]):
-                z[k], bound[k] = 0.0, 0.0
-            else:
-                # local maxima of the previous sample, if this one follows it directly
-                carried = pool if previous == k - 1 and not restart[group.index[k]] else []
-                z[k], spent, pool = search_sample(group.blocks, group.basis, group.forces[k], z[k],
-                                                  float(bound[k]), search_starts, relaxation.maximiser[k], carried)
-                proposal.iterations[k] += spent
-                if relative_gap(bound[k], float(z[k] @ z[k])) > CERTIFIED_GAP and branch_nodes > 0:
-                    z[k], bound[k], nodes = branch_and_bound(group.blocks, group.forces[k], z[k], float(bound[k]),
-                                                             branch_nodes, CERTIFIED_GAP)
-                    proposal.iterations[k] += nodes
+            # local maxima of the previous sample, if this one follows it directly
+            carried = pool if previous == k - 1 and not restart[group.index[k]] else []
+            z[k], bound[k], spent, pool = _certify(group, k, z[k], float(bound[k]), relaxation.maximiser[k],
+                                                   carried, search_starts, branch_nodes)
+            proposal.iterations[k] += spent
             previous = k
             seconds[k] += time.perf_counter() - t0
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]

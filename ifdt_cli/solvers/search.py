@@ -130,6 +130,8 @@ def _interior_direction(cone: np.ndarray) -> np.ndarray | None:
 def _distinct(points: np.ndarray, count: int) -> list[np.ndarray]:
     """Up to `count` points, skipping near-duplicates of points already chosen."""
     chosen: list[np.ndarray] = []
+    if count <= 0:
+        return chosen
     for p in points:
         norm = np.linalg.norm(p)
         if norm == 0:
