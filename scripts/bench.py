@@ -90,7 +90,7 @@ def kernel_table(samples: int) -> str:
 
 
 def jobs_table() -> str:
-    from ifdt_cli.pipeline import run_batch
+    from ifdt_cli.parallel import run_batch
 
     logs = sorted((ROOT / "sample_logs").glob("*.mcap")) + sorted((ROOT / "sample_logs").glob("*.csv"))
     rows = []

@@ -117,6 +117,9 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
 
     Samples the relaxation does not certify get a global search (at most search_starts local
     solves) and then branch and bound (at most branch_nodes relaxations)."""
+    from .kernel import warm_up
+
+    warm_up()  # compiling or loading the kernel is not part of any sample's time
     propose = SOLVERS[solver]
     s, n, d = forces.shape
     compensating = np.zeros((s, n, d))

@@ -353,3 +353,12 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         phi[k], iterations[k] = _solve_sample(gram, lin[k], const[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below, logdet,
                                               mus[k], ys[k], work_mm, work_m, work_nm, work_nn, work_n)
     return phi, ys, mus, iterations
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) the kernel now, so that no timing includes it."""
+    gram = np.eye(1)[None].copy()
+    shor_path(gram, np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_), 2, 1e-10, 1e-12,
+              0.01, 0.1, 0.05, False)
+    shor_path(gram, np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_), 2, 1e-10, 1e-12,
+              0.01, 0.1, 0.05, True)
