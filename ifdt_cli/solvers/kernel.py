@@ -104,6 +104,26 @@ def _constraints(gram, lin, const, live, y, g, v):
 
 
 @njit(cache=True, error_model="numpy")
+def _dual_hessian(low, v, w, col, hess, mask):
+    """hess = 1/2 V (M - I)^{-1} V^T over the masked constraints (identity elsewhere); w gets
+    (M - I)^{-1} v_k. low is the Cholesky factor of M - I."""
+    n, m = v.shape
+    for i in range(n):
+        _cho_solve(low, v[i], col)
+        for p in range(m):
+            w[i, p] = col[p]
+    for i in range(n):
+        for j in range(n):
+            if mask[i] and mask[j]:
+                h = 0.0
+                for p in range(m):
+                    h += v[i, p] * w[j, p]
+                hess[i, j] = 0.5 * h
+            else:
+                hess[i, j] = 1.0 if i == j else 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, work_nn, work_n, steps):
     """Newton on g_i(y(mu)) = 0 over the active contacts with the others' multipliers at 0.
 
@@ -138,19 +158,8 @@ def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, wor
             for p in range(m):
                 y[p] = ytrial[p]
             return True, it
+        _dual_hessian(low, v, w, col, hess, active)
         for i in range(n):
-            _cho_solve(low, v[i], col)
-            for p in range(m):
-                w[i, p] = col[p]
-        for i in range(n):
-            for j in range(n):
-                if active[i] and active[j]:
-                    h = 0.0
-                    for p in range(m):
-                        h += v[i, p] * w[j, p]
-                    hess[i, j] = 0.5 * h
-                else:
-                    hess[i, j] = 1.0 if i == j else 0.0
             g[i] = g[i] if active[i] else 0.0
         if not _cholesky(hess, hlow):
             return False, it
@@ -259,29 +268,25 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
                 inverse[:, p] = col
             for i in range(n):
                 prods[i] = inverse @ gram[i]
+        _dual_hessian(low, v, w, col, hess, live)
         for i in range(n):
+            if not live[i]:
+                grad[i] = 0.0
+                continue
             trace = 0.0
             if logdet:
                 for p in range(m):
                     trace += prods[i, p, p]
-            grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace if live[i] else 0.0
-            _cho_solve(low, v[i], col)
-            for p in range(m):
-                w[i, p] = col[p]
-        for i in range(n):
-            for j in range(n):
-                if live[i] and live[j]:
-                    h = 0.0
-                    for p in range(m):
-                        h += v[i, p] * w[j, p]
-                    curvature = 0.0
-                    if logdet:
+            grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace
+            hess[i, i] += tau / mu[i] ** 2
+            if logdet:
+                for j in range(n):
+                    if live[j]:
+                        curvature = 0.0
                         for p in range(m):
                             for q in range(m):
                                 curvature += prods[i, p, q] * prods[j, q, p]
-                    hess[i, j] = 0.5 * h + (tau / mu[i] ** 2 if i == j else 0.0) + weight * tau * curvature
-                else:
-                    hess[i, j] = 1.0 if i == j else 0.0
+                        hess[i, j] += tau * curvature
         if not _cholesky(hess, hlow):
             break
         _cho_solve(hlow, grad, step)
