@@ -276,22 +276,34 @@ def simulate(
     mass: float = typer.Option(5.0, "--mass", help="Simulated inertia of the object [kg] (paper: 5 or 10)."),
     period: float = typer.Option(2.5, "--period", help="Time for one clockwise circle [s]."),
     seed: int = typer.Option(0, "--seed", help="Random seed (noise, clocks)."),
+    circle: float = typer.Option(0.1, "--circle-radius", help="Radius of the circle the object follows [m]."),
+    grip: float = typer.Option(2.0, "--grip", help="Squeeze per pad [N] (raised where a pad would slip)."),
+    noise: float = typer.Option(0.02, "--noise", help="Sensor noise, standard deviation per component [N]."),
+    jitter: bool = typer.Option(True, "--clock-jitter/--shared-clock",
+                                help="Each sensor on its own clock, or all on one."),
     encoding: Optional[str] = typer.Option(None, "--encoding",
-                                           help="MCAP: json (default) or ros2; CSV: wide (default) or long."),
+                                           help="MCAP: json (default), json-nested, ros2 or ros2-vector3; "
+                                                "CSV: wide (default) or long."),
 ) -> None:
     """Write a synthetic trial like the paper's experiments: a 5 cm cylinder driven clockwise
-    along a horizontal circle by the pads, with grip squeeze, sensor noise and per-pad clocks."""
+    along a horizontal circle by the pads, with grip squeeze, sensor noise and per-pad clocks.
+
+    Example:
+
+      ifdt simulate --layout dyad-120-60-120-60 --duration 5 --rate 200 --mass 10 -o dyad.mcap
+    """
     from .layout import load_layout
     from .simulate import simulate_trial
     from .writers import write_log
 
     lay = load_layout(layout)
-    for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period)):
+    for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period),
+                        ("--circle-radius", circle)):
         if not value > 0:
-            fail(f"{name} must be positive, got {value}.")
-    trial = simulate_trial(lay, duration_s=duration, rate_hz=rate, mass_kg=mass, period_s=period, seed=seed)
-    default = "json" if output.suffix == ".mcap" else "wide"
-    path = write_log(output, trial, lay, encoding=encoding or default)
+            fail(f"{name} must be positive, got {value}. Fix: give a value > 0.")
+    trial = simulate_trial(lay, duration_s=duration, rate_hz=rate, mass_kg=mass, period_s=period, seed=seed,
+                           circle_radius_m=circle, grip_n=grip, noise_n=noise, clock_jitter=jitter)
+    path = write_log(output, trial, lay, encoding=encoding)
     typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg")
 
 
