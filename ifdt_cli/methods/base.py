@@ -130,8 +130,9 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     """Decompose interaction forces into compensating and manipulating forces.
 
     forces: (S, N, d) or (N, d) [N, object frame]; samples with any non-finite value get status
-    ``missing``. contact_positions: (N, d) [m, object frame]. method: a registered name (``ifdt``,
-    ``vl``, ``yn``, ``two-finger``). options: method options (see each method's ``defaults``).
+    ``missing``, samples whose result the method returns as ``ok`` but not finite ``failed``.
+    contact_positions: (N, d) [m, object frame]. method: a registered name (``ifdt``, ``vl``,
+    ``yn``, ``two-finger``). options: method options (see each method's ``defaults``).
     """
     impl = get_method(method)
     f = np.asarray(forces, dtype=float)
@@ -171,15 +172,33 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
         solve_us[index] = out.solve_us if out.solve_us is not None else elapsed_us / index.size
         for key, values in out.diagnostics.items():
             diagnostics[key][index] = values
+    # a solution that is not finite is no solution: the sample failed, the others stand
+    status[(status == OK) & ~np.all(np.isfinite(fc), axis=(1, 2))] = FAILED
     ok = status == OK
     fc[~ok] = np.nan
     fm = f - fc
-    objective = np.where(ok, np.sum(fc**2, axis=(1, 2)), np.nan)
-    violation = np.where(ok, np.max(np.sum(fc**2 + fm**2 - f**2, axis=2), axis=1), np.nan)
+    objective, violation = _squares(f, fc, fm, ok)
     return Decomposition(method=impl.name, forces=f, compensating=fc, manipulating=fm,
                          status=status, objective=objective, bound_violation=violation,
                          iterations=iterations, solve_us=solve_us, diagnostics=diagnostics,
                          options=opts)
+
+
+def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """|f_c|^2 and max_i |f_c,i|^2 + |f_m,i|^2 - |f_i|^2 per sample [N^2], NaN where not ok.
+
+    Computed on forces divided by a power of two near each sample's largest component (exact),
+    then scaled back: beyond ~1e154 N the squares are inf instead of NaN (inf - inf), and the
+    user sees no overflow warnings.
+    """
+    largest = np.max(np.abs(np.where(np.isfinite(f), f, 0.0)), axis=(1, 2))
+    exponent = np.frexp(largest)[1] - 1             # 2**exponent <= largest < 2**(exponent + 1)
+    unit = np.ldexp(1.0, exponent)[:, None, None]
+    with np.errstate(over="ignore", invalid="ignore"):
+        fs, fcs, fms = f / unit, fc / unit, fm / unit
+        objective = np.ldexp(np.sum(fcs**2, axis=(1, 2)), 2 * exponent)
+        violation = np.ldexp(np.max(np.sum(fcs**2 + fms**2 - fs**2, axis=2), axis=1), 2 * exponent)
+    return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 
 def _missing_value(kind: type) -> Any:

@@ -45,12 +45,15 @@ def contact_norms(forces: np.ndarray) -> np.ndarray:
     (a plain norm is inf for components above ~1e154 N and 0 below ~1e-162 N)."""
     big = np.max(np.abs(forces), axis=2)
     safe = np.where(big > 0, big, 1.0)
-    return big * np.linalg.norm(forces / safe[:, :, None], axis=2)
+    with np.errstate(over="ignore"):  # inf only for a norm beyond the float range (~1.8e308 N)
+        return big * np.linalg.norm(forces / safe[:, :, None], axis=2)
 
 
 def force_scale(forces: np.ndarray) -> np.ndarray:
-    """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero."""
+    """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero, the
+    largest component where that magnitude is beyond the float range."""
     scale = np.max(contact_norms(forces), axis=1)
+    scale = np.where(np.isfinite(scale), scale, np.max(np.abs(forces), axis=(1, 2)))
     return np.where(scale > 0, scale, 1.0)
 
 
