@@ -25,6 +25,9 @@ PAD_FIELDS = (
     "gain", "offset", "saturation_n",
 )
 FRAMES = ("pad", "object")
+#: largest distance of a pad from the object's origin [m]: beyond it a length is a unit mistake
+#: (mm for m), and the grasp matrix would lose all precision (its squares overflow near 1e154)
+MAX_DISTANCE_M = 1e3
 SHAPES = ("cylinder", "custom")
 
 
@@ -180,7 +183,7 @@ def _vector(value: Any, name: str, source: str, length: tuple[int, ...] = (3,)) 
 def _build_layout(data: dict, source: str, text: str) -> Layout:
     _check_fields(data, TOP_FIELDS, "", source)
     dims = data.get("dims", 3)
-    if dims not in (2, 3):
+    if isinstance(dims, bool) or not isinstance(dims, int) or dims not in (2, 3):
         raise LayoutError(f"field 'dims' must be 2 or 3, got {dims!r}", source=source,
                           fix="use dims: 3 (spatial) or dims: 2 (planar, object x-y plane).")
     obj = data.get("object") or {}
@@ -252,10 +255,16 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
     else:
         raise LayoutError(f"{where} has neither angle_deg nor position_m", source=source,
                           fix="give angle_deg (on the cylinder) or position_m with normal.")
-    norm = np.linalg.norm(normal[:dims])
-    if norm < 1e-12:
+    far = float(position[np.argmax(np.abs(position))])
+    if abs(far) > MAX_DISTANCE_M:
+        raise LayoutError(f"{where} has a coordinate of {far:.3g} m, beyond +-{MAX_DISTANCE_M:g} m "
+                          "of the object's origin", source=source,
+                          fix="give positions (position_m, height_m, object.radius_m) in metres, "
+                          "e.g. 0.025 for 25 mm.")
+    if np.max(np.abs(normal[:dims])) < 1e-12:
         raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
                           fix="give the inward surface normal as a non-zero vector.")
+    normal = normal / np.max(np.abs(normal))  # first to the order of 1: the norm cannot overflow
     normal = normal / np.linalg.norm(normal)
     frame = entry.get("frame", "pad")
     if frame not in FRAMES:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 from dataclasses import dataclass
-from decimal import Decimal, InvalidOperation
+from decimal import Decimal
 from pathlib import Path
 
 import numpy as np
@@ -115,7 +115,7 @@ def _times_ns(table: _Table, name: str, cells: np.ndarray, lines: np.ndarray) ->
             value = Decimal(cell).scaleb(scale)
             ok = (value.is_finite() and abs(value) < 2**63
                   and (scale > 0 or value == value.to_integral_value()))
-        except InvalidOperation:
+        except ArithmeticError:  # InvalidOperation, or Overflow for an exponent like 1e999999999
             ok = False
         if not ok:
             what = "an integer number of nanoseconds" if scale == 0 else "a number of seconds"
@@ -204,7 +204,7 @@ def _read_long(table: _Table, layout: Layout) -> dict[int, Stream]:
     for k, cell in enumerate(pad_cells):
         try:
             pads[k] = int(cell)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise table.fail(f"line {table.lines[k]}, column pad: {cell!r} is not a pad id",
                              fix="write the pad id as an integer, as in the layout.") from None
     known = set(layout.pad_ids)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import io
 import json
+import math
 import struct
 from abc import ABC, abstractmethod
 from typing import Any, Callable
@@ -57,6 +58,8 @@ def decode_json_force(data: bytes) -> Force:
         msg = json.loads(data)
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise MessageDecodeError(f"is not valid JSON ({err})") from err
+    except RecursionError as err:
+        raise MessageDecodeError("is JSON nested too deeply to be a force message") from err
     if not isinstance(msg, dict):
         raise MessageDecodeError(f"is a JSON {type(msg).__name__}, not an object")
     if "force" in msg:
@@ -77,7 +80,10 @@ def _numbers(obj: dict, keys: tuple[str, str, str], prefix: str) -> Force:
         v = obj[k]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise MessageDecodeError(f"has field {prefix}{k} = {v!r}, not a number")
-        values.append(float(v))
+        try:
+            values.append(float(v))
+        except OverflowError:  # an integer beyond the float range: infinite, like JSON's 1e999
+            values.append(math.inf if v > 0 else -math.inf)
     return values[0], values[1], values[2]
 
 
