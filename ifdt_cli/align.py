@@ -16,6 +16,9 @@ from .errors import IfdtError
 from .readers.streams import Stream
 
 GAP_PERIODS = 5.0  # default gap tolerance, in median sample periods of the pad
+#: a resampled clock may hold at most this many times the readings of the busiest pad: beyond
+#: it a --rate is a typo (kHz for Hz) that adds no information and would exhaust the memory
+MAX_UPSAMPLING = 100
 
 
 @dataclass(frozen=True)
@@ -36,23 +39,23 @@ class Aligned:
 
 
 def align_streams(streams: dict[int, Stream], pad_ids: list[int], rate_hz: float | None = None,
-                  max_gap_s: float | None = None) -> Aligned:
+                  max_gap_s: float | None = None, source: str | None = None) -> Aligned:
     """Interpolate the streams of ``pad_ids`` onto one clock.
 
     streams: by pad id, each on the log's clock [ns], in any order (sorted here; of readings
     sharing a timestamp the last one is kept). rate_hz: resample at this rate [Hz] from the
     latest first timestamp to the earliest last one (the first pad's span if they do not
     overlap); None: the first pad's timestamps. max_gap_s: gap tolerance [s] for every pad;
-    None: 5 x each pad's median sample period.
+    None: 5 x each pad's median sample period. source: the log, named in errors.
     """
     if not pad_ids:
         raise ValueError("align_streams needs at least one pad id")
     if max_gap_s is not None and not max_gap_s > 0:
-        raise IfdtError(f"the gap tolerance must be positive, got {max_gap_s!r} s",
+        raise IfdtError(f"the gap tolerance must be positive, got {max_gap_s!r} s", source=source,
                         fix="give a gap tolerance > 0 seconds, or none for 5 sample periods.")
     clean = {p: _sorted_unique(streams[p]) for p in pad_ids}
     periods = {p: _median_period_ns(clean[p][0]) for p in pad_ids}
-    t = _sample_clock(clean, pad_ids, rate_hz)
+    t = _sample_clock(clean, pad_ids, rate_hz, source)
     fallback = _median_period_ns(t)
     readings = np.full((t.size, len(pad_ids), 3), np.nan)
     for k, p in enumerate(pad_ids):
@@ -78,13 +81,13 @@ def _median_period_ns(t: np.ndarray) -> float:
 
 
 def _sample_clock(clean: dict[int, tuple[np.ndarray, np.ndarray]], pad_ids: list[int],
-                  rate_hz: float | None) -> np.ndarray:
+                  rate_hz: float | None, source: str | None = None) -> np.ndarray:
     first_t = clean[pad_ids[0]][0]
     if rate_hz is None:
         return first_t.copy()
     if not rate_hz > 0 or not np.isfinite(rate_hz):
         raise IfdtError(f"the resampling rate must be a positive number, got {rate_hz!r} Hz",
-                        fix="give --rate a rate in Hz, e.g. --rate 100.")
+                        source=source, fix="give --rate a rate in Hz, e.g. --rate 100.")
     spans = [(c[0][0], c[0][-1]) for c in clean.values() if c[0].size]
     start, end = max(s[0] for s in spans), min(s[1] for s in spans)
     if start > end:  # no common span: keep the first pad's, the others are marked missing there
@@ -93,6 +96,13 @@ def _sample_clock(clean: dict[int, tuple[np.ndarray, np.ndarray]], pad_ids: list
         start, end = first_t[0], first_t[-1]
     step = 1e9 / rate_hz
     count = int(np.floor((end - start) / step + 1e-9)) + 1
+    readings = max(c[0].size for c in clean.values())
+    if count > MAX_UPSAMPLING * max(readings, 1):
+        span_s = (end - start) / 1e9
+        raise IfdtError(f"--rate {rate_hz:g} Hz would make {count} samples of {span_s:g} s from at most "
+                        f"{readings} readings per pad (more than {MAX_UPSAMPLING} times as many)",
+                        source=source, fix=f"give a rate near the sensors' own, about "
+                        f"{max(readings - 1, 1) / max(span_s, 1e-9):.3g} Hz, or leave --rate out.")
     # offsets from start in integers so large epoch stamps lose no precision
     return start + np.rint(np.arange(count) * step).astype(np.int64)
 
@@ -111,7 +121,8 @@ def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,
     # differences of int64 stamps are exact; convert only those to float
     width = (ts[hi_i] - ts[lo_i]).astype(np.float64)
     w = ((t[inside] - ts[lo_i]).astype(np.float64) / width)[:, None]
-    values = vs[lo_i] + w * (vs[hi_i] - vs[lo_i])
+    with np.errstate(over="ignore", invalid="ignore"):  # inf readings give inf or NaN: missing
+        values = vs[lo_i] + w * (vs[hi_i] - vs[lo_i])
     values[width > tol_ns] = np.nan
     out[inside] = values
     # just outside the span (clock offsets between sensors): hold the end reading

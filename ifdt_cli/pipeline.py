@@ -83,7 +83,7 @@ def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
         raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
                          fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
     streams = read_streams(log, resolved)
-    aligned = align_streams(streams.streams, resolved.pad_ids, rate_hz=rate_hz)
+    aligned = align_streams(streams.streams, resolved.pad_ids, rate_hz=rate_hz, source=str(log))
     forces = resolved.to_object_frame(aligned.readings)
     return Trial(source=log, layout=resolved, t_ns=aligned.t_ns, forces=forces,
                  layout_origin=origin, damage=streams.damage, rate_hz=rate_hz)
