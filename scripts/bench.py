@@ -6,7 +6,7 @@ largest objective difference to the best of all solvers (relative), and the real
 1 kHz. Then the compiled relaxation kernel against its numpy reference, and `--jobs 1` against
 `--jobs 2` on the bundled logs. Ratios are what to read: the machines are shared and noisy.
 
-    python scripts/bench.py [--samples 20000] [--ipopt-samples 20000] [--quick]
+    python scripts/bench.py [--samples 20000] [--ipopt-samples 2000] [--quick]
 """
 
 from __future__ import annotations
@@ -112,7 +112,8 @@ def jobs_table() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--samples", type=int, default=20000)
-    parser.add_argument("--ipopt-samples", type=int, default=20000)
+    parser.add_argument("--ipopt-samples", type=int, default=2000,
+                        help="samples given to the (slow) ipopt solver; the batch solver gets all")
     parser.add_argument("--quick", action="store_true", help="2,000 samples, for a smoke test")
     args = parser.parse_args()
     if args.quick:

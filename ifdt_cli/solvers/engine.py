@@ -90,11 +90,22 @@ def _certify(group: Group, k: int, z: np.ndarray, bound: float, hint: np.ndarray
         pool = sorted(pool + found, key=lambda q: -float(q @ q))[:POOL]
         spent += iterations
         if relative_gap(bound, float(z @ z)) > CERTIFIED_GAP and nodes > 0:
+            found_by = z
             z, bound, used = branch_and_bound(blocks, forces, z, bound, nodes, CERTIFIED_GAP)
             spent += used
+            if z is not found_by:  # a relaxation's point: polish it to the local maximum it is near
+                z, polished = _polish_locally(blocks, basis, forces, z)
+                spent += polished
         if relative_gap(bound, float(z @ z)) <= CERTIFIED_GAP:
             break
     return z, bound, spent, pool
+
+
+def _polish_locally(blocks, basis, forces, z) -> tuple[np.ndarray, int]:
+    """One local solve from z; the better of the two (both feasible)."""
+    local = solve_local(forces, basis, z)
+    polished = ray_to_boundary(blocks, forces[None], local.z[None])[0]
+    return (polished if np.all(np.isfinite(polished)) and polished @ polished > z @ z else z), local.iterations
 
 
 @dataclass(frozen=True)
