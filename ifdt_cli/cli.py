@@ -53,9 +53,28 @@ def user_errors(command: Callable) -> Callable:
                 traceback.print_exc()
             fail(str(err))
         except KeyboardInterrupt:
-            typer.echo("ifdt: interrupted; no result was written under its final name.", err=True)
-            raise typer.Exit(130)
+            _interrupted()
+        except SystemError as err:
+            # Ctrl-C landing inside a compiled (numba) call surfaces as a SystemError caused by it
+            if not _caused_by_interrupt(err):
+                raise
+            _interrupted()
     return wrapper
+
+
+def _interrupted() -> None:
+    typer.echo("ifdt: interrupted; no result was written under its final name.", err=True)
+    raise typer.Exit(130)
+
+
+def _caused_by_interrupt(err: BaseException) -> bool:
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
 
 
 LAYOUT_HELP = "Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's " \
@@ -104,7 +123,12 @@ def decompose(
         else:
             if output.suffix == ".parquet":
                 fail(f"{output}: -o names one file but {len(paths)} logs were given. Fix: give a folder.")
-            output.mkdir(parents=True, exist_ok=True)
+            try:
+                output.mkdir(parents=True, exist_ok=True)
+            except OSError as err:
+                why = "a file of that name exists" if output.exists() else err.strerror
+                fail(f"{output}: cannot create the output folder for {len(paths)} logs ({why}). "
+                     "Fix: give a new or existing folder with -o.")
             folder = output
     options = {"solver": solver, "mu": mu}
     with progress_bar("decompose", progress) as reporter:
@@ -264,6 +288,9 @@ def info(log: Path = typer.Argument(..., help="MCAP or CSV log."),
         return
     typer.echo(f"layout: {lay.name} ({origin}), {len(lay.pads)} pads, dims {lay.dims}")
     typer.echo("  " + layout_to_yaml(lay).strip().replace("\n", "\n  "))
+    unused = description.unused_by(lay)
+    if unused:
+        typer.echo(f"not read with this layout: {', '.join(unused)}")
 
 
 @app.command()
@@ -307,8 +334,16 @@ def simulate(
     typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg")
 
 
+def _terminated(signum, frame) -> None:
+    # a kill (SIGTERM) unwinds like Ctrl-C, so temporary files are removed and the user is told
+    raise KeyboardInterrupt
+
+
 def main() -> None:
     """Console-script entry point."""
+    import signal
+
+    signal.signal(signal.SIGTERM, _terminated)
     app()
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import glob
 import multiprocessing
 import os
+import signal
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass
@@ -24,6 +25,7 @@ from .methods import Decomposition, decompose
 from .pipeline import (CHUNK, Progress, RunSummary, default_output, load_trial, method_options,
                        run_decompose, write_decomposition)
 from .readers import SUFFIXES
+from .results import check_output
 
 
 def expand_inputs(items: list[str | Path]) -> list[Path]:
@@ -64,6 +66,28 @@ def _chunk_job(forces: np.ndarray, positions: np.ndarray, method: str, options: 
     return decompose(forces, positions, method, **options)
 
 
+def _report_done(progress: Progress):
+    """A future's done-callback that reports its samples; silent for failed or cancelled ones
+    (an interrupt cancels the pending chunks, and fut.exception() raises on those)."""
+    def report(fut: Future) -> None:
+        if not fut.cancelled() and fut.exception() is None:
+            progress(fut.result().n_samples)
+    return report
+
+
+def _worker_signals() -> None:
+    """In a worker: Ctrl-C is the parent's to handle (it stops the workers), and a kill ends the
+    worker at once (forked workers would otherwise inherit the parent's SIGTERM handler)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    # ProcessPoolExecutor has no public way to end running tasks (terminate_workers is 3.14+)
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.terminate()
+
+
 def _context():
     # fork shares the parent's imports (CasADi, numba cache) for free where it exists
     methods = multiprocessing.get_all_start_methods()
@@ -83,12 +107,16 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
     trials, results = [], []
     for k, log in enumerate(logs):
         try:
-            trials.append(load_trial(log, layout, rate_hz))
+            trial = load_trial(log, layout, rate_hz)
+            # an unwritable result fails now, not after the work
+            check_output(outputs[k] if outputs else default_output(trial.source, folder=output_dir))
+            trials.append(trial)
         except IfdtError as err:
             trials.append(Failure(source=Path(log), message=str(err)))
     if on_total is not None:
         on_total(sum(t.n_samples for t in trials if not isinstance(t, Failure)))
-    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=_context()) if jobs > 1 else None
+    pool = (ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=_worker_signals)
+            if jobs > 1 else None)
     try:
         pending: list[tuple[int, list[Future] | list[Decomposition], float]] = []
         for k, trial in enumerate(trials):
@@ -109,7 +137,7 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
                 futures = [pool.submit(_chunk_job, piece, trial.contact_positions, method, opts) for piece in pieces]
                 if progress is not None:
                     for f in futures:
-                        f.add_done_callback(lambda fut: progress(fut.result().n_samples) if not fut.exception() else None)
+                        f.add_done_callback(_report_done(progress))
                 pending.append((k, futures, start))
         for k, parts, start in pending:
             trial = trials[k]
@@ -122,6 +150,11 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
                 results.append(write_decomposition(trial, Decomposition.concatenate(chunks), target, start))
             except IfdtError as err:
                 results.append(Failure(source=trial.source, message=str(err), samples=trial.n_samples))
+    except BaseException:
+        # Ctrl-C or a kill: stop the workers now instead of waiting for their chunks to finish
+        if pool is not None:
+            _stop_workers(pool)
+        raise
     finally:
         if pool is not None:
             pool.shutdown(cancel_futures=True)

@@ -21,7 +21,7 @@ from .errors import InputError, LayoutError
 from .layout import Layout, load_layout, parse_layout, preset_names
 from .methods import Decomposition, decompose, get_method
 from .readers import embedded_layout_text, read_streams, sidecar_layout_path
-from .results import Provenance, to_frame, write_results
+from .results import Provenance, check_output, to_frame, write_results
 
 #: samples per call to a method: the unit of progress reports and of parallel work
 CHUNK = 2000
@@ -177,7 +177,7 @@ def run_decompose(log: str | Path, layout: str | Path | None = None, method: str
     """Decompose one log and write its results file."""
     start = time.perf_counter()
     trial = load_trial(log, layout, rate_hz)
-    out = Path(output) if output is not None else default_output(trial.source)
+    out = check_output(Path(output) if output is not None else default_output(trial.source))
     result = decompose_trial(trial, method, options, progress=progress)
     return write_decomposition(trial, result, out, start)
 
@@ -210,11 +210,11 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
 
         raise OutputError("the output folder does not exist", source=str(folder),
                           fix="create it first or choose another -o.")
+    out = check_output(default_output(trial.source, ".compare.parquet", folder))
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
     frame = results_frame(trial, results)
-    out = default_output(trial.source, ".compare.parquet", folder)
     settings = {"methods": methods,
                 "options": {r.method: {k: v for k, v in r.options.items() if k != "normals"} for r in results}}
     write_results(out, frame, provenance(trial, settings))

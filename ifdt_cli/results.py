@@ -99,13 +99,40 @@ class Provenance:
         return {k.encode(): v.encode() for k, v in meta.items()}
 
 
-def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance) -> Path:
-    """Write the table to Parquet atomically: a temporary file beside the target, then a rename."""
+def check_output(path: str | Path) -> Path:
+    """Fail now, before any work is done, if a result cannot be written at path.
+
+    Tries what write_results will do: create a temporary file beside the target (and removes it).
+    """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"{folder} is a file, not a folder", source=str(path),
+                          fix="choose an output path inside a folder with -o.")
     if not folder.is_dir():
         raise OutputError("the output folder does not exist", source=str(path),
                           fix=f"create {folder} first or choose another -o.")
+    if path.is_dir():
+        raise OutputError("is a folder, not a file", source=str(path),
+                          fix="give a file name ending in .parquet, or a folder for several logs.")
+    try:
+        handle, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
+    except OSError as err:
+        raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
+                          fix="choose a writable output location with -o.") from err
+    os.close(handle)
+    os.unlink(probe)
+    return path
+
+
+def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance) -> Path:
+    """Write the table to Parquet atomically: a temporary file beside the target, then a rename.
+
+    An error or an interruption (Ctrl-C) on the way removes the temporary file; the target is
+    either the complete new file or untouched.
+    """
+    path = check_output(path)
+    folder = path.parent if str(path.parent) else Path(".")
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **provenance.metadata()})
     try:
