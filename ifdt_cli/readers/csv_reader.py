@@ -247,7 +247,7 @@ def describe_csv(path: Path) -> LogInfo:
             t = t_ns[np.any(cells != "", axis=1)]
             infos.append(StreamInfo(name=name, kind="wide: " + ", ".join(columns), count=t.size,
                                     first_ns=int(t.min()) if t.size else None,
-                                    last_ns=int(t.max()) if t.size else None))
+                                    last_ns=int(t.max()) if t.size else None, columns=tuple(columns)))
         form = f"CSV wide ({time_name})"
     notes = [f"{len(table.rows)} data rows"]
     sidecar = path.with_name(f"{path.stem}.layout.yaml")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..layout import Layout
+
 
 @dataclass(frozen=True)
 class Stream:
@@ -51,7 +53,7 @@ class StreamInfo:
     """Summary of one MCAP topic or one CSV pad/column group, for `ifdt info`.
 
     first_ns, last_ns: [ns, log clock], None without messages; rate_hz: mean rate [Hz], None
-    with fewer than two messages.
+    with fewer than two messages. columns: the CSV columns of a wide CSV's column group.
     """
 
     name: str
@@ -59,6 +61,7 @@ class StreamInfo:
     count: int
     first_ns: int | None
     last_ns: int | None
+    columns: tuple[str, ...] = ()
 
     @property
     def rate_hz(self) -> float | None:
@@ -88,6 +91,21 @@ class LogInfo:
         firsts = [s.first_ns for s in self.streams if s.first_ns is not None]
         lasts = [s.last_ns for s in self.streams if s.last_ns is not None]
         return (max(lasts) - min(firsts)) * 1e-9 if firsts else 0.0
+
+    def unused_by(self, layout: Layout) -> list[str]:
+        """What no pad of the layout reads: MCAP topics, wide-CSV columns or long-CSV pads.
+
+        Reading such a log is fine (a log may carry other topics and columns), but a pad missing
+        from the layout would change the decomposition, so `ifdt info` names them.
+        """
+        if self.format == "MCAP":
+            topics = {p.topic for p in layout.pads}
+            return [s.name for s in self.streams if s.name not in topics]
+        if self.format.startswith("CSV long"):
+            pads = {f"pad {p.id}" for p in layout.pads}
+            return [s.name for s in self.streams if s.name not in pads]
+        columns = {c for p in layout.pads for c in p.columns}
+        return [c for s in self.streams for c in s.columns if c not in columns]
 
     def lines(self) -> list[str]:
         """A plain-text table, one line per stream."""
