@@ -121,7 +121,7 @@ class Ros2ForceDecoderFactory(ForceDecoderFactory):
             return None
         try:
             # the parser prints its complaints before raising: keep them out of our output
-            with contextlib.redirect_stdout(io.StringIO()):
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
                 decode = self._ros2.decoder_for(message_encoding, schema)
         except SCHEMA_ERRORS as err:
             raise SchemaDecodeError(str(err)) from err
