@@ -140,9 +140,11 @@ def decompose(
                                   progress=reporter, outputs=outputs, on_total=reporter.set_total)
     failures = [s for s in summaries if isinstance(s, Failure)]
     if len(paths) == 1 and failures:
+        _debug_traceback(failures[0])
         fail(failures[0].message)
     for summary in summaries:
         if isinstance(summary, Failure):
+            _debug_traceback(summary)
             typer.echo(f"ifdt: error: {summary.message}", err=True)
             continue
         typer.echo(f"{summary.source}: {summary.status_line()}")
@@ -159,6 +161,12 @@ def decompose(
         typer.echo(_batch_table(summaries))
     if failures:
         raise typer.Exit(2)
+
+
+def _debug_traceback(failure) -> None:
+    """With --debug, the traceback of a log's error (run_batch returns errors as data)."""
+    if _state["debug"] and failure.error is not None:
+        traceback.print_exception(failure.error, file=sys.stderr)
 
 
 def _batch_table(summaries) -> str:

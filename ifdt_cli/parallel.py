@@ -14,7 +14,7 @@ import os
 import signal
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -60,6 +60,8 @@ class Failure:
     statuses: dict | None = None
     seconds: float = 0.0
     output: Path | None = None
+    #: the error itself, for `ifdt --debug` to show its traceback
+    error: BaseException | None = field(default=None, repr=False, compare=False)
 
 
 def _chunk_job(forces: np.ndarray, positions: np.ndarray, method: str, options: dict) -> Decomposition:
@@ -112,7 +114,7 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
             check_output(outputs[k] if outputs else default_output(trial.source, folder=output_dir))
             trials.append(trial)
         except IfdtError as err:
-            trials.append(Failure(source=Path(log), message=str(err)))
+            trials.append(Failure(source=Path(log), message=str(err), error=err))
     if on_total is not None:
         on_total(sum(t.n_samples for t in trials if not isinstance(t, Failure)))
     pool = (ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=_worker_signals)
@@ -149,7 +151,7 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
                 chunks = [p.result() if isinstance(p, Future) else p for p in parts]
                 results.append(write_decomposition(trial, Decomposition.concatenate(chunks), target, start))
             except IfdtError as err:
-                results.append(Failure(source=trial.source, message=str(err), samples=trial.n_samples))
+                results.append(Failure(source=trial.source, message=str(err), samples=trial.n_samples, error=err))
     except BaseException:
         # Ctrl-C or a kill: stop the workers now instead of waiting for their chunks to finish
         if pool is not None:
@@ -165,7 +167,7 @@ def _dask_task(log: str, layout, method, target: str, rate_hz, options) -> RunSu
     try:
         return run_decompose(log, layout, method, target, rate_hz, options)
     except IfdtError as err:
-        return Failure(source=Path(log), message=str(err))
+        return Failure(source=Path(log), message=str(err), error=err)
 
 
 def run_on_dask(scheduler: str, logs: list[Path], layout: str | Path | None = None, method: str = "ifdt",
