@@ -1,0 +1,473 @@
+"""Every bad input, through the command line: exit code 2 and one line on stderr that names the
+file, what is wrong (field, line, topic) and the fix; never a traceback (issue 6, point 1).
+
+The library-level errors behind these are tested in test_readers.py; here each case goes
+through `ifdt` as a user would meet it. Damaged logs that still hold data are processed, with
+the damage said on stderr and kept in the result's metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer as McapWriter
+from typer.testing import CliRunner
+
+from ifdt_cli.cli import app
+from ifdt_cli.layout import layout_to_yaml, load_layout
+from ifdt_cli.results import read_results
+from ifdt_cli.simulate import simulate_trial
+from ifdt_cli.writers import write_log
+
+TRIPOD = load_layout("tripod-120")
+DYAD = load_layout("dyad-120-60-120-60")
+CSV_HEADER = "t_ns," + ",".join(f"pad{i}_f{a}" for i in (1, 2, 3) for a in "xyz")
+ROW = ",".join(["1.0"] * 9)
+
+
+def invoke(*args):
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def assert_bad_input(result, source, *what: str) -> str:
+    """Exit 2; one line on stderr: 'ifdt: error: <source>: <what...>. Fix: ...'; no traceback.
+
+    what: regular expressions the message must contain (the field, line or topic).
+    """
+    err = result.stderr
+    assert result.exit_code == 2, result.output
+    assert not isinstance(result.exception, Exception), result.exception  # SystemExit only
+    assert "Traceback" not in result.output
+    assert result.stdout == ""
+    assert err.startswith("ifdt: error: ") and err.endswith("\n") and err.count("\n") == 1, err
+    assert f"{source}:" in err, err
+    fix = err.find(" Fix: ")
+    assert fix > 0 and len(err) - fix > 12, err          # a fix, and not an empty one
+    for pattern in what:
+        assert re.search(pattern, err), f"{pattern!r} not in {err!r}"
+    return err
+
+
+def no_results(folder: Path) -> bool:
+    """Nothing written: no result and no temporary file."""
+    return not list(folder.glob("*.parquet")) and not list(folder.glob(".*.part"))
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Small valid logs: tripod MCAP (and a longer one), dyad MCAP, tripod wide CSV."""
+    folder = tmp_path_factory.mktemp("good")
+    tri = simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=1)
+    long = simulate_trial(TRIPOD, duration_s=3.0, rate_hz=200.0, seed=5)
+    dyad = simulate_trial(DYAD, duration_s=0.3, rate_hz=100.0, seed=2)
+    return {"mcap": write_log(folder / "tri.mcap", tri, TRIPOD),
+            "long": write_log(folder / "long.mcap", long, TRIPOD),
+            "dyad": write_log(folder / "dyad.mcap", dyad, DYAD),
+            "csv": write_log(folder / "tri.csv", tri, TRIPOD)}
+
+
+def bare_mcap(path: Path, topics: dict[str, list[bytes]], encoding: str = "json",
+              schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> Path:
+    """An MCAP with the given raw messages per topic (and optional metadata records)."""
+    with path.open("wb") as f:
+        writer = McapWriter(f)
+        writer.start()
+        for name, record in (metadata or {}).items():
+            writer.add_metadata(name, record)
+        schema_id = writer.register_schema(*schema) if schema else 0
+        for k, (topic, messages) in enumerate(topics.items()):
+            channel = writer.register_channel(topic, encoding, schema_id)
+            for j, data in enumerate(messages):
+                writer.add_message(channel, log_time=1000 * j + k, data=data, publish_time=0)
+        writer.finish()
+    return path
+
+
+def write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+GOOD_JSON = b'{"fx": 1, "fy": 2, "fz": 3}'
+
+
+# --- files that are not there, or not logs -----------------------------------------------
+
+@pytest.mark.parametrize("command", ["decompose", "info", "compare"])
+def test_missing_file(tmp_path, command):
+    log = tmp_path / "nope.mcap"
+    assert_bad_input(invoke(command, log, "--layout", "tripod-120"), log, "no such file")
+
+
+def test_folder_without_logs(tmp_path):
+    (tmp_path / "empty").mkdir()
+    assert_bad_input(invoke("decompose", tmp_path / "empty"), tmp_path / "empty",
+                     r"holds no \.mcap or \.csv logs")
+
+
+def test_unknown_suffix(tmp_path):
+    log = write(tmp_path / "log.txt", "t,a\n")
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"unknown log format '\.txt'")
+
+
+def test_not_an_mcap(tmp_path):
+    log = write(tmp_path / "fake.mcap", CSV_HEADER + "\n1," + ROW + "\n")
+    for command in ("decompose", "info"):
+        assert_bad_input(invoke(command, log), log, "not an MCAP file")
+    assert no_results(tmp_path)
+
+
+# --- damaged MCAP -------------------------------------------------------------------------
+
+def test_truncated_mcap_with_nothing_readable(tmp_path, logs):
+    log = tmp_path / "cut.mcap"
+    log.write_bytes(logs["long"].read_bytes()[:200])
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "--no-progress"), log,
+                     r"no message could be read \(truncated MCAP: read 0 messages, stopped at byte \d+")
+    assert no_results(tmp_path)
+
+
+def chunk_offsets(path: Path) -> list[int]:
+    with path.open("rb") as f:
+        return [c.chunk_start_offset for c in make_reader(f).get_summary().chunk_indexes]
+
+
+def test_corrupt_first_chunk(tmp_path, logs):
+    data = bytearray(logs["long"].read_bytes())
+    data[chunk_offsets(logs["long"])[0] + 100] ^= 0xFF   # its CRC no longer matches
+    log = tmp_path / "corrupt.mcap"
+    log.write_bytes(bytes(data))
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "--no-progress"), log,
+                     r"no message could be read \(damaged MCAP: read 0 messages, stopped at byte \d+ of \d+ "
+                     r"\((CRCValidation|Zstd)Error")
+
+
+def test_corrupt_later_chunk_keeps_what_comes_before(tmp_path, logs):
+    data = bytearray(logs["long"].read_bytes())
+    offsets = chunk_offsets(logs["long"])
+    data[offsets[len(offsets) // 2] + 100] ^= 0xFF
+    log = tmp_path / "corrupt.mcap"
+    log.write_bytes(bytes(data))
+    result = invoke("decompose", log, "--no-progress", "--jobs", "1")
+    assert result.exit_code == 0 and "Traceback" not in result.output
+    assert re.search(r"warning: damaged MCAP: read \d+ messages, stopped at byte \d+ of \d+ "
+                     r"\((CRCValidation|Zstd)Error", result.stderr), result.stderr
+    _, meta = read_results(tmp_path / "corrupt.ifdt.parquet")
+    assert meta["ifdt.damage"].startswith("damaged MCAP: read ")
+
+
+def test_truncated_mcap_keeps_the_samples_before_the_cut(tmp_path, logs):
+    # Issue 6: read what is readable, say where it stopped, write the samples before the damage
+    # and flag the damage in the output metadata.
+    data = logs["long"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    result = invoke("decompose", cut, "--no-progress", "--jobs", "1")
+    assert result.exit_code == 0, result.output
+    assert "Traceback" not in result.output
+    warning = re.search(r"warning: (truncated MCAP: read \d+ messages, stopped at byte \d+ of \d+)",
+                        result.stderr)
+    assert warning, result.stderr
+    frame, meta = read_results(tmp_path / "cut.ifdt.parquet")
+    assert meta["ifdt.damage"] == warning.group(1) + " (the file ends inside a record or before the footer)"
+    full = invoke("decompose", logs["long"], "--no-progress", "--jobs", "1", "-o", tmp_path / "full.parquet")
+    assert full.exit_code == 0, full.output
+    whole, whole_meta = read_results(tmp_path / "full.parquet")
+    assert "ifdt.damage" not in whole_meta
+    kept = frame["sample"].nunique()
+    assert 0.3 * whole["sample"].nunique() < kept < whole["sample"].nunique()
+    # the samples well before the cut are those of the full log (the last ones may differ: the
+    # other pads' readings that bracket them were lost)
+    first = whole[whole["sample"] < kept - 5].reset_index(drop=True)
+    head = frame[frame["sample"] < kept - 5].reset_index(drop=True)
+    for column in ("t_ns", "contact", "f_x", "f_y", "f_z", "status", "fc_x", "fc_y", "fc_z"):
+        np.testing.assert_array_equal(head[column].to_numpy(), first[column].to_numpy(), err_msg=column)
+
+
+def test_truncated_csv_keeps_complete_lines(tmp_path):
+    log = write(tmp_path / "t.csv", CSV_HEADER + "\n" + "\n".join(
+        f"{k * 10_000_000},{ROW}" for k in range(5)) + "\n50000000,1.0,1.0")
+    result = invoke("decompose", log, "--layout", "tripod-120", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert "warning: truncated CSV: line 7 is incomplete" in result.stderr
+    frame, meta = read_results(tmp_path / "t.ifdt.parquet")
+    assert frame["sample"].nunique() == 5 and "line 7 is incomplete" in meta["ifdt.damage"]
+
+
+# --- MCAP contents ------------------------------------------------------------------------
+
+def test_mcap_without_the_layout_topics_lists_what_it_has(tmp_path, logs):
+    layout = write(tmp_path / "fingers.yaml", layout_to_yaml(TRIPOD).replace(
+        "{id: 1,", "{id: 1, topic: /finger1/force,"))
+    assert_bad_input(invoke("decompose", logs["mcap"], "--layout", layout), logs["mcap"],
+                     r"the log has no topic /finger1/force \(pad 1\)",
+                     r"its topics are: /pad1/force, /pad2/force, /pad3/force")
+
+
+def test_four_pad_layout_on_a_three_pad_mcap(logs):
+    assert_bad_input(invoke("decompose", logs["mcap"], "--layout", "dyad-120-60-120-60"), logs["mcap"],
+                     r"no topic /pad4/force \(pad 4\); its topics are: /pad1/force, /pad2/force, /pad3/force")
+
+
+def test_three_pad_layout_on_a_four_pad_mcap_runs_and_info_names_the_rest(tmp_path, logs):
+    # Decision (docs/errors.md): a layout pad whose topic is absent is an error; log topics that
+    # no pad reads are allowed (a log may carry other topics) and `ifdt info` names them.
+    result = invoke("decompose", logs["dyad"], "--layout", "tripod-120", "--no-progress",
+                    "-o", tmp_path / "sub.parquet")
+    assert result.exit_code == 0, result.output
+    info = invoke("info", logs["dyad"], "--layout", "tripod-120")
+    assert info.exit_code == 0 and "not read with this layout: /pad4/force" in info.stdout
+    assert "not read with this layout" not in invoke("info", logs["dyad"]).stdout
+
+
+@pytest.mark.parametrize("encoding,schema,what", [
+    ("protobuf", ("foo.Force", "protobuf", b"\x00"), r"topic /pad1/force has message encoding "
+                                                     r"'protobuf' with schema 'foo\.Force'"),
+    ("cdr", ("std_msgs/msg/String", "ros2msg", b"string data\n"),
+     r"topic /pad1/force has message encoding 'cdr' with schema 'std_msgs/msg/String'"),
+    ("cdr", ("geometry_msgs/msg/WrenchStamped", "ros2msg", b"garbage !!\n"),
+     r"topic /pad1/force has a schema 'geometry_msgs/msg/WrenchStamped' \(ros2msg\) that cannot be parsed"),
+])
+def test_topic_with_an_unsupported_schema(tmp_path, encoding, schema, what):
+    log = bare_mcap(tmp_path / "u.mcap", {f"/pad{i}/force": [b"\x00"] for i in (1, 2, 3)},
+                    encoding=encoding, schema=schema)
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log, what)
+
+
+@pytest.mark.parametrize("payload,what", [
+    (b'{"fx": 1, "fy": 2}', r"lacks field fz"),
+    (b'{"force": {"x": 1, "z": 2}}', r"lacks field force\.y"),
+    (b'{"fx": 1, "fy": "2", "fz": 3}', r"has field fy = '2', not a number"),
+    (b'{"fx": 1, ', r"is not valid JSON"),
+    (b"[" * 100_000, r"is JSON nested too deeply"),
+])
+def test_json_message_missing_a_field(tmp_path, payload, what):
+    log = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [GOOD_JSON] * 2, "/pad2/force": [GOOD_JSON, payload],
+                                          "/pad3/force": [GOOD_JSON] * 2})
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"message 1 \(counting from 0\) on topic /pad2/force " + what)
+
+
+def test_topic_without_messages(tmp_path):
+    log = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON],
+                                          "/pad3/force": []})
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"topic /pad3/force \(pad 3\) has no messages")
+
+
+def test_embedded_layout_that_does_not_parse(tmp_path):
+    log = bare_mcap(tmp_path / "m.mcap", {"/pad1/force": [GOOD_JSON]},
+                    metadata={"ifdt.layout": {"yaml": "pads: [\n"}})
+    assert_bad_input(invoke("decompose", log), f"{log} (metadata ifdt.layout)",
+                     r"not valid YAML at line 2")
+
+
+# --- CSV ----------------------------------------------------------------------------------
+
+CSV_CASES = [
+    ("missing-columns", CSV_HEADER.replace(",pad3_fz", "") + "\n1," + ROW[4:] + "\n",
+     r"missing column pad3_fz; the header is: t_ns, pad1_fx"),
+    ("non-numeric", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,abc,{ROW[8:]}\n",
+     r"line 3, column pad1_fy: 'abc' is not a number"),
+    ("empty", "", r"the CSV file is empty"),
+    ("only-comments", "# nothing recorded\n\n", r"the CSV file is empty"),
+    ("header-only", CSV_HEADER + "\n", r"a header but no data rows"),
+    ("duplicated-time", f"{CSV_HEADER}\n1,{ROW}\n2,{ROW}\n2,{ROW}\n",
+     r"line 4: the time repeats the previous row's \(line 3\)"),
+    ("decreasing-time", f"{CSV_HEADER}\n1,{ROW}\n3,{ROW}\n2,{ROW}\n",
+     r"line 4: the time goes back from the previous row's \(line 3\)"),
+    ("no-time-column", CSV_HEADER.replace("t_ns", "time") + f"\n1,{ROW}\n",
+     r"no time column: the header \(time, pad1_fx"),
+    ("fractional-ns", f"{CSV_HEADER}\n1,{ROW}\n1.5,{ROW}\n",
+     r"line 3, column t_ns: '1\.5' is not an integer number of nanoseconds"),
+    ("huge-exponent", f"t,{CSV_HEADER[5:]}\n1e999999999,{ROW}\n",
+     r"line 2, column t: '1e999999999' is not a number of seconds"),
+    ("short-row", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,1.0\n3,{ROW}\n", r"line 3 has 3 fields but the header has 10"),
+    ("half-empty-pad", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,,1.0,{ROW[12:]}\n",
+     r"line 3, column pad1_fy: empty, while the other columns of pad 1 have values"),
+    ("long-unknown-pad", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n1,3,0,0,0\n2,4,0,0,0\n",
+     r"line 5: pad 4 is not in the layout tripod-120 \(its pads: 1, 2, 3\)"),
+    ("long-pad-not-an-id", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,99999999999999999999999,0,0,0\n",
+     r"line 3, column pad: '9+' is not a pad id"),
+    ("long-missing-pad", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n", r"no rows for pad 3 of the layout tripod-120"),
+]
+
+
+@pytest.mark.parametrize("name,text,what", CSV_CASES, ids=[c[0] for c in CSV_CASES])
+def test_csv(tmp_path, name, text, what):
+    log = write(tmp_path / "bad.csv", text)
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "--no-progress"), log, what)
+    assert no_results(tmp_path)
+
+
+def test_csv_that_is_not_text(tmp_path):
+    log = tmp_path / "bin.csv"
+    log.write_bytes(b"t_ns,pad1_fx\n\xff\xfe\x00\x01\n")
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"not a UTF-8 text file \(byte 13 cannot be decoded\)")
+
+
+def test_four_pad_layout_on_a_three_pad_csv(logs):
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", "dyad-120-60-120-60"), logs["csv"],
+                     r"missing columns pad4_fx, pad4_fy, pad4_fz; the header is: t_ns, pad1_fx")
+
+
+def test_csv_without_any_layout_lists_the_presets(tmp_path):
+    log = write(tmp_path / "alone.csv", f"{CSV_HEADER}\n1,{ROW}\n")
+    err = assert_bad_input(invoke("decompose", log), log, r"no sensor layout", r"no sidecar alone\.layout\.yaml")
+    assert "tripod-120" in err and "dyad-120-60-120-60" in err
+
+
+# --- layouts ------------------------------------------------------------------------------
+
+PADS = "object: {radius_m: 0.025}\npads:\n"
+LAYOUT_CASES = [
+    ("not-yaml", "name: x\npads: [\n  {id: 1\n", r"not valid YAML at line \d+, column \d+"),
+    ("not-a-mapping", "- 1\n- 2\n", r"must be a YAML mapping"),
+    ("unknown-top-field", PADS.replace("pads:", "padz:") + "  - {id: 1, angle_deg: 0}\n",
+     r"unknown field 'padz'\. Fix: did you mean 'pads'\?"),
+    ("unknown-pad-field", PADS + "  - {id: 1, angle_deg: 0, gian: 2}\n  - {id: 2, angle_deg: 90}\n",
+     r"unknown field 'pads\[0\]\.gian'\. Fix: did you mean 'gain'\?"),
+    ("one-pad", PADS + "  - {id: 1, angle_deg: 0}\n", r"field 'pads' must list at least 2 pads, found 1"),
+    ("duplicate-ids", PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 1, angle_deg: 90}\n",
+     r"duplicate pad id 1 in 'pads'"),
+    ("same-position", PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 360}\n",
+     r"pads 1 and 2 are at the same position"),
+    ("zero-normal", "pads:\n  - {id: 1, position_m: [0, 0, 0], normal: [0, 0, 0]}\n"
+                    "  - {id: 2, position_m: [1, 0, 0], normal: [-1, 0, 0]}\n", r"pads\[0\] \(id 1\)\.normal is zero"),
+    ("bad-dims", "dims: 2.0\n" + PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'dims' must be 2 or 3, got 2\.0"),
+    ("negative-saturation", PADS + "  - {id: 1, angle_deg: 0, saturation_n: -5}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'pads\[0\] \(id 1\)\.saturation_n' must be positive"),
+    ("too-far", "object: {radius_m: 25}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n"
+                "  - {id: 3, position_m: [2000, 0, 0], normal: [-1, 0, 0]}\n",
+     r"pads\[2\] \(id 3\) has a coordinate of 2e\+03 m, beyond \+-1000 m"),
+    ("no-radius", "pads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\] \(id 1\) uses angle_deg but object\.radius_m is missing"),
+    ("not-a-number", PADS + "  - {id: 1, angle_deg: ninety}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'pads\[0\] \(id 1\)\.angle_deg' must be a number, got 'ninety'"),
+]
+
+
+@pytest.mark.parametrize("name,text,what", LAYOUT_CASES, ids=[c[0] for c in LAYOUT_CASES])
+def test_layout(tmp_path, logs, name, text, what):
+    layout = write(tmp_path / "bad.layout.yaml", text)
+    for command in ("decompose", "compare"):
+        assert_bad_input(invoke(command, logs["csv"], "--layout", layout), layout, what)
+    assert no_results(tmp_path) and no_results(logs["csv"].parent)
+
+
+def test_unknown_preset_suggests_the_nearest(logs):
+    err = assert_bad_input(invoke("decompose", logs["csv"], "--layout", "tripod-12"), "tripod-12",
+                           r"no such layout file or preset")
+    assert "did you mean the preset 'tripod-120'?" in err
+
+
+def test_layout_that_is_a_folder(tmp_path, logs):
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", tmp_path), tmp_path,
+                     r"cannot read the layout")
+
+
+# --- options and outputs ------------------------------------------------------------------
+
+@pytest.mark.parametrize("rate,what", [("0", r"--rate must be a positive number of Hz, got 0"),
+                                       ("-5", r"--rate must be a positive number of Hz, got -5"),
+                                       ("1e6", r"--rate 1e\+06 Hz would make \d+ samples")])
+def test_bad_rate(logs, rate, what):
+    assert_bad_input(invoke("decompose", logs["csv"], "--rate", rate, "--no-progress"), logs["csv"], what)
+
+
+@pytest.mark.parametrize("args,what", [
+    (["--method", "foo"], r"unknown method 'foo'"),
+    (["--solver", "magic"], r"unknown IFDT solver 'magic'"),
+    (["--method", "two-finger"], r"method 'two-finger' needs exactly 2 contacts, the layout has 3"),
+])
+def test_bad_method_options(logs, args, what):
+    # not about a file: the message names the option instead
+    result = invoke("decompose", logs["csv"], *args, "--no-progress", "--jobs", "1")
+    err = result.stderr
+    assert result.exit_code == 2 and err.startswith("ifdt: error: ") and err.count("\n") == 1, result.output
+    assert re.search(what, err) and " Fix: use " in err and "Traceback" not in result.output
+
+
+def test_output_whose_folder_is_a_file(tmp_path, logs):
+    blocker = write(tmp_path / "afile", "x")
+    out = blocker / "x.parquet"
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out,
+                     r"afile is a file, not a folder")
+
+
+def test_output_folder_missing(tmp_path, logs):
+    out = tmp_path / "nodir" / "x.parquet"
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out,
+                     r"the output folder does not exist")
+    assert_bad_input(invoke("compare", logs["csv"], "-o", tmp_path / "nodir", "--no-progress"),
+                     tmp_path / "nodir", r"the output folder does not exist")
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs a read-only /proc (Linux)")
+def test_output_that_cannot_be_written(logs):
+    # root may write anywhere on disk, so the unwritable place is /proc
+    out = Path("/proc/ifdt-test.parquet")
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out, r"cannot write here")
+
+
+def test_output_file_for_several_logs(tmp_path, logs):
+    blocker = write(tmp_path / "results", "x")
+    assert_bad_input(invoke("decompose", logs["csv"], logs["mcap"], "-o", blocker, "--no-progress"),
+                     blocker, r"cannot create the output folder for 2 logs \(a file of that name exists\)")
+    out = tmp_path / "one.parquet"
+    assert_bad_input(invoke("decompose", logs["csv"], logs["mcap"], "-o", out, "--no-progress"),
+                     out, r"-o names one file but 2 logs were given")
+
+
+def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
+    import ifdt_cli.parallel
+
+    def never(*args, **kwargs):  # pragma: no cover - reaching it is the failure
+        raise AssertionError("decomposed although the result cannot be written")
+
+    monkeypatch.setattr(ifdt_cli.parallel, "_chunk_job", never)
+    out = tmp_path / "nodir" / "x.parquet"
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"), out,
+                     r"the output folder does not exist")
+
+
+def test_plot_of_a_file_that_is_not_a_result(tmp_path, logs):
+    fake = write(tmp_path / "fake.parquet", "not parquet")
+    assert_bad_input(invoke("plot", fake), fake, r"not a Parquet results file")
+    assert_bad_input(invoke("plot", tmp_path / "none.parquet"), tmp_path / "none.parquet", r"no such results file")
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    result = invoke("--debug", "decompose", tmp_path / "nope.csv", "--layout", "tripod-120")
+    assert result.exit_code == 2
+    assert "Traceback" in result.stderr and "InputError" in result.stderr
+    assert result.stderr.rstrip().endswith("no such file. Fix: check the path of the log.")
+
+
+def test_batch_goes_on_past_a_bad_log(tmp_path, logs):
+    bad = write(tmp_path / "bad.csv", "")
+    result = invoke("decompose", logs["csv"], bad, "--layout", "tripod-120", "-o", tmp_path / "out",
+                    "--no-progress", "--jobs", "1")
+    assert result.exit_code == 2
+    assert f"ifdt: error: {bad}: the CSV file is empty" in result.stderr
+    assert (tmp_path / "out" / "tri.ifdt.parquet").exists()
+    assert "FAILED (see above)" in result.stdout and "Traceback" not in result.output
+
+
+def test_damage_metadata_is_plain_text(tmp_path, logs):
+    data = logs["long"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.8)])
+    assert invoke("decompose", cut, "--no-progress", "--jobs", "1").exit_code == 0
+    meta = pq.read_schema(tmp_path / "cut.ifdt.parquet").metadata
+    assert meta[b"ifdt.damage"].decode().startswith("truncated MCAP: read ")
+    assert json.loads(meta[b"ifdt.source"])["name"] == "cut.mcap"
