@@ -91,7 +91,10 @@ def _certify(group: Group, k: int, z: np.ndarray, bound: float, hint: np.ndarray
         spent += iterations
         if relative_gap(bound, float(z @ z)) > CERTIFIED_GAP and nodes > 0:
             found_by = z
-            z, bound, used = branch_and_bound(blocks, forces, z, bound, nodes, CERTIFIED_GAP)
+            try:
+                z, bound, used = branch_and_bound(blocks, forces, z, bound, nodes, CERTIFIED_GAP)
+            except np.linalg.LinAlgError:
+                used = 0  # a node's linear algebra broke down: keep the feasible point and bound we have
             spent += used
             if z is not found_by:  # a relaxation's point: polish it to the local maximum it is near
                 z, polished = _polish_locally(blocks, basis, forces, z)
@@ -168,8 +171,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
         reached = np.sum(z**2, axis=1)
-        with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf
-            upper[group.index] = np.maximum(bound, reached) * group.scale**2
+        with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf (and 0 stays 0)
+            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
         gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
