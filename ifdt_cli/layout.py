@@ -264,6 +264,8 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
     if np.max(np.abs(normal[:dims])) < 1e-12:
         raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
                           fix="give the inward surface normal as a non-zero vector.")
+    if dims == 2:
+        normal[2] = 0.0  # a planar layout uses only x and y (DESIGN section 3)
     normal = normal / np.max(np.abs(normal))  # first to the order of 1: the norm cannot overflow
     normal = normal / np.linalg.norm(normal)
     frame = entry.get("frame", "pad")
