@@ -103,6 +103,7 @@ def simulate_trial(layout: Layout, duration_s: float = 5.0, rate_hz: float = 100
             period = 1.0 / rates[k]
             jitter = np.clip(rng.normal(0.0, JITTER_PERIODS, count), -0.2, 0.2) * period
             stamps = np.rint((starts[k] + np.arange(count) * period + jitter) * 1e9).astype(np.int64)
+            stamps[0] = max(stamps[0], 0)  # jitter may pull the first reading before the trial starts
             # jitter may push the last stamp past the end
             stamps = stamps[: max(1, int(np.sum(stamps < t_end_ns)))]
             force = model.evaluate(stamps * 1e-9)["pad_force"][:, k]

@@ -73,6 +73,8 @@ def _bound(sample: Sample, node: Node, radius: float):
     blocks, forces = sample.blocks, sample.forces
     candidate = ray_to_boundary(blocks, forces[None], y)[0]
     curvature = np.einsum("k,kmj->mj", mu[0], gram) - np.eye(m)
+    if not np.all(np.isfinite(curvature)):    # the node's relaxation broke down: bound only
+        return float(phi[0]), candidate, y[0], np.eye(m)[0]
     _, vectors = np.linalg.eigh(curvature)
     # the least-curved direction that is not already cut thin in this node
     thin = [v for v, lower, upper in node.slabs if upper - lower < THIN * radius]

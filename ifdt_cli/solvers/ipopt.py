@@ -100,6 +100,8 @@ def solve_local(forces: np.ndarray, basis: np.ndarray, z0: np.ndarray,
     sol = solver(**args)
     seconds = time.perf_counter() - start
     stats = solver.stats()
+    if stats.get("return_status") == "User_Requested_Stop":
+        raise KeyboardInterrupt  # CasADi catches Ctrl-C inside IPOPT and only stops the solve
     status = IPOPT_STATUS.get(stats.get("return_status", ""), "failed")
     return LocalSolution(z=np.asarray(sol["x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel(),
                          status=status, iterations=int(stats.get("iter_count", 0)), seconds=seconds)

@@ -172,6 +172,39 @@ def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, wor
 
 
 @njit(cache=True, error_model="numpy")
+def _solve_square(a, b):
+    """Gaussian elimination with partial pivoting, in place (b becomes the solution); False if a
+    is singular to working precision."""
+    n = a.shape[0]
+    scale = 0.0
+    for i in range(n):
+        for j in range(n):
+            scale = max(scale, abs(a[i, j]))
+    for c in range(n):
+        pivot = c
+        for r in range(c + 1, n):
+            if abs(a[r, c]) > abs(a[pivot, c]):
+                pivot = r
+        if not abs(a[pivot, c]) > 1e-14 * scale:
+            return False
+        if pivot != c:
+            for j in range(n):
+                a[c, j], a[pivot, j] = a[pivot, j], a[c, j]
+            b[c], b[pivot] = b[pivot], b[c]
+        for r in range(c + 1, n):
+            factor = a[r, c] / a[c, c]
+            for j in range(c, n):
+                a[r, j] -= factor * a[c, j]
+            b[r] -= factor * b[c]
+    for c in range(n - 1, -1, -1):
+        s = b[c]
+        for j in range(c + 1, n):
+            s -= a[c, j] * b[j]
+        b[c] = s / a[c, c]
+    return True
+
+
+@njit(cache=True, error_model="numpy")
 def _snap_to_corner(gram, lin, const, live, y, steps=6):
     """Where as many constraints are (nearly) active as z has dimensions, Newton on g_A(z) = 0.
 
@@ -203,7 +236,9 @@ def _snap_to_corner(gram, lin, const, live, y, steps=6):
             rhs[a] = -g[rows[a]]
             for p in range(m):
                 jac[a, p] = v[rows[a], p]
-        dz = np.linalg.solve(jac, rhs)
+        if not _solve_square(jac, rhs):
+            return
+        dz = rhs
         size = 0.0
         for p in range(m):
             z[p] += dz[p]
