@@ -115,14 +115,20 @@ def check_output(path: str | Path) -> Path:
     if path.is_dir():
         raise OutputError("is a folder, not a file", source=str(path),
                           fix="give a file name ending in .parquet, or a folder for several logs.")
+    os.unlink(_temporary_beside(path))
+    return path
+
+
+def _temporary_beside(path: Path) -> str:
+    """A new empty hidden file next to path (same file system, so a rename is atomic)."""
+    folder = path.parent if str(path.parent) else Path(".")
     try:
-        handle, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
+        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
     except OSError as err:
         raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
                           fix="choose a writable output location with -o.") from err
     os.close(handle)
-    os.unlink(probe)
-    return path
+    return temp
 
 
 def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance) -> Path:
@@ -132,15 +138,9 @@ def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance)
     either the complete new file or untouched.
     """
     path = check_output(path)
-    folder = path.parent if str(path.parent) else Path(".")
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **provenance.metadata()})
-    try:
-        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
-    except OSError as err:
-        raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
-                          fix="choose a writable output location with -o.") from err
-    os.close(handle)
+    temp = _temporary_beside(path)
     try:
         pq.write_table(table, temp)
         os.replace(temp, path)

@@ -9,6 +9,7 @@ forces f_m = f - f_c (eq. 1), the objective |f_c|^2 (eq. 9) and the bounding-con
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -79,7 +80,7 @@ class Decomposition:
         return {s: int(np.sum(self.status == s)) for s in STATUSES if np.any(self.status == s)}
 
 
-class Method:
+class Method(ABC):
     """A decomposition method. Subclasses set ``name`` and implement :meth:`solve`."""
 
     name: ClassVar[str] = ""
@@ -96,6 +97,7 @@ class Method:
         """Options this method takes from a sensor layout (e.g. normals and friction)."""
         return {}
 
+    @abstractmethod
     def solve(self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
               **options: Any) -> MethodOutput:
         """Decompose valid samples.
@@ -104,7 +106,6 @@ class Method:
         restart: (S,) bool, True where the sample does not follow the previous one (first sample,
         after a gap or a failure), so a sequential solver must not warm-start from it.
         """
-        raise NotImplementedError  # pragma: no cover - abstract
 
 
 METHODS: dict[str, Method] = {}
