@@ -85,16 +85,38 @@ def test_certificate_never_claimed_against_a_better_point():
     assert checked > 5
 
 
+# A straight path between two grasps along which the global optimum jumps to another branch:
+# IPOPT warm-started from the previous sample stays on the old branch and ends up to 17% below it.
+JUMP_POSITIONS = np.array([[2.04091912, -2.55566503], [0.41809885, -0.56776961], [-0.45264929, -0.21559716]])
+JUMP_START = np.array([[-2.51920312, 0.39319353], [-1.33958278, 3.96718379], [0.94804413, -0.00861905]])
+JUMP_END = np.array([[1.26820875, 0.5375043], [0.77445754, 1.82367513], [-0.17186996, -0.1503398]])
+
+
+def warm_started_path(forces, positions):
+    """|f_c|^2 of plain IPOPT along a path, each sample started from the previous solution."""
+    from ifdt_cli.solvers.ipopt import solve_local
+    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+
+    group = split_groups(forces, positions)[0]
+    z, values = None, []
+    for k in range(len(forces)):
+        if z is None:
+            z = ray_to_boundary(group.blocks, group.forces[k:k + 1], (group.basis.T @ group.forces[k].ravel())[None])[0]
+        z = solve_local(group.forces[k], group.basis, z).z
+        values.append(z @ z * group.scale[k] ** 2)
+    return np.array(values)
+
+
 def test_wrong_branch_trajectory_still_global():
-    # Along this path the global optimum jumps from one local maximum to another: a solver that
-    # only follows the previous sample's branch ends below it after the jump.
-    positions = PAPER_POSITIONS
-    eps = np.linspace(-1.5, 1.5, 61)
-    forces = np.stack([[[1.0, 2.0], [-e, -1.0 + 0.5 * e], [e, -1.0 - 0.5 * e]] for e in eps])
+    t = np.linspace(0, 1, 41)[:, None, None]
+    forces = (1 - t) * JUMP_START + t * JUMP_END
+    plain = warm_started_path(forces, JUMP_POSITIONS)
     for solver in SOLVERS:
-        result = decompose(forces, positions, "ifdt", solver=solver)
-        for k in range(0, len(eps), 6):
-            reference = multistart_ifdt(forces[k], positions, starts=20)
+        result = decompose(forces, JUMP_POSITIONS, "ifdt", solver=solver)
+        assert np.max(1 - plain / result.objective) > 0.1       # the trap is real
+        assert np.all(result.diagnostics["certified"])
+        for k in (26, 27, 28, 29, 30):                           # around the jump
+            reference = multistart_ifdt(forces[k], JUMP_POSITIONS, starts=30)
             assert result.objective[k] >= reference * (1 - 1e-6)
 
 
