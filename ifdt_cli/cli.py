@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import sys
+import time
 import traceback
 from pathlib import Path
 from typing import Callable, List, Optional
@@ -131,6 +132,7 @@ def decompose(
                      "Fix: give a new or existing folder with -o.")
             folder = output
     options = {"solver": solver, "mu": mu}
+    started = time.perf_counter()
     with progress_bar("decompose", progress) as reporter:
         if dask_scheduler:
             summaries = run_on_dask(dask_scheduler, paths, layout, method, folder, rate, options,
@@ -148,8 +150,8 @@ def decompose(
             typer.echo(f"ifdt: error: {summary.message}", err=True)
             continue
         typer.echo(f"{summary.source}: {summary.status_line()}")
-        typer.echo(f"  wrote {summary.output} ({summary.seconds:.2f} s, "
-                   f"{summary.solve_seconds / max(summary.samples, 1) * 1e6:.0f} us per sample in the method)")
+        typer.echo(f"  wrote {summary.output} (method: {summary.solve_seconds:.2f} s, "
+                   f"{summary.solve_seconds / max(summary.samples, 1) * 1e6:.0f} us per sample)")
         if summary.damage:
             typer.echo(f"  warning: {summary.damage}", err=True)
         if plot:
@@ -159,6 +161,7 @@ def decompose(
             typer.echo(f"  wrote {figure}")
     if len(paths) > 1:
         typer.echo(_batch_table(summaries))
+        typer.echo(f"{len(paths)} logs in {time.perf_counter() - started:.2f} s")
     if failures:
         raise typer.Exit(2)
 
@@ -172,13 +175,14 @@ def _debug_traceback(failure) -> None:
 def _batch_table(summaries) -> str:
     from .parallel import Failure
 
-    rows = [["file", "samples", "statuses", "time s"]]
+    # per log the time its method took (in parallel runs the logs share the wall clock)
+    rows = [["file", "samples", "statuses", "method s"]]
     for s in summaries:
         if isinstance(s, Failure):
             rows.append([s.source.name, "-", "FAILED (see above)", "-"])
         else:
             rows.append([s.source.name, str(s.samples), ", ".join(f"{n} {k}" for k, n in s.statuses.items()),
-                         f"{s.seconds:.2f}"])
+                         f"{s.solve_seconds:.2f}"])
     widths = [max(len(r[k]) for r in rows) for k in range(4)]
     return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
 
