@@ -50,6 +50,12 @@ class Pad:
     offset: tuple[float, float, float]
     saturation_n: float | None = None
 
+    def saturated(self, raw: np.ndarray) -> np.ndarray:
+        """Which raw readings (..., 3) are at or beyond the sensor's range (bool (...,))."""
+        if self.saturation_n is None:
+            return np.zeros(raw.shape[:-1], dtype=bool)
+        return np.any(np.abs(raw) >= self.saturation_n, axis=-1)
+
 
 @dataclass(frozen=True)
 class Layout:
@@ -81,15 +87,14 @@ class Layout:
 
     def to_object_frame(self, readings: np.ndarray) -> np.ndarray:
         """Map raw pad readings (..., N, 3) [N, pad frames] to calibrated forces (..., N, dims)
-        [N, object frame]. Saturated components (|raw| >= saturation_n) become NaN."""
+        [N, object frame]. Saturated readings (any |raw| >= saturation_n) become NaN."""
         raw = np.asarray(readings, dtype=float)
         gain = np.array([p.gain for p in self.pads])
         offset = np.array([p.offset for p in self.pads])
         rot = np.array([p.rotation for p in self.pads])
         calibrated = gain * (raw - offset)
-        sat = np.array([np.inf if p.saturation_n is None else p.saturation_n for p in self.pads])
-        saturated = np.any(np.abs(raw) >= sat[:, None], axis=-1)
         forces = np.einsum("nij,...nj->...ni", rot, calibrated)
+        saturated = np.stack([self.pads[k].saturated(raw[..., k, :]) for k in range(len(self.pads))], axis=-1)
         forces[saturated] = np.nan
         return forces[..., : self.dims]
 
@@ -113,7 +118,7 @@ def load_layout(spec: str | Path) -> Layout:
         raise LayoutError(
             "no such layout file or preset",
             source=text,
-            fix=f"{hint}give a YAML file or one of the presets: {', '.join(preset_names())} "
+            fix=f"{hint}Give a YAML file or one of the presets: {', '.join(preset_names())} "
             "(`ifdt layouts` lists them).",
         )
     try:
@@ -281,6 +286,10 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
             or not all(isinstance(c, str) for c in columns)):
         raise LayoutError(f"{where}.columns must list 2 or 3 column names", source=source,
                           fix=f"e.g. columns: [pad{pad_id}_fx, pad{pad_id}_fy, pad{pad_id}_fz].")
+    if len(columns) == 2 and frame != "object":
+        raise LayoutError(f"{where}.columns has 2 names, but in the pad frame the third (fz) is the "
+                          "normal force, the squeeze", source=source,
+                          fix="list fx, fy and fz, or set frame: object for forces already in the object frame.")
     gain_raw = entry.get("gain", 1.0)
     gain = ((_number(gain_raw, f"{where}.gain", source),) * 3 if not isinstance(gain_raw, list)
             else _vector(gain_raw, f"{where}.gain", source))

@@ -9,7 +9,7 @@ These are the functions the CLI calls and a user can import:
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable
 
@@ -83,7 +83,12 @@ def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
         raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
                          fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
     streams = read_streams(log, resolved)
-    aligned = align_streams(streams.streams, resolved.pad_ids, rate_hz=rate_hz, source=str(log))
+    # a saturated reading is unknown, not a value to interpolate from: NaN before aligning
+    # makes every sample that depends on it missing
+    pads = {p.id: p for p in resolved.pads}
+    raw = {pid: replace(s, values=np.where(pads[pid].saturated(s.values)[:, None], np.nan, s.values))
+           for pid, s in streams.streams.items()}
+    aligned = align_streams(raw, resolved.pad_ids, rate_hz=rate_hz, source=str(log))
     forces = resolved.to_object_frame(aligned.readings)
     return Trial(source=log, layout=resolved, t_ns=aligned.t_ns, forces=forces,
                  layout_origin=origin, damage=streams.damage, rate_hz=rate_hz)

@@ -145,8 +145,13 @@ def test_saturated_sensor(tmp_path, sim):
     assert_rows_consistent(frame)
     saturated = np.any(np.abs(raw) >= limit, axis=(1, 2))
     assert 5 < saturated.sum() < len(saturated) - 5
-    expected = np.where(saturated | ~np.all(np.isfinite(plain.forces), axis=(1, 2)), "missing", "ok")
-    np.testing.assert_array_equal(statuses(frame), expected)
+    unknown = saturated | ~np.all(np.isfinite(plain.forces), axis=(1, 2))
+    missing = statuses(frame) == "missing"
+    # every sample with a saturated reading is missing; so may be its neighbours, which the
+    # saturated raw reading would otherwise have been interpolated into (never further away)
+    assert np.all(missing[unknown])
+    assert np.all(unknown[missing] | np.convolve(unknown, [1, 1, 1], mode="same")[missing].astype(bool))
+    assert set(statuses(frame)) <= {"ok", "missing"}
 
 
 def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_cold(tmp_path, sim, monkeypatch):

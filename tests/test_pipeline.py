@@ -81,3 +81,37 @@ def test_missing_samples_are_kept_not_dropped(tmp_path):
     outside = (t < 0.28) | (t > 0.62)
     assert np.all(result.status[outside & (t > 0.02)] == "ok")
     assert result.n_samples == trial.n_samples
+
+
+def test_pad_frame_at_theta_zero_is_the_one_in_design():
+    # DESIGN section 2: at theta = 0, x_pad = -y_obj, y_pad = +z_obj, z_pad = -x_obj
+    layout = parse_layout("object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 180}\n")
+    rotation = np.array(layout.pads[0].rotation)
+    np.testing.assert_allclose(rotation[:, 0], [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(rotation[:, 1], [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(rotation[:, 2], [-1, 0, 0], atol=1e-12)
+    # a pure normal reading (fz = 2 N) pushes the object towards its axis
+    np.testing.assert_allclose(layout.to_object_frame(np.array([[0, 0, 2.0], [0, 0, 2.0]]))[0], [-2, 0, 0], atol=1e-12)
+
+
+def test_long_csv_needs_the_normal_component(tmp_path):
+    log = tmp_path / "l.csv"
+    log.write_text("t_ns,pad,fx,fy\n0,1,0,0\n0,2,0,0\n")
+    with pytest.raises(ifdt_cli.IfdtError, match="fz"):
+        load_trial(log, "tripod-120")
+
+
+def test_a_saturated_reading_is_never_interpolated_into_a_sample(tmp_path):
+    text = "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n"
+    rows = [(0, 2.0), (10_000_000, 20.0), (20_000_000, 10.0), (30_000_000, 2.0)]
+    text += "".join(f"{t},0,0,{fz},0,0,2\n" for t, fz in rows)
+    log = tmp_path / "s.csv"
+    log.write_text(text)
+    layout = tmp_path / "s.layout.yaml"
+    layout.write_text("object: {radius_m: 0.025}\nsaturation_n: 20\npads:\n  - {id: 1, angle_deg: 0}\n"
+                      "  - {id: 2, angle_deg: 180}\n")
+    trial = load_trial(log, rate_hz=200)          # samples between the 20 N and the 10 N reading
+    t = (trial.t_ns - trial.t_ns[0]) / 1e9
+    missing = ~np.all(np.isfinite(trial.forces), axis=(1, 2))
+    assert np.all(missing[(t > 0.0) & (t < 0.02)])
+    assert not np.any(missing[t >= 0.02])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from mcap.writer import Writer as McapWriter
 
-from ifdt_cli.errors import InputError, OutputError
+from ifdt_cli.errors import InputError, LayoutError, OutputError
 from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
 from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_text, read_streams,
                               sidecar_layout_path)
@@ -103,9 +103,14 @@ def test_wide_csv_with_pads_on_own_clocks_leaves_cells_empty(tmp_path, trial):
 
 
 def test_two_column_pads_read_z_zero(tmp_path):
+    # two columns only for forces already in the object frame: in the pad frame fz is the squeeze
+    with pytest.raises(LayoutError, match=r"pads\[0\].*columns has 2 names"):
+        parse_layout("name: planar\ndims: 2\npads:\n"
+                     "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], columns: [a_x, a_y]}\n"
+                     "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], columns: [b_x, b_y]}\n")
     layout = parse_layout("name: planar\ndims: 2\npads:\n"
-                          "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], columns: [a_x, a_y]}\n"
-                          "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], columns: [b_x, b_y]}\n")
+                          "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], frame: object, columns: [a_x, a_y]}\n"
+                          "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], frame: object, columns: [b_x, b_y]}\n")
     path = _write(tmp_path / "p.csv", "t,a_x,a_y,b_x,b_y\n0.0,1,2,3,4\n0.01,5,6,7,8\n")
     logs = read_streams(path, layout)
     np.testing.assert_array_equal(logs.streams[1].values, [[1, 2, 0], [5, 6, 0]])

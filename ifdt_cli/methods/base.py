@@ -176,6 +176,8 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     # a solution that is not finite is no solution: the sample failed, the others stand
     status[(status == OK) & ~np.all(np.isfinite(fc), axis=(1, 2))] = FAILED
     ok = status == OK
+    for key, kind in impl.diagnostic_columns.items():   # a failed sample certifies nothing
+        diagnostics[key][~ok] = _missing_value(kind)
     fc[~ok] = np.nan
     fm = f - fc
     objective, violation = _squares(f, fc, fm, ok)

@@ -192,7 +192,7 @@ def _read_wide(table: _Table, layout: Layout) -> dict[int, Stream]:
 
 def _read_long(table: _Table, layout: Layout) -> dict[int, Stream]:
     time_name = _time_column(table)
-    needed = ["pad", "fx", "fy"]
+    needed = ["pad", "fx", "fy", "fz"]  # fz is the normal (squeeze) in the pad frame
     missing = [c for c in needed if c not in table.header]
     if missing:
         raise table.fail(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "

@@ -111,7 +111,7 @@ def branch_and_bound(blocks: np.ndarray, forces: np.ndarray, best: np.ndarray, u
     if candidate @ candidate > best_value:
         best, best_value = candidate, float(candidate @ candidate)
     open_nodes = [(-min(bound, upper_bound), 0, root, y, direction)]
-    counter, spent = 1, 1
+    counter, spent, pruned = 1, 1, -np.inf
     while open_nodes and spent < nodes:
         top = -open_nodes[0][0]
         if top - best_value <= gap * max(top, FLOOR):
@@ -126,5 +126,7 @@ def branch_and_bound(blocks: np.ndarray, forces: np.ndarray, best: np.ndarray, u
             if bound > best_value * (1 + 0.1 * gap):
                 heapq.heappush(open_nodes, (-min(bound, top), counter, child, y, next_direction))
                 counter += 1
-    proven = max((-entry[0] for entry in open_nodes), default=best_value)
-    return best, min(max(proven, best_value), upper_bound), spent
+            else:
+                pruned = max(pruned, min(bound, top))   # closed, but its bound still counts
+    proven = max([-entry[0] for entry in open_nodes] + [pruned, best_value])
+    return best, min(proven, upper_bound), spent

@@ -16,7 +16,7 @@ import numpy as np
 from .branch import branch_and_bound
 from .ipopt import solve_local
 from .problem import Group, ray_to_boundary, split_groups
-from .relaxation import RelaxationResult, only_zero_feasible, shor_bound
+from .relaxation import RelaxationResult, shor_bound, zero_bound
 from .search import CERTIFIED_GAP, POOL, relative_gap, search_sample
 
 
@@ -81,8 +81,9 @@ def _certify(group: Group, k: int, z: np.ndarray, bound: float, hint: np.ndarray
     Returns z, the bound, the iterations and nodes spent, and the local maxima to carry on.
     """
     blocks, basis, forces = group.blocks, group.basis, group.forces[k]
-    if only_zero_feasible(blocks, forces):
-        return np.zeros_like(z), 0.0, 0, []
+    proof = zero_bound(blocks, forces)
+    if proof is not None and relative_gap(proof, 0.0) <= CERTIFIED_GAP:
+        return np.zeros_like(z), min(proof, bound), 0, []
     spent, pool = 0, []
     rounds = ([(0, carried)] if carried else []) + [(starts, [])]
     for count, previous in rounds:
@@ -142,13 +143,17 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     solve_us = np.zeros(s)
     upper = np.zeros(s)
     gap = np.zeros(s)
+    broken = np.zeros(s, dtype=bool)
     for group in split_groups(forces, contact_positions):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces)
         shared = (time.perf_counter() - start) / group.index.size
-        proposal = propose(group, relaxation, restart[group.index])
+        # a sample follows the previous one of its group only if nothing lies between them
+        follows = np.r_[False, np.diff(group.index) == 1]
+        group_restart = restart[group.index] | ~follows
+        proposal = propose(group, relaxation, group_restart)
         ok = proposal.status == "ok"
         z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0)
         # the relaxation's candidate is feasible too: never return less than it
@@ -161,7 +166,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         for k in np.flatnonzero(gaps > CERTIFIED_GAP):
             t0 = time.perf_counter()
             # local maxima of the previous sample, if this one follows it directly
-            carried = pool if previous == k - 1 and not restart[group.index[k]] else []
+            carried = pool if previous == k - 1 and not group_restart[k] else []
             z[k], bound[k], spent, pool = _certify(group, k, z[k], float(bound[k]), relaxation.maximiser[k],
                                                    carried, search_starts, branch_nodes)
             proposal.iterations[k] += spent
@@ -175,5 +180,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
         gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
+        # a bound below a feasible point means a numerical breakdown: never a certificate
+        broken[group.index] = reached > bound * (1 + 1e-9) + 1e-300
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
-                        solve_us=solve_us, upper_bound=upper, gap=gap, certified=gap <= CERTIFIED_GAP)
+                        solve_us=solve_us, upper_bound=upper, gap=gap,
+                        certified=(gap <= CERTIFIED_GAP) & ~broken)

@@ -164,20 +164,24 @@ def _line_search(gram, lin, mu, step, value, decrement, tau, live, eye, halvings
     return result
 
 
-def only_zero_feasible(blocks: np.ndarray, forces: np.ndarray) -> bool:
-    """True when f_c = 0 is the only feasible point of one normalised sample (the optimum is 0).
+def zero_bound(blocks: np.ndarray, forces: np.ndarray) -> float | None:
+    """A bound on |z|^2 that proves f_c = 0 optimal where it is the only feasible point, or None.
 
-    Every feasible z satisfies c_i . z >= f_i-ball projections, i.e. c_i . z >= 0 (c_i = A_i^T f_i).
-    The cone {z : C z >= 0} is {0} exactly when C has full column rank and some y > 0 has
-    C^T y = 0 (Stiemke's alternative), which a small LP decides. The Shor bound only approaches
-    0 in the limit in such cases, so this settles them exactly.
+    Every feasible z has c_i . z >= |A_i z|^2 >= 0 (c_i = A_i^T f_i). If some y >= 1 has
+    C^T y = r, then |z|^2 = sum |A_i z|^2 <= sum c_i . z <= sum y_i c_i . z = r . z <= |r| |z|,
+    so |z|^2 <= |r|^2: with r = 0 only f_c = 0 is feasible (Stiemke's alternative). A small LP
+    finds y; the bound is computed from the y it returns, so the LP's tolerances cannot make it
+    wrong. The Shor bound only approaches 0 in the limit in such cases.
     """
     from scipy.optimize import linprog
 
     cone = np.einsum("ndm,nd->nm", blocks, forces)
     cone = cone[np.linalg.norm(cone, axis=1) > 0]
     if cone.shape[0] == 0 or np.linalg.matrix_rank(cone) < blocks.shape[2]:
-        return False
+        return None
     found = linprog(np.zeros(cone.shape[0]), A_eq=cone.T, b_eq=np.zeros(cone.shape[1]),
                     bounds=[(1.0, None)] * cone.shape[0], method="highs")
-    return bool(found.status == 0)
+    if found.status != 0:
+        return None
+    residual = cone.T @ np.maximum(found.x, 1.0)
+    return float(residual @ residual)
