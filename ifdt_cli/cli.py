@@ -115,6 +115,9 @@ def decompose(
     from .parallel import Failure, default_jobs, expand_inputs, run_batch, run_on_dask
     from .progress import progress_bar
 
+    from .pipeline import check_options
+
+    check_options(method, {"solver": solver, "mu": mu})   # before any log is read
     paths = expand_inputs(logs)
     outputs = None
     folder = None

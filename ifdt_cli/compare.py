@@ -45,6 +45,7 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
     cf = np.linalg.norm(d.compensating[ok], axis=2)
     mf = np.linalg.norm(d.manipulating[ok], axis=2)
     samples = d.n_samples
+    tried = d.status != "missing"          # missing samples cost no method time
     return MethodSummary(
         method=d.method, samples=samples,
         decomposed=n_ok / samples if samples else 0.0,
@@ -52,7 +53,7 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
         virtual=float(virtual.sum()) / n_ok if n_ok else 0.0,
         mean_cf={pid: float(cf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
         mean_mf={pid: float(mf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
-        us_per_sample=float(np.mean(d.solve_us)) if samples else 0.0)
+        us_per_sample=float(np.mean(d.solve_us[tried])) if np.any(tried) else 0.0)
 
 
 def table_rows(summaries: list[MethodSummary]) -> tuple[list[str], list[list[str]]]:

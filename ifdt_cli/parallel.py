@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import IfdtError, InputError
 from .methods import Decomposition, decompose
-from .pipeline import (CHUNK, Progress, RunSummary, default_output, load_trial, method_options,
+from .pipeline import (Progress, chunk_slices, RunSummary, default_output, load_trial, method_options,
                        run_decompose, write_decomposition)
 from .readers import SUFFIXES
 from .results import check_output
@@ -57,9 +57,6 @@ class Failure:
     source: Path
     message: str
     samples: int = 0
-    statuses: dict | None = None
-    seconds: float = 0.0
-    output: Path | None = None
     #: the error itself, for `ifdt --debug` to show its traceback
     error: BaseException | None = field(default=None, repr=False, compare=False)
 
@@ -125,8 +122,8 @@ def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = 
             if isinstance(trial, Failure):
                 pending.append((k, [], 0.0))
                 continue
-            opts = method_options(method, trial.layout, options)
-            pieces = [trial.forces[s:s + CHUNK] for s in range(0, max(trial.n_samples, 1), CHUNK)]
+            opts = method_options(method, trial.layout, options, strict=True)
+            pieces = [trial.forces[piece] for piece in chunk_slices(trial.n_samples)]
             start = time.perf_counter()
             if pool is None:
                 done = []

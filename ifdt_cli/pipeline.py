@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 
 from .align import align_streams
-from .errors import InputError, LayoutError
+from .errors import InputError, LayoutError, MethodError
 from .layout import Layout, load_layout, parse_layout, preset_names
 from .methods import Decomposition, decompose, get_method
 from .readers import embedded_layout_text, read_streams, sidecar_layout_path
@@ -94,35 +94,67 @@ def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
                  layout_origin=origin, damage=streams.damage, rate_hz=rate_hz)
 
 
-def method_options(method: str, layout: Layout, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
-    """A method's options: what it takes from the layout, then the user's overrides (None = unset)."""
+def method_options(method: str, layout: Layout, overrides: dict[str, Any] | None = None,
+                   strict: bool = False) -> dict[str, Any]:
+    """A method's options: what it takes from the layout, then the user's overrides (None = unset).
+
+    strict: an override the method does not take is an error (for one method, as in decompose);
+    otherwise it is left out (several methods share the overrides, as in compare)."""
     impl = get_method(method)
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if strict:
+        check_options(method, given)
     options = impl.layout_options(layout)
-    options.update({k: v for k, v in (overrides or {}).items() if v is not None and k in impl.defaults})
+    options.update({k: v for k, v in given.items() if k in impl.defaults})
     return options
 
 
+def check_options(method: str, overrides: dict[str, Any]) -> None:
+    """Fail early, before any log is read, on a method or an option value that cannot work."""
+    from .solvers.engine import SOLVERS
+
+    impl = get_method(method)
+    given = {k: v for k, v in overrides.items() if v is not None}
+    foreign = sorted(set(given) - set(impl.defaults))
+    if foreign:
+        raise MethodError(f"--{foreign[0]} does not apply to the method '{method}'",
+                          fix=f"leave it out, or choose a method that takes it ({_takers(foreign[0])}).")
+    if given.get("solver") is not None and given["solver"] not in SOLVERS:
+        raise MethodError(f"--solver {given['solver']} is not an IFDT solver",
+                          fix=f"use one of: {', '.join(SOLVERS)}.")
+
+
+def _takers(option: str) -> str:
+    from .methods import METHODS
+
+    return ", ".join(name for name, m in sorted(METHODS.items()) if option in m.defaults) or "none"
+
+
 def decompose_trial(trial: Trial, method: str = "ifdt", options: dict[str, Any] | None = None,
-                    progress: Progress | None = None, chunk: int = CHUNK) -> Decomposition:
+                    progress: Progress | None = None, chunk: int | None = None, strict: bool = False) -> Decomposition:
     """Decompose every sample of a trial, CHUNK samples at a time (each chunk starts cold)."""
-    opts = method_options(method, trial.layout, options)
-    positions = trial.contact_positions
-    if trial.n_samples == 0:
-        return decompose(trial.forces, positions, method, **opts)
+    opts = method_options(method, trial.layout, options, strict)
     parts = []
-    for start in range(0, trial.n_samples, chunk):
-        parts.append(decompose(trial.forces[start:start + chunk], positions, method, **opts))
+    for piece in chunk_slices(trial.n_samples, chunk):
+        parts.append(decompose(trial.forces[piece], trial.contact_positions, method, **opts))
         if progress is not None:
             progress(parts[-1].n_samples)
     return Decomposition.concatenate(parts)
+
+
+def chunk_slices(samples: int, chunk: int | None = None) -> list[slice]:
+    """The pieces a trial is decomposed in (CHUNK samples), the same for one process or many (at
+    least one, so that an empty trial still yields its empty result)."""
+    chunk = chunk or CHUNK
+    return [slice(start, start + chunk) for start in range(0, max(samples, 1), chunk)]
 
 
 def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataFrame:
     """The tidy table of one or more methods on the same trial."""
     frames = [to_frame(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
     frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
-    if "certified" in frame:
-        frame["certified"] = frame["certified"].fillna(False).astype(bool)
+    if "certified" in frame:   # null, not False, on the rows of methods that certify nothing
+        frame["certified"] = frame["certified"].astype("boolean")
     return frame
 
 
@@ -183,7 +215,7 @@ def run_decompose(log: str | Path, layout: str | Path | None = None, method: str
     start = time.perf_counter()
     trial = load_trial(log, layout, rate_hz)
     out = check_output(Path(output) if output is not None else default_output(trial.source))
-    result = decompose_trial(trial, method, options, progress=progress)
+    result = decompose_trial(trial, method, options, progress=progress, strict=True)
     return write_decomposition(trial, result, out, start)
 
 
@@ -208,13 +240,18 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
     methods = methods or ["vl", "yn", "ifdt"]
     for name in methods:
         get_method(name)
+    if (options or {}).get("solver") is not None:
+        check_options("ifdt", {"solver": options["solver"]})
     trial = load_trial(log, layout, rate_hz)
     folder = Path(output_dir) if output_dir is not None else trial.source.parent
-    if not folder.is_dir():
-        from .errors import OutputError
+    if not folder.exists():        # as decompose does for several logs
+        try:
+            folder.mkdir(parents=True)
+        except OSError as err:
+            from .errors import OutputError
 
-        raise OutputError("the output folder does not exist", source=str(folder),
-                          fix="create it first or choose another -o.")
+            raise OutputError(f"cannot create the output folder ({err.strerror})", source=str(folder),
+                              fix="give a new or existing folder with -o.") from err
     out = check_output(default_output(trial.source, ".compare.parquet", folder))
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
@@ -225,7 +262,11 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
     write_results(out, frame, provenance(trial, settings))
     picture = None
     if figure:
+        import json
+
         from .plots import plot_compare
+
+        frame.attrs["ifdt.source"] = json.dumps({"name": trial.source.name})   # the figure's title
 
         picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout)
     return CompareRun(source=trial.source, summaries=[summarise(r, trial.layout.pad_ids) for r in results],

@@ -386,7 +386,8 @@ def test_bad_rate(logs, rate, what):
 
 @pytest.mark.parametrize("args,what", [
     (["--method", "foo"], r"unknown method 'foo'"),
-    (["--solver", "magic"], r"unknown IFDT solver 'magic'"),
+    (["--solver", "magic"], r"--solver magic is not an IFDT solver"),
+    (["--method", "vl", "--mu", "0.5"], r"--mu does not apply to the method 'vl'"),
     (["--method", "two-finger"], r"method 'two-finger' needs exactly 2 contacts, the layout has 3"),
 ])
 def test_bad_method_options(logs, args, what):
@@ -394,7 +395,7 @@ def test_bad_method_options(logs, args, what):
     result = invoke("decompose", logs["csv"], *args, "--no-progress", "--jobs", "1")
     err = result.stderr
     assert result.exit_code == 2 and err.startswith("ifdt: error: ") and err.count("\n") == 1, result.output
-    assert re.search(what, err) and " Fix: use " in err and "Traceback" not in result.output
+    assert re.search(what, err) and " Fix: " in err and "Traceback" not in result.output
 
 
 def test_output_whose_folder_is_a_file(tmp_path, logs):
@@ -408,8 +409,12 @@ def test_output_folder_missing(tmp_path, logs):
     out = tmp_path / "nodir" / "x.parquet"
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out,
                      r"the output folder does not exist")
-    assert_bad_input(invoke("compare", logs["csv"], "-o", tmp_path / "nodir", "--no-progress"),
-                     tmp_path / "nodir", r"the output folder does not exist")
+    # compare's -o is a folder and, as for decompose with several logs, is created when missing
+    created = invoke("compare", logs["csv"], "-o", tmp_path / "newdir", "--no-progress", "--no-plot")
+    assert created.exit_code == 0 and (tmp_path / "newdir").is_dir()
+    blocker = write(tmp_path / "afile2", "x")
+    assert_bad_input(invoke("compare", logs["csv"], "-o", blocker / "sub", "--no-progress"),
+                     blocker / "sub", r"cannot create the output folder")
 
 
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs a read-only /proc (Linux)")

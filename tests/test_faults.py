@@ -21,6 +21,7 @@ from typer.testing import CliRunner
 
 import ifdt_cli.methods.ifdt as ifdt_method
 import ifdt_cli.parallel as parallel
+import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
 import ifdt_cli.solvers.engine as engine
 from ifdt_cli.cli import app
@@ -262,7 +263,7 @@ def test_ctrl_c_during_the_decomposition_leaves_no_result(tmp_path, sim, monkeyp
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(parallel, "CHUNK", 20)
+    monkeypatch.setattr(pipeline, "CHUNK", 20)
     monkeypatch.setattr(parallel, "_chunk_job", interrupted)
     log = write_log(tmp_path / "log.csv", sim, TRIPOD)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")

@@ -122,8 +122,8 @@ def get_method(name: str) -> Method:
     try:
         return METHODS[name]
     except KeyError:
-        raise MethodError(f"unknown method '{name}'",
-                          fix=f"use one of: {', '.join(sorted(METHODS))}.") from None
+        known = "; ".join(f"{m} ({METHODS[m].summary})" for m in sorted(METHODS))
+        raise MethodError(f"unknown method '{name}'", fix=f"use one of: {known}.") from None
 
 
 def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "ifdt",

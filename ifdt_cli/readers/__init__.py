@@ -13,7 +13,7 @@ from ..errors import InputError
 from ..layout import Layout
 from .csv_reader import describe_csv, read_csv
 from .mcap_reader import describe_mcap, embedded_mcap_layout, read_mcap
-from .streams import LogInfo, LogStreams, Stream, StreamInfo
+from .streams import LogInfo, LogStreams, Stream, StreamInfo, sidecar_layout_path
 
 __all__ = ["LogInfo", "LogStreams", "Stream", "StreamInfo", "describe_log", "embedded_layout_text",
            "read_streams", "sidecar_layout_path", "SUFFIXES"]
@@ -37,12 +37,6 @@ def embedded_layout_text(path: str | Path) -> str | None:
     if path.suffix.lower() != ".mcap":
         return None
     return embedded_mcap_layout(_existing(path))
-
-
-def sidecar_layout_path(path: str | Path) -> Path:
-    """Where a log's sidecar layout lives: ``trial3.layout.yaml`` beside ``trial3.csv``."""
-    path = Path(path)
-    return path.with_name(f"{path.stem}.layout.yaml")
 
 
 def describe_log(path: str | Path) -> LogInfo:

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..layout import Layout
-from .streams import LogInfo, LogStreams, Stream, StreamInfo
+from .streams import LogInfo, LogStreams, Stream, StreamInfo, sidecar_layout_path
 
 TIME_COLUMNS = ("t_ns", "t")
 LONG_VALUE_COLUMNS = ("fx", "fy", "fz")
@@ -250,7 +250,7 @@ def describe_csv(path: Path) -> LogInfo:
                                     last_ns=int(t.max()) if t.size else None, columns=tuple(columns)))
         form = f"CSV wide ({time_name})"
     notes = [f"{len(table.rows)} data rows"]
-    sidecar = path.with_name(f"{path.stem}.layout.yaml")
+    sidecar = sidecar_layout_path(path)
     if sidecar.exists():
         notes.append(f"sidecar layout: {sidecar.name}")
     return LogInfo(source=path, format=form, streams=tuple(infos), notes=tuple(notes),

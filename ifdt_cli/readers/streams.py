@@ -129,3 +129,9 @@ class LogInfo:
     def text(self) -> str:
         """:meth:`lines` as one string."""
         return "\n".join(self.lines())
+
+
+def sidecar_layout_path(path: str | Path) -> Path:
+    """Where a log's sidecar layout lives: ``trial3.layout.yaml`` beside ``trial3.csv``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.layout.yaml")
