@@ -17,8 +17,6 @@ object frame; the top view shows their x-y components. Long logs are thinned for
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import textwrap
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -38,6 +36,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # noqa: E402
 
+from .atomic import replaced_atomically  # noqa: E402
 from .errors import LayoutError, OutputError  # noqa: E402
 from .layout import Layout, parse_layout  # noqa: E402
 from .methods.base import EMPTY, FAILED, MISSING, OK  # noqa: E402
@@ -657,22 +656,9 @@ def _check_output(output: str | Path) -> tuple[Path, str]:
 
 def _save(fig: plt.Figure, path: Path, fmt: str) -> Path:
     """Save beside the target and rename, so a crash never leaves half a picture; close fig."""
-    folder = path.parent if str(path.parent) else Path(".")
     try:
-        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
-    except OSError as err:
-        plt.close(fig)
-        raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
-                          fix="choose a writable output location.") from err
-    os.close(handle)
-    try:
-        fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
-        os.replace(temp, path)
-    except OSError as err:
-        raise OutputError(f"cannot write the figure ({err.strerror})", source=str(path),
-                          fix="choose a writable output location.") from err
+        with replaced_atomically(path, "figure", fix="choose a writable output location.") as temp:
+            fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
     finally:
         plt.close(fig)
-        if os.path.exists(temp):
-            os.unlink(temp)
     return path

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,6 +17,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from . import __version__
+from .atomic import probe_writable, replaced_atomically
 from .errors import OutputError
 from .methods.base import Decomposition
 
@@ -115,20 +114,8 @@ def check_output(path: str | Path) -> Path:
     if path.is_dir():
         raise OutputError("is a folder, not a file", source=str(path),
                           fix="give a file name ending in .parquet, or a folder for several logs.")
-    os.unlink(_temporary_beside(path))
+    probe_writable(path)
     return path
-
-
-def _temporary_beside(path: Path) -> str:
-    """A new empty hidden file next to path (same file system, so a rename is atomic)."""
-    folder = path.parent if str(path.parent) else Path(".")
-    try:
-        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
-    except OSError as err:
-        raise OutputError(f"cannot write here ({err.strerror})", source=str(path),
-                          fix="choose a writable output location with -o.") from err
-    os.close(handle)
-    return temp
 
 
 def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance) -> Path:
@@ -140,16 +127,8 @@ def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance)
     path = check_output(path)
     table = pa.Table.from_pandas(frame, preserve_index=False)
     table = table.replace_schema_metadata({**(table.schema.metadata or {}), **provenance.metadata()})
-    temp = _temporary_beside(path)
-    try:
+    with replaced_atomically(path, "result") as temp:
         pq.write_table(table, temp)
-        os.replace(temp, path)
-    except OSError as err:
-        raise OutputError(f"cannot write the result ({err.strerror})", source=str(path),
-                          fix="choose a writable output location with -o.") from err
-    finally:
-        if os.path.exists(temp):
-            os.unlink(temp)
     return path
 
 

@@ -21,8 +21,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -34,6 +32,7 @@ from mcap.writer import Writer as McapWriter
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from . import __version__
+from .atomic import replaced_atomically
 from .errors import OutputError
 from .layout import Layout, layout_to_yaml
 from .readers.streams import LogStreams, Stream
@@ -147,19 +146,14 @@ def _check_mcap_times(path: Path, streams: dict[int, Stream]) -> None:
 @contextmanager
 def _atomic(path: Path, binary: bool) -> Iterator[IO]:
     """Open a temporary file beside ``path``; rename it onto ``path`` only when all went well."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    fix = "check that the folder is writable and the disk not full."
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        # a plain open (not mkstemp) so the log gets the user's usual permissions
-        with (open(tmp, "xb") if binary else open(tmp, "x", encoding="utf-8", newline="")) as f:
-            yield f
-        os.replace(tmp, path)
     except OSError as err:
-        raise OutputError(f"cannot write the log ({err.strerror or err})", source=str(path),
-                          fix="check that the folder is writable and the disk not full.") from err
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        raise OutputError(f"cannot create the folder ({err.strerror or err})", source=str(path), fix=fix) from err
+    with replaced_atomically(path, "log", fix=fix) as temp:
+        with open(temp, "wb") if binary else open(temp, "w", encoding="utf-8", newline="") as f:
+            yield f
 
 
 def _messages(streams: dict[int, Stream], layout: Layout) -> Iterator[tuple[int, int, np.ndarray]]:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .problem import ray_to_boundary
-from .relaxation import FLOOR, MAX_ITER, PATH_GAP, POLISH_BELOW, TAU_FACTOR, TAU_START
+from .relaxation import FLOOR, MAX_ITER, POLISH_BELOW, TAU_FACTOR, TAU_START
 
 #: two slab directions closer than this (|cos|) are treated as the same one
 SAME_DIRECTION = 0.95
