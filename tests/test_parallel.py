@@ -51,11 +51,13 @@ def test_two_jobs_same_data_as_one(trials, tmp_path):
         pd.testing.assert_frame_equal(one[name].drop(columns="solve_us"), two[name].drop(columns="solve_us"))
 
 
-def test_chunk_boundaries_are_invisible(trials):
+@pytest.mark.parametrize("solver", ["batch", "ipopt"])
+def test_chunk_boundaries_are_invisible(trials, solver):
+    # ipopt warm-starts sample to sample, so a chunk boundary changes its starting points
     trial = load_trial(trials / "long.mcap")
     assert trial.n_samples > 4000
-    chunked = decompose_trial(trial, "ifdt")
-    whole = decompose_trial(trial, "ifdt", chunk=trial.n_samples)
+    chunked = decompose_trial(trial, "ifdt", {"solver": solver})
+    whole = decompose_trial(trial, "ifdt", {"solver": solver}, chunk=trial.n_samples)
     np.testing.assert_allclose(chunked.objective, whole.objective, rtol=1e-9, equal_nan=True)
     np.testing.assert_allclose(chunked.compensating, whole.compensating, atol=1e-7, equal_nan=True)
 
