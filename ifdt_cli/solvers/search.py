@@ -52,8 +52,7 @@ def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, bes
     distinct local maxima found (best first, at most POOL), to pass on to the next sample.
     """
     m = basis.shape[1]
-    directions = _directions(blocks, forces, best, m, hint)
-    points = ray_to_boundary(blocks, np.broadcast_to(forces, (len(directions),) + forces.shape), directions)
+    directions, points = _directions(blocks, forces, best, m, hint)
     values = np.sum(points**2, axis=1)
     order = np.argsort(-values)
     best_value = float(best @ best)
@@ -91,8 +90,9 @@ def search_sample(blocks: np.ndarray, basis: np.ndarray, forces: np.ndarray, bes
 
 
 def _directions(blocks, forces, best, m, hint=None):
-    """Starting directions: current best, the hint, the most interior direction of the cone every
-    feasible point lies in, per-contact force directions, +-basis, random ones."""
+    """Starting directions and their boundary points: current best, the hint, per-contact force
+    directions, +-basis, random ones, and where all of those leave the set at once the most
+    interior direction of the cone every feasible point lies in."""
     per_contact = np.einsum("ndm,nd->nm", blocks, forces)
     seed = zlib.crc32(np.ascontiguousarray(forces).tobytes())  # same sample, same search
     rng = np.random.default_rng(seed)
@@ -103,7 +103,8 @@ def _directions(blocks, forces, best, m, hint=None):
         interior = _interior_direction(per_contact)
         if interior is not None:
             directions = np.vstack([interior[None], directions])
-    return directions
+            points = np.vstack([ray_to_boundary(blocks, forces[None], interior[None]), points])
+    return directions, points
 
 
 def _interior_direction(cone: np.ndarray) -> np.ndarray | None:
