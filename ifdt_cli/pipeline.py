@@ -18,7 +18,7 @@ import pandas as pd
 
 from .align import align_streams
 from .errors import InputError, LayoutError, MethodError
-from .layout import Layout, load_layout, parse_layout, preset_names
+from .layout import Layout, layout_to_yaml, load_layout, parse_layout, preset_names
 from .methods import Decomposition, decompose, get_method
 from .readers import embedded_layout_text, read_streams, sidecar_layout_path
 from .results import Provenance, check_output, to_frame, write_results
@@ -158,9 +158,13 @@ def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataF
     return frame
 
 
-def provenance(trial: Trial, settings: dict[str, Any]) -> Provenance:
-    from .layout import layout_to_yaml
+def recorded_options(decomposition: Decomposition) -> dict[str, Any]:
+    """A method's options as the file metadata records them (the normals are in the layout)."""
+    return {k: v for k, v in decomposition.options.items() if k != "normals"}
 
+
+def provenance(trial: Trial, settings: dict[str, Any]) -> Provenance:
+    """The file metadata of a trial's results: layout, settings, source, damage."""
     return Provenance(layout_yaml=layout_to_yaml(trial.layout), source=trial.source, damage=trial.damage,
                       settings={"rate_hz": trial.rate_hz, "layout": trial.layout_origin, **settings})
 
@@ -198,7 +202,7 @@ def write_decomposition(trial: Trial, result: Decomposition, target: str | Path,
     """Write one method's results for a trial and say what was written."""
     target = Path(target)
     frame = results_frame(trial, [result])
-    settings = {"method": result.method, "options": {k: v for k, v in result.options.items() if k != "normals"}}
+    settings = {"method": result.method, "options": recorded_options(result)}
     write_results(target, frame, provenance(trial, settings))
     certified = int(np.sum(result.diagnostics["certified"])) if "certified" in result.diagnostics else None
     return RunSummary(source=trial.source, output=target, method=result.method, samples=trial.n_samples,
@@ -258,7 +262,7 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
     frame = results_frame(trial, results)
     settings = {"methods": methods,
-                "options": {r.method: {k: v for k, v in r.options.items() if k != "normals"} for r in results}}
+                "options": {r.method: recorded_options(r) for r in results}}
     write_results(out, frame, provenance(trial, settings))
     picture = None
     if figure:
