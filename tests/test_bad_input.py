@@ -16,7 +16,6 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer as McapWriter
 from typer.testing import CliRunner
 
 from ifdt_cli.cli import app
@@ -24,6 +23,7 @@ from ifdt_cli.layout import layout_to_yaml, load_layout
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
+from raw_logs import bare_mcap
 
 TRIPOD = load_layout("tripod-120")
 DYAD = load_layout("dyad-120-60-120-60")
@@ -70,23 +70,6 @@ def logs(tmp_path_factory):
             "long": write_log(folder / "long.mcap", long, TRIPOD),
             "dyad": write_log(folder / "dyad.mcap", dyad, DYAD),
             "csv": write_log(folder / "tri.csv", tri, TRIPOD)}
-
-
-def bare_mcap(path: Path, topics: dict[str, list[bytes]], encoding: str = "json",
-              schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> Path:
-    """An MCAP with the given raw messages per topic (and optional metadata records)."""
-    with path.open("wb") as f:
-        writer = McapWriter(f)
-        writer.start()
-        for name, record in (metadata or {}).items():
-            writer.add_metadata(name, record)
-        schema_id = writer.register_schema(*schema) if schema else 0
-        for k, (topic, messages) in enumerate(topics.items()):
-            channel = writer.register_channel(topic, encoding, schema_id)
-            for j, data in enumerate(messages):
-                writer.add_message(channel, log_time=1000 * j + k, data=data, publish_time=0)
-        writer.finish()
-    return path
 
 
 def write(path: Path, text: str) -> Path:

@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.writer import Writer as McapWriter
 
 from ifdt_cli.errors import InputError, LayoutError, OutputError
 from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
@@ -16,6 +15,7 @@ from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_
                               sidecar_layout_path)
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import ROS2_MSGDEFS, write_log
+from raw_logs import bare_mcap
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 TRIPOD = load_layout("tripod-120")
@@ -78,7 +78,7 @@ def test_embedded_layout_round_trips(tmp_path, trial):
 
 
 def test_embedded_layout_absent(tmp_path):
-    path = _bare_mcap(tmp_path / "bare.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}']})
+    path = bare_mcap(tmp_path / "bare.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}']})
     assert embedded_layout_text(path) is None
 
 
@@ -204,8 +204,8 @@ def test_mcap_lacking_a_layout_topic(tmp_path, trial):
 
 
 def test_mcap_topic_without_messages(tmp_path):
-    path = _bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}'],
-                                            "/pad2/force": []})
+    path = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}'],
+                                           "/pad2/force": []})
     with pytest.raises(InputError, match=r"topic /pad2/force \(pad 2\) has no messages"):
         read_streams(path, _pads_layout(2))
 
@@ -215,7 +215,7 @@ def test_mcap_topic_without_messages(tmp_path):
     ("cdr", ("std_msgs/msg/String", "ros2msg", b"string data\n")),
 ])
 def test_mcap_unsupported_schema(tmp_path, encoding, schema):
-    path = _bare_mcap(tmp_path / "u.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
+    path = bare_mcap(tmp_path / "u.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
                       encoding=encoding, schema=schema)
     with pytest.raises(InputError, match=rf"topic /pad1/force has message encoding '{encoding}' "
                                          rf"with schema '{schema[0]}'.*WrenchStamped"):
@@ -224,7 +224,7 @@ def test_mcap_unsupported_schema(tmp_path, encoding, schema):
 
 def test_mcap_schema_that_does_not_parse(tmp_path, capsys):
     schema = ("geometry_msgs/msg/WrenchStamped", "ros2msg", b"garbage !!\n")
-    path = _bare_mcap(tmp_path / "s.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
+    path = bare_mcap(tmp_path / "s.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
                       encoding="cdr", schema=schema)
     with pytest.raises(InputError, match="topic /pad1/force has a schema 'geometry_msgs/msg/"
                                          "WrenchStamped' .ros2msg. that cannot be parsed"):
@@ -236,7 +236,7 @@ def test_ros2_message_that_does_not_fit_its_schema(tmp_path, trial):
     good = write_log(tmp_path / "good.mcap", trial, TRIPOD, encoding="ros2")
     schema = ("geometry_msgs/msg/WrenchStamped", "ros2msg",
               ROS2_MSGDEFS["geometry_msgs/msg/WrenchStamped"].encode())
-    path = _bare_mcap(tmp_path / "r.mcap", {"/pad1/force": [b"\x00\x01\x00\x00\x01"],
+    path = bare_mcap(tmp_path / "r.mcap", {"/pad1/force": [b"\x00\x01\x00\x00\x01"],
                                             "/pad2/force": [b"\x00"]}, encoding="cdr", schema=schema)
     with pytest.raises(InputError, match=r"message 0 \(counting from 0\) on topic /pad1/force is "
                                          "not a valid geometry_msgs/msg/WrenchStamped"):
@@ -253,7 +253,7 @@ def test_ros2_message_that_does_not_fit_its_schema(tmp_path, trial):
 ])
 def test_json_message_missing_a_field(tmp_path, payload, what):
     good = b'{"fx": 1, "fy": 2, "fz": 3}'
-    path = _bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [good, good], "/pad2/force": [good, payload]})
+    path = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [good, good], "/pad2/force": [good, payload]})
     with pytest.raises(InputError, match=rf"message 1 \(counting from 0\) on topic /pad2/force {what}"):
         read_streams(path, _pads_layout(2))
 
@@ -329,24 +329,9 @@ def _write_bytes(path: Path, data: bytes) -> Path:
     return path
 
 
-def _bare_mcap(path: Path, topics: dict[str, list[bytes]], encoding: str = "json",
-               schema: tuple[str, str, bytes] | None = None) -> Path:
-    """An MCAP with the given raw messages per topic and no layout record."""
-    with path.open("wb") as f:
-        writer = McapWriter(f)
-        writer.start()
-        schema_id = writer.register_schema(*schema) if schema else 0
-        for k, (topic, messages) in enumerate(topics.items()):
-            channel = writer.register_channel(topic, encoding, schema_id)
-            for j, data in enumerate(messages):
-                writer.add_message(channel, log_time=1000 * j + k, data=data, publish_time=0)
-        writer.finish()
-    return path
-
-
 def test_bare_mcap_helper_reads(tmp_path):
     msg = json.dumps({"force": {"x": 1.5, "y": -2.0, "z": 0.25}}).encode()
-    path = _bare_mcap(tmp_path / "b.mcap", {"/pad1/force": [msg], "/pad2/force": [msg, msg]})
+    path = bare_mcap(tmp_path / "b.mcap", {"/pad1/force": [msg], "/pad2/force": [msg, msg]})
     logs = read_streams(path, _pads_layout(2))
     np.testing.assert_array_equal(logs.streams[2].t_ns, [1, 1001])
     np.testing.assert_array_equal(logs.streams[1].values, [[1.5, -2.0, 0.25]])
