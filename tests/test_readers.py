@@ -216,7 +216,7 @@ def test_mcap_topic_without_messages(tmp_path):
 ])
 def test_mcap_unsupported_schema(tmp_path, encoding, schema):
     path = bare_mcap(tmp_path / "u.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
-                      encoding=encoding, schema=schema)
+                     encoding=encoding, schema=schema)
     with pytest.raises(InputError, match=rf"topic /pad1/force has message encoding '{encoding}' "
                                          rf"with schema '{schema[0]}'.*WrenchStamped"):
         read_streams(path, _pads_layout(2))
