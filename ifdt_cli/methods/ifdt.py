@@ -4,7 +4,7 @@ bounding constraint, with a certificate of global optimality per sample."""
 from __future__ import annotations
 
 from ..errors import MethodError
-from ..solvers.engine import SOLVERS, solve_ifdt
+from ..solvers.engine import BRANCH_NODES, SOLVERS, solve_ifdt
 from .base import Method, MethodOutput, register
 
 
@@ -12,14 +12,13 @@ from .base import Method, MethodOutput, register
 class Ifdt(Method):
     name = "ifdt"
     summary = "IFDT: maximal compensating forces under the bounding constraint (eqs. 9-11), certified"
-    defaults = {"solver": "batch", "search_starts": 8, "branch_nodes": 200}
+    defaults = {"solver": "batch", "branch_nodes": BRANCH_NODES}
     diagnostic_columns = {"upper_bound": float, "gap": float, "certified": bool}
 
-    def solve(self, forces, contact_positions, restart, solver="batch", search_starts=8, branch_nodes=200):
+    def solve(self, forces, contact_positions, restart, solver="batch", branch_nodes=BRANCH_NODES):
         if solver not in SOLVERS:
             raise MethodError(f"unknown IFDT solver '{solver}'", fix=f"use one of: {', '.join(SOLVERS)}.")
-        out = solve_ifdt(forces, contact_positions, restart, solver=solver, search_starts=int(search_starts),
-                         branch_nodes=int(branch_nodes))
+        out = solve_ifdt(forces, contact_positions, restart, solver=solver, branch_nodes=int(branch_nodes))
         return MethodOutput(compensating=out.compensating, status=out.status, iterations=out.iterations,
                             solve_us=out.solve_us,
                             diagnostics={"upper_bound": out.upper_bound, "gap": out.gap,

@@ -13,11 +13,12 @@ from typing import Callable
 
 import numpy as np
 
-from .branch import branch_and_bound
 from .ipopt import solve_local
-from .problem import Group, ray_to_boundary, split_groups
+from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
 from .relaxation import RelaxationResult, shor_bound, zero_bound
-from .search import CERTIFIED_GAP, POOL, relative_gap, search_sample
+
+#: node relaxations per open sample at most (measured: see the README's speed section)
+BRANCH_NODES = 2000
 
 
 @dataclass(frozen=True)
@@ -72,50 +73,31 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 }
 
 
-def _certify(group: Group, k: int, z: np.ndarray, bound: float, hint: np.ndarray, carried: list,
-             starts: int, nodes: int) -> tuple[np.ndarray, float, int, list]:
-    """Best point and proven bound for one sample the relaxation left open.
+def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: np.ndarray, bound: np.ndarray,
+                  relaxation: RelaxationResult, nodes: int) -> tuple[np.ndarray, float]:
+    """Local ascent and branch and bound (bnb.py) for the samples the relaxation left open; z and
+    bound are updated in place. Returns the nodes spent per open sample and the seconds taken."""
+    from .bnb import certify_open
 
-    Cheap first: local solves from the previous sample's local maxima, then branch and bound.
-    Only if that does not certify: the full multi-start search, then branch and bound again.
-    Returns z, the bound, the iterations and nodes spent, and the local maxima to carry on.
-    """
-    blocks, basis, forces = group.blocks, group.basis, group.forces[k]
-    proof = zero_bound(blocks, forces)
-    if proof is not None and relative_gap(proof, 0.0) <= CERTIFIED_GAP:
-        return np.zeros_like(z), min(proof, bound), 0, []
-    spent, pool = 0, []
-    rounds = ([(0, carried)] if carried else []) + [(starts, [])]
-    for count, previous in rounds:
-        z, iterations, found = search_sample(blocks, basis, forces, z, bound, count, hint, previous)
-        pool = sorted(pool + found, key=lambda q: -float(q @ q))[:POOL]
-        spent += iterations
-        if relative_gap(bound, float(z @ z)) > CERTIFIED_GAP and nodes > 0:
-            found_by = z
-            try:
-                z, bound, used = branch_and_bound(blocks, forces, z, bound, nodes, CERTIFIED_GAP)
-            except np.linalg.LinAlgError:
-                used = 0  # a node's linear algebra broke down: keep the feasible point and bound we have
-            spent += used
-            if z is not found_by:  # a relaxation's point: polish it to the local maximum it is near
-                z, polished = _polish_locally(blocks, basis, forces, z)
-                spent += polished
-        if relative_gap(bound, float(z @ z)) <= CERTIFIED_GAP:
-            break
-    return z, bound, spent, pool
-
-
-def _polish_locally(blocks, basis, forces, z) -> tuple[np.ndarray, int]:
-    """One local solve from z; the better of the two (both feasible)."""
-    local = solve_local(forces, basis, z)
-    polished = ray_to_boundary(blocks, forces[None], local.z[None])[0]
-    return (polished if np.all(np.isfinite(polished)) and polished @ polished > z @ z else z), local.iterations
+    start = time.perf_counter()
+    # an open sample carries the previous one's local maxima only if it follows it directly
+    follows = np.r_[False, np.diff(open_index) == 1] & ~restart[open_index]
+    found, proven, spent = certify_open(group.blocks, group.forces, open_index, follows, bound, z,
+                                        relaxation.multipliers, nodes, CERTIFIED_GAP)
+    z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
+    # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
+    # an LP proves it exactly (relaxation.zero_bound)
+    for k in open_index[np.sum(z[open_index] ** 2, axis=1) == 0.0]:
+        proof = zero_bound(group.blocks, group.forces[k])
+        if proof is not None:
+            bound[k] = min(bound[k], proof)
+    return spent, time.perf_counter() - start
 
 
 @dataclass(frozen=True)
 class IfdtSolution:
     """IFDT results in newtons: compensating (S, N, d) [N, object frame], status, iterations,
-    solve_us [us], upper_bound [N^2], gap, certified (see DESIGN section 5)."""
+    solve_us [us], upper_bound [N^2], gap, certified (docs/design.md, section 7)."""
 
     compensating: np.ndarray
     status: np.ndarray
@@ -124,17 +106,18 @@ class IfdtSolution:
     upper_bound: np.ndarray
     gap: np.ndarray
     certified: np.ndarray
+    nodes: np.ndarray        # branch-and-bound nodes spent per sample (0 where the root certified)
 
 
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
-               solver: str = "batch", search_starts: int = 8, branch_nodes: int = 200) -> IfdtSolution:
+               solver: str = "batch", branch_nodes: int = BRANCH_NODES) -> IfdtSolution:
     """Certified IFDT for valid samples: forces (S, N, d) [N], contact_positions (N, d) [m].
 
-    Samples the relaxation does not certify get a global search (at most search_starts local
-    solves) and then branch and bound (at most branch_nodes relaxations)."""
-    from .kernel import warm_up
+    Samples the relaxation does not certify get local ascents and then branch and bound (at most
+    branch_nodes node relaxations each)."""
+    from .bnb import warm_up
 
-    warm_up()  # compiling or loading the kernel is not part of any sample's time
+    warm_up()  # compiling or loading the kernels is not part of any sample's time
     propose = SOLVERS[solver]
     s, n, d = forces.shape
     compensating = np.zeros((s, n, d))
@@ -144,6 +127,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     upper = np.zeros(s)
     gap = np.zeros(s)
     broken = np.zeros(s, dtype=bool)
+    nodes = np.zeros(s, dtype=np.int64)
     for group in split_groups(forces, contact_positions):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
@@ -162,16 +146,13 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, np.sum(z**2, axis=1))
-        previous, pool = -2, []
-        for k in np.flatnonzero(gaps > CERTIFIED_GAP):
-            t0 = time.perf_counter()
-            # local maxima of the previous sample, if this one follows it directly
-            carried = pool if previous == k - 1 and not group_restart[k] else []
-            z[k], bound[k], spent, pool = _certify(group, k, z[k], float(bound[k]), relaxation.maximiser[k],
-                                                   carried, search_starts, branch_nodes)
-            proposal.iterations[k] += spent
-            previous = k
-            seconds[k] += time.perf_counter() - t0
+        open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
+        if open_index.size and branch_nodes > 0:
+            spent, taken = _certify_open(group, open_index, group_restart, z, bound, relaxation, branch_nodes)
+            proposal.iterations[open_index] += spent
+            nodes[group.index[open_index]] = spent
+            # the compiled call covers all open samples: its time is shared by the work each took
+            seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
@@ -184,4 +165,4 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         broken[group.index] = reached > bound * (1 + 1e-9) + 1e-300
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
                         solve_us=solve_us, upper_bound=upper, gap=gap,
-                        certified=(gap <= CERTIFIED_GAP) & ~broken)
+                        certified=(gap <= CERTIFIED_GAP) & ~broken, nodes=nodes)

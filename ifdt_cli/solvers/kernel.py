@@ -270,10 +270,11 @@ def _logdet(low):
 
 @njit(cache=True, error_model="numpy")
 def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
-                  logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n):
+                  logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
     work_*: scratch arrays allocated once per batch: (2, m, m), (3, m), (2, n, m), (2, n, n), (3, n).
+    prune_below: stop as soon as phi, a valid bound at every iterate, is at or below this value.
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
@@ -292,7 +293,7 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
     weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
     for _ in range(max_iter):
         ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
-        if not ok:
+        if not ok or phi <= prune_below:
             break
         _constraints(gram, lin, const, live, y, grad, v)
         if logdet:

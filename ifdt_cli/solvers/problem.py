@@ -23,6 +23,11 @@ from ..grasp import contact_blocks, null_space_basis
 ZERO_FORCE = 1e-12
 #: contact forces below this magnitude [N] are subnormal doubles, treated as exactly zero
 SUBNORMAL = float(np.finfo(float).tiny)
+#: gap at which a sample counts as certified (the `certified` column of the results)
+CERTIFIED_GAP = 1e-6
+#: the "tiny" of the gap's denominator, relative to the square of the largest contact force: a
+#: bound below it is zero to rounding (the objective of a normalised sample is of order 1)
+TINY_BOUND = 1e-12
 
 
 @dataclass(frozen=True)
@@ -99,7 +104,7 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
     """The point of the feasible set farthest along the ray through z: t*(u) u, u = z/|z|.
 
     t*(u) = min_i (f_i . A_i u) / |A_i u|^2 over contacts with A_i u != 0, and 0 if any of
-    those has f_i . A_i u < 0 (DESIGN section 8). The set is convex and contains 0, so the result
+    those has f_i . A_i u < 0 (docs/design.md, section 6.2). The set is convex and contains 0, so the result
     is feasible and at least as good as z whenever z is feasible. Shape (S, m).
     """
     length = np.linalg.norm(z, axis=1)
@@ -112,3 +117,10 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
     t = np.min(ratio, axis=1)
     t = np.where(np.isfinite(t) & (t > 0) & (length > 0), t, 0.0)
     return t[:, None] * u
+
+
+def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarray | float = 1.0) -> np.ndarray:
+    """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0; scale [N] is the largest
+    contact force (1 for normalised samples)."""
+    tiny = TINY_BOUND * np.asarray(scale, dtype=float) ** 2
+    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, np.maximum(tiny, 1e-300))

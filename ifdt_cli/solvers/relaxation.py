@@ -16,7 +16,7 @@ and phi - |y|^2 = N tau, so when the relaxation is tight the bound and the candi
 certified global optimum. Where it is not tight (the minimiser has M - I singular) phi still bounds
 the optimum and y is still feasible, but a local search must find better points.
 
-It dominates the bound of DESIGN section 8 that dualises W f_c = 0 only: that one is the same
+It dominates the bound of docs/design.md (section 6.3) that dualises W f_c = 0 only: that one is the same
 function restricted to mu_i > 1 for every contact.
 """
 
