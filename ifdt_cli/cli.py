@@ -1,27 +1,57 @@
-"""The `ifdt` command: parses arguments and calls the library; prints, never computes."""
+"""The `ifdt` command: parses arguments, calls the library, prints; computes nothing itself.
+
+Results go to stdout, everything else (progress, "wrote ...", warnings) to stderr. Errors a user
+can fix are IfdtError, turned into one paragraph and exit code 2 by the app's error handler
+(cli_core.App). The library is imported inside the commands, so that `ifdt --help`, `layouts`
+and shell completion stay fast.
+"""
 
 from __future__ import annotations
 
-import functools
-import sys
-import time
-import traceback
+import signal
 from pathlib import Path
-from typing import Callable, List, Optional
+from typing import Annotated, Any
 
 import typer
 
 from . import __version__
+from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, session,
+                       show_traceback)
 from .errors import IfdtError
 
 app = typer.Typer(
+    cls=App,
     help="Decompose measured interaction forces on a rigid object into manipulating forces (MF, "
          "they move it) and compensating forces (CF, they only squeeze it): IFDT, Virtual Linkage, "
-         "Yoshikawa-Nagai. Forces in N, positions in m, object frame.",
-    no_args_is_help=True, add_completion=False, rich_markup_mode=None,
+         "Yoshikawa-Nagai. Forces in N, positions in m, object frame.\n\n"
+         "Example: ifdt decompose sample_logs/dyad.mcap",
+    no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]})
 
-_state = {"debug": False}
+
+def _complete_layout(incomplete: str) -> list[str]:
+    from .layout import preset_names
+
+    return [name for name in preset_names() if name.startswith(incomplete)]
+
+
+# --- Options shared by several commands (one definition each) ----------------------------------
+LayoutOption = Annotated[str | None, typer.Option(
+    "--layout", "-l", autocompletion=_complete_layout, show_default=False, metavar="LAYOUT",
+    help="Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's "
+         "embedded ifdt.layout metadata, else <log stem>.layout.yaml beside it.")]
+RateOption = Annotated[float | None, typer.Option(
+    "--rate", show_default=False, metavar="HZ", help="Resample all pads to this rate [Hz]. Default: the first pad's clock.")]
+MuOption = Annotated[float | None, typer.Option(
+    "--mu", show_default=False, metavar="MU", help="Friction coefficient for yn. Default: the layout's.")]
+SolverOption = Annotated[Solver | None, typer.Option(
+    "--solver", parser=Solver.parse, show_default=False, help="IFDT solver. Default: batch.")]
+ProgressOption = Annotated[bool, typer.Option("--progress/--no-progress", help="Progress bar on stderr.")]
+FormatOption = Annotated[Format, typer.Option(
+    "--format", "-f", parser=Format.parse,
+    help="Results on stdout: text (a table), json (one document) or csv.")]
+OUTPUT_RULE = "A file for one input, a folder for several (an existing folder, or a new name without a suffix, " \
+              "is a folder; it is created)."
 
 
 def _version(value: bool) -> None:
@@ -31,265 +61,273 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _main(debug: bool = typer.Option(False, "--debug", help="Show a traceback with errors."),
-          version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                       help="Print the version and exit.")) -> None:
-    _state["debug"] = debug
+def _main(ctx: typer.Context,
+          debug: Annotated[bool, typer.Option("--debug", help="Show a traceback with errors.")] = False,
+          version: Annotated[bool, typer.Option("--version", "-V", callback=_version, is_eager=True,
+                                                help="Print the version and exit.")] = False) -> None:
+    ctx.obj = Session(debug=debug)
 
 
-def fail(message: str) -> None:
-    """Print one error paragraph on stderr and exit 2."""
-    typer.echo(f"ifdt: error: {message}", err=True)
-    raise typer.Exit(2)
+# --- The call sites into the batch runner (pipeline / parallel): one place -------------------
+def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target, rate: float | None,
+              options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter) -> list:
+    """Decompose the logs; a RunSummary or a Failure per log, in order."""
+    from .parallel import default_jobs, run_batch, run_on_dask
+
+    outputs = [target.file] if target.file is not None else None
+    if dask_scheduler:
+        return run_on_dask(dask_scheduler, paths, layout, method, target.folder, rate, options,
+                           outputs=outputs, progress=reporter)
+    return run_batch(paths, layout, method, target.folder, rate, options, jobs or default_jobs(),
+                     progress=reporter, outputs=outputs, on_total=reporter.set_total)
 
 
-def user_errors(command: Callable) -> Callable:
-    """Turn IfdtError into a message and exit code 2; Ctrl-C into a short note and exit 130."""
-    @functools.wraps(command)
-    def wrapper(*args, **kwargs):
-        try:
-            return command(*args, **kwargs)
-        except IfdtError as err:
-            if _state["debug"]:
-                traceback.print_exc()
-            fail(str(err))
-        except KeyboardInterrupt:
-            _interrupted()
-        except SystemError as err:
-            # Ctrl-C landing inside a compiled (numba) call surfaces as a SystemError caused by it
-            if not _caused_by_interrupt(err):
-                raise
-            _interrupted()
-    return wrapper
+def _record(summary):
+    """The printed record of a log's RunSummary or Failure."""
+    from .parallel import Failure
+    from .report import LogRecord
+
+    if isinstance(summary, Failure):
+        return LogRecord(path=str(summary.source), samples=summary.samples, error=summary.message)
+    return LogRecord(path=str(summary.source), output=str(summary.output), method=summary.method,
+                     samples=summary.samples, statuses=dict(summary.statuses), certified=summary.certified,
+                     wall_s=round(summary.seconds, 6), method_s=round(summary.solve_seconds, 6), damage=summary.damage)
 
 
-def _interrupted() -> None:
-    typer.echo("ifdt: interrupted; no result was written under its final name.", err=True)
-    raise typer.Exit(130)
+def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
+    """Compile (first run) or load the IFDT kernel before the work, saying so if it compiles,
+    so that neither the progress bar nor any timing sits silently through it."""
+    if "ifdt" not in methods:
+        return
+    from .progress import compiling_notice
+    from .solvers.kernel import warm_up
+
+    compiling_notice(warm_up, (lambda _: None) if quiet else state.note)
 
 
-def _caused_by_interrupt(err: BaseException) -> bool:
-    seen = set()
-    while err is not None and id(err) not in seen:
-        if isinstance(err, KeyboardInterrupt):
-            return True
-        seen.add(id(err))
-        err = err.__cause__ or err.__context__
-    return False
-
-
-LAYOUT_HELP = "Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's " \
-              "embedded ifdt.layout metadata, else <log stem>.layout.yaml beside it."
-
-
+# --- Commands ----------------------------------------------------------------------------------
 @app.command()
-@user_errors
 def decompose(
-    logs: List[str] = typer.Argument(..., help="MCAP or CSV logs, folders of logs, or glob patterns."),
-    layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP),
-    method: str = typer.Option("ifdt", "--method", "-m", help="ifdt, vl, yn or two-finger."),
-    output: Optional[Path] = typer.Option(None, "--output", "-o",
-                                          help="Result file (one log) or folder (several). "
-                                               "Default: <log stem>.ifdt.parquet beside each log."),
-    rate: Optional[float] = typer.Option(None, "--rate", help="Resample all pads to this rate [Hz]. "
-                                         "Default: the first pad's clock."),
-    solver: Optional[str] = typer.Option(None, "--solver", help="IFDT solver: batch (default) or ipopt."),
-    mu: Optional[float] = typer.Option(None, "--mu", help="Friction coefficient for yn (default: the layout's)."),
-    plot: bool = typer.Option(False, "--plot/--no-plot", help="Also write <result>.png beside each result."),
-    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1,
-                                       help="Parallel processes (default: the number of cores)."),
-    dask_scheduler: Optional[str] = typer.Option(None, "--dask-scheduler",
-                                                 help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log."),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    ctx: typer.Context,
+    logs: Annotated[list[str], typer.Argument(help="MCAP or CSV logs, folders of logs, or glob patterns.",
+                                              metavar="LOG", show_default=False)],
+    layout: LayoutOption = None,
+    method: Annotated[Method, typer.Option("--method", "-m", parser=Method.parse,
+                                           help="Decomposition method.")] = Method.ifdt,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"Where results go. {OUTPUT_RULE} Default: <log stem>.ifdt.parquet beside each log.")] = None,
+    rate: RateOption = None,
+    solver: SolverOption = None,
+    mu: MuOption = None,
+    plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Also write <result>.png beside each result.")] = False,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, show_default=False, metavar="N",
+                                             help="Parallel processes. Default: the number of cores.")] = None,
+    dask_scheduler: Annotated[str | None, typer.Option(
+        "--dask-scheduler", show_default=False, metavar="ADDRESS",
+        help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log.")] = None,
+    fmt: FormatOption = Format.text,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
+    progress: ProgressOption = True,
 ) -> None:
     """Decompose each sample of a log into CF and MF per contact; write a tidy Parquet table.
 
+    Prints per log the samples and the count of each status (text, json or csv); with several
+    logs a table. Progress and the files written go to stderr.
+
     Examples:
 
+    \b
       ifdt decompose sample_logs/dyad.mcap
-
       ifdt decompose trial.csv --layout tripod-120 --method vl -o out/trial.vl.parquet
-
-      ifdt decompose trials/ -o results/ --jobs 2
+      ifdt decompose trials/ -o results/ --jobs 2 --format json > runs.json
     """
-    from .parallel import Failure, default_jobs, expand_inputs, run_batch, run_on_dask
-    from .progress import progress_bar
-
+    from .parallel import expand_inputs
     from .pipeline import check_options
+    from .progress import RunClock, progress_bar
 
-    check_options(method, {"solver": solver, "mu": mu})   # before any log is read
+    state = session(ctx)
+    options = {"solver": solver.value if solver else None, "mu": mu}
+    check_options(method.value, options)   # before any log is read
     paths = expand_inputs(logs)
-    outputs = None
-    folder = None
-    if output is not None:
-        if len(paths) == 1 and not output.is_dir():
-            outputs = [output]
-        else:
-            if output.suffix == ".parquet":
-                fail(f"{output}: -o names one file but {len(paths)} logs were given. Fix: give a folder.")
-            try:
-                output.mkdir(parents=True, exist_ok=True)
-            except OSError as err:
-                why = "a file of that name exists" if output.exists() else err.strerror
-                fail(f"{output}: cannot create the output folder for {len(paths)} logs ({why}). "
-                     "Fix: give a new or existing folder with -o.")
-            folder = output
-    options = {"solver": solver, "mu": mu}
-    started = time.perf_counter()
-    with progress_bar("decompose", progress) as reporter:
-        if dask_scheduler:
-            summaries = run_on_dask(dask_scheduler, paths, layout, method, folder, rate, options,
-                                    outputs=outputs, progress=reporter)
-        else:
-            summaries = run_batch(paths, layout, method, folder, rate, options, jobs or default_jobs(),
-                                  progress=reporter, outputs=outputs, on_total=reporter.set_total)
-    failures = [s for s in summaries if isinstance(s, Failure)]
-    if len(paths) == 1 and failures:
-        _debug_traceback(failures[0])
-        fail(failures[0].message)
-    for summary in summaries:
-        if isinstance(summary, Failure):
-            _debug_traceback(summary)
-            typer.echo(f"ifdt: error: {summary.message}", err=True)
-            continue
-        typer.echo(f"{summary.source}: {summary.status_line()}")
-        typer.echo(f"  wrote {summary.output} (method: {summary.solve_seconds:.2f} s, "
-                   f"{summary.solve_seconds / max(summary.samples, 1) * 1e6:.0f} us per sample)")
-        if summary.damage:
-            typer.echo(f"  warning: {summary.damage}", err=True)
-        if plot:
-            from .plots import plot_results
-
-            figure = plot_results(summary.output, summary.output.with_suffix(".png"))
-            typer.echo(f"  wrote {figure}")
-    if len(paths) > 1:
-        typer.echo(_batch_table(summaries))
-        typer.echo(f"{len(paths)} logs in {time.perf_counter() - started:.2f} s")
-    if failures:
+    target = output_target(output, len(paths))
+    clock = RunClock()
+    _prepare_solver([method.value], state, quiet)
+    with progress_bar("decompose", progress and not quiet) as reporter:
+        summaries = _run_logs(paths, layout, method.value, target, rate, options, jobs, dask_scheduler,
+                              reporter)
+    records = [_record(s) for s in summaries]
+    for summary, record in zip(summaries, records):
+        if record.failed:
+            show_traceback(ctx, getattr(summary, "error", None))
+    if len(records) == 1 and records[0].failed:
+        raise IfdtError(records[0].error)
+    for record in records:
+        if record.failed:
+            typer.echo(f"ifdt: error: {record.error}", err=True)
+    figures = _draw_results(records) if plot else {}
+    timing = clock.stop()
+    if not quiet:
+        _print_decompose(state, records, fmt, timing, figures)
+    if any(r.failed for r in records):
         raise typer.Exit(2)
 
 
-def _debug_traceback(failure) -> None:
-    """With --debug, the traceback of a log's error (run_batch returns errors as data)."""
-    if _state["debug"] and failure.error is not None:
-        traceback.print_exception(failure.error, file=sys.stderr)
+def _draw_results(records) -> dict[str, Path]:
+    from .plots import plot_results
+
+    return {r.output: plot_results(r.output, Path(r.output).with_suffix(".png"))
+            for r in records if not r.failed}
 
 
-def _batch_table(summaries) -> str:
-    from .parallel import Failure
+def _print_decompose(state: Session, records, fmt: Format, timing, figures: dict[str, Path]) -> None:
+    """Results on stdout in the chosen format; what was written, warnings and timing on stderr."""
+    from .report import batch_table, render_csv, render_json
 
-    # per log the time its method took (in parallel runs the logs share the wall clock)
-    rows = [["file", "samples", "statuses", "method s"]]
-    for s in summaries:
-        if isinstance(s, Failure):
-            rows.append([s.source.name, "-", "FAILED (see above)", "-"])
-        else:
-            rows.append([s.source.name, str(s.samples), ", ".join(f"{n} {k}" for k, n in s.statuses.items()),
-                         f"{s.solve_seconds:.2f}"])
-    widths = [max(len(r[k]) for r in rows) for k in range(4)]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+    if fmt is Format.json:
+        typer.echo(render_json(records, timing))
+    elif fmt is Format.csv:
+        typer.echo(render_csv(records))
+    elif len(records) == 1:
+        typer.echo(records[0].status_line())
+    else:
+        state.out.print(batch_table(records))
+    for record in records:
+        if record.failed:
+            continue
+        state.note(record.timing_line())
+        if record.output in figures:
+            state.note(f"wrote {figures[record.output]}")
+        if record.damage:
+            state.note(f"warning: {record.damage}")
+    state.note(f"{len(records)} log{'s' if len(records) > 1 else ''}: {timing.line()}")
 
 
 @app.command()
-@user_errors
 def compare(
-    log: Path = typer.Argument(..., help="MCAP or CSV log."),
-    layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP),
-    methods: str = typer.Option("vl,yn,ifdt", "--methods", help="Comma-separated methods to compare."),
-    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Folder for <stem>.compare.parquet "
-                                          "and <stem>.compare.png. Default: beside the log."),
-    rate: Optional[float] = typer.Option(None, "--rate", help="Resample all pads to this rate [Hz]."),
-    mu: Optional[float] = typer.Option(None, "--mu", help="Friction coefficient for yn (default: the layout's)."),
-    solver: Optional[str] = typer.Option(None, "--solver", help="IFDT solver: batch (default) or ipopt."),
-    fmt: Optional[str] = typer.Option(None, "--format", help="table (default on a terminal), text, csv or json."),
-    plot: bool = typer.Option(True, "--plot/--no-plot", help="Write the compare figure."),
-    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress bar on stderr."),
+    ctx: typer.Context,
+    log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
+    layout: LayoutOption = None,
+    methods: Annotated[str, typer.Option("--methods", help="Comma-separated methods to compare: "
+                                         f"{Method.names()}.")] = "vl,yn,ifdt",
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"The results file (the figure goes beside it, .png), or a folder for "
+             f"<stem>.compare.parquet and .png. {OUTPUT_RULE} Default: beside the log.")] = None,
+    rate: RateOption = None,
+    mu: MuOption = None,
+    solver: SolverOption = None,
+    fmt: FormatOption = Format.text,
+    plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the compare figure.")] = True,
+    progress: ProgressOption = True,
 ) -> None:
-    """Run several methods on the same samples and print one row per method: samples decomposed,
+    """Run several methods on the same samples and print, per method: samples decomposed,
     empty-set rate, share with virtual forces, mean |f_c| and |f_m| per contact, time per sample.
 
     Example:
 
-      ifdt compare sample_logs/tripod_fast.mcap --methods vl,yn,ifdt
+    \b
+      ifdt compare sample_logs/tripod_fast.mcap --methods vl,yn,ifdt -o out/
     """
-    from .compare import RENDERERS, render_rich
-    from .methods import get_method
+    from .compare import render_csv, render_json, render_table
     from .pipeline import run_compare
-    from .progress import progress_bar
+    from .progress import RunClock, progress_bar
 
-    names = [m.strip() for m in methods.split(",") if m.strip()]
+    state = session(ctx)
+    names = [Method.parse(m.strip()).value for m in methods.split(",") if m.strip()]
     if not names:
-        fail("--methods is empty. Fix: give e.g. --methods vl,yn,ifdt.")
-    for name in names:
-        get_method(name)
-    choice = fmt or ("table" if sys.stdout.isatty() else "text")
-    if choice not in ("table", *RENDERERS):
-        fail(f"--format {choice} is not known. Fix: use table, text, csv or json.")
+        raise IfdtError("--methods is empty", fix=f"give e.g. --methods vl,yn,ifdt (known: {Method.names()}).")
+    target = output_target(output, 1)
+    clock = RunClock()
+    _prepare_solver(names, state, quiet=False)
     with progress_bar("compare", progress) as reporter:
-        run = run_compare(log, layout, names, output, rate, {"mu": mu, "solver": solver},
-                          figure=plot, progress=reporter, on_total=reporter.set_total)
-    if choice == "table":
-        from rich.console import Console
-
-        Console().print(render_rich(run.summaries))
+        # compare's one call site into the pipeline
+        run = run_compare(log, layout, names, target.folder, rate,
+                          {"mu": mu, "solver": solver.value if solver else None}, figure=plot,
+                          progress=reporter, on_total=reporter.set_total, output=target.file)
+    if fmt is Format.json:
+        typer.echo(render_json(run.summaries))
+    elif fmt is Format.csv:
+        typer.echo(render_csv(run.summaries))
     else:
-        typer.echo(RENDERERS[choice](run.summaries))
-    notes = [f"wrote {run.output}"] + ([f"wrote {run.figure}"] if run.figure else [])
-    typer.echo("\n".join(notes), err=choice in ("csv", "json"))
+        state.out.print(render_table(run.summaries, title=f"{run.source.name}: methods compared"))
+    state.note(f"wrote {run.output}")
+    if run.figure:
+        state.note(f"wrote {run.figure}")
     if run.damage:
-        typer.echo(f"warning: {run.damage}", err=True)
+        state.note(f"warning: {run.damage}")
+    state.note(clock.stop().line())
 
 
 @app.command()
-@user_errors
 def plot(
-    results: Path = typer.Argument(..., help="A .parquet file written by `ifdt decompose` or `ifdt compare`."),
-    output: Optional[Path] = typer.Option(None, "--output", "-o", help="PNG, PDF or SVG to write. "
-                                          "Default: the results file with .png."),
-    method: Optional[str] = typer.Option(None, "--method", "-m", help="Method to draw (default: ifdt if present)."),
-    contacts: Optional[str] = typer.Option(None, "--contacts", help="Pad ids to draw, e.g. 1,2."),
-    start: Optional[float] = typer.Option(None, "--start", help="First time to draw [s]."),
-    end: Optional[float] = typer.Option(None, "--end", help="Last time to draw [s]."),
+    results: Annotated[Path, typer.Argument(help="A .parquet file written by `ifdt decompose` or `ifdt compare`.",
+                                            show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"PNG, PDF or SVG to write, or a folder for <results stem>.png. {OUTPUT_RULE} "
+             "Default: the results file with .png.")] = None,
+    method: Annotated[Method | None, typer.Option("--method", "-m", parser=Method.parse, show_default=False,
+                                                  help="Method to draw. Default: ifdt if present.")] = None,
+    contacts: Annotated[list[int] | None, typer.Option(
+        "--contacts", "-c", show_default=False, metavar="PAD", help="A pad id to draw; repeat for several. Default: all.")] = None,
+    start: Annotated[float | None, typer.Option("--start", help="First time to draw [s].", show_default=False)] = None,
+    end: Annotated[float | None, typer.Option("--end", help="Last time to draw [s].", show_default=False)] = None,
 ) -> None:
     """Draw |f|, |f_m| and |f_c| of every contact over time, under the object seen from above
     with the measured forces at the pads (like the paper's Fig. 8).
 
     Example:
 
-      ifdt plot sample_logs/dyad.ifdt.parquet -o dyad.pdf --contacts 1,2 --start 1 --end 3
+    \b
+      ifdt plot sample_logs/dyad.ifdt.parquet -o dyad.pdf -c 1 -c 2 --start 1 --end 3
     """
     from .plots import plot_results
 
-    pads = None
-    if contacts:
-        try:
-            pads = [int(c) for c in contacts.split(",") if c.strip()]
-        except ValueError:
-            fail(f"--contacts {contacts}: not a list of pad ids. Fix: give e.g. --contacts 1,2.")
-    target = output or results.with_suffix(".png")
-    figure = plot_results(results, target, method=method, contacts=pads, start=start, end=end)
-    typer.echo(f"wrote {figure}")
+    target = output_target(output, 1)
+    figure = target.file or (target.folder or results.parent) / f"{results.stem}.png"
+    written = plot_results(results, figure, method=method.value if method else None,
+                           contacts=contacts or None, start=start, end=end)
+    typer.echo(f"wrote {written}", err=True)
 
 
 @app.command()
-@user_errors
-def layouts() -> None:
-    """List the layout presets shipped with ifdt, with their pads."""
+def layouts(ctx: typer.Context) -> None:
+    """List the layout presets shipped with ifdt: pads, positions [m], dims, friction.
+
+    Example:
+
+    \b
+      ifdt layouts
+    """
+    from rich.table import Table
+
     from .layout import load_layout, preset_names
 
+    table = Table(title="layout presets (use one with --layout NAME)", title_justify="left")
+    for column in ("preset", "dims", "mu", "pad", "x [m]", "y [m]", "z [m]"):
+        table.add_column(column, justify="left" if column == "preset" else "right")
     for name in preset_names():
         lay = load_layout(name)
-        pads = ", ".join(f"{p.id}@({p.position[0]:+.4f}, {p.position[1]:+.4f}, {p.position[2]:+.4f}) m"
-                         for p in lay.pads)
-        typer.echo(f"{name}: {len(lay.pads)} pads, dims {lay.dims}, mu {lay.friction_coefficient}: {pads}")
-    typer.echo("Use one with --layout NAME, or write your own YAML (see README, 'Layouts').")
+        for k, pad in enumerate(lay.pads):
+            head = [name, str(lay.dims), f"{lay.friction_coefficient:g}"] if k == 0 else ["", "", ""]
+            table.add_row(*head, str(pad.id), *(f"{v:+.4f}" for v in pad.position[:3]),
+                          end_section=k == len(lay.pads) - 1)
+    session(ctx).out.print(table)
+    session(ctx).note("Write your own layout as YAML: see README, 'Layouts'.")
 
 
 @app.command()
-@user_errors
-def info(log: Path = typer.Argument(..., help="MCAP or CSV log."),
-         layout: Optional[str] = typer.Option(None, "--layout", "-l", help=LAYOUT_HELP)) -> None:
-    """Print a log's topics (or columns), message counts, rates, duration, and the layout it would use."""
+def info(ctx: typer.Context,
+         log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
+         layout: LayoutOption = None) -> None:
+    """Print a log's topics (or columns), message counts, rates, duration, and the layout it would use.
+
+    Example:
+
+    \b
+      ifdt info sample_logs/dyad.mcap --layout dyad-120-60-120-60
+    """
     from .layout import layout_to_yaml
     from .pipeline import resolve_layout
     from .readers import describe_log
@@ -309,29 +347,31 @@ def info(log: Path = typer.Argument(..., help="MCAP or CSV log."),
 
 
 @app.command()
-@user_errors
 def simulate(
-    output: Path = typer.Option(..., "--output", "-o", help="LOG.mcap or LOG.csv to write."),
-    layout: str = typer.Option("tripod-120", "--layout", "-l", help="Preset name or YAML file."),
-    duration: float = typer.Option(5.0, "--duration", help="Trial length [s]."),
-    rate: float = typer.Option(100.0, "--rate", help="Nominal sensor rate [Hz]."),
-    mass: float = typer.Option(5.0, "--mass", help="Simulated inertia of the object [kg] (paper: 5 or 10)."),
-    period: float = typer.Option(2.5, "--period", help="Time for one clockwise circle [s]."),
-    seed: int = typer.Option(0, "--seed", help="Random seed (noise, clocks)."),
-    circle: float = typer.Option(0.1, "--circle-radius", help="Radius of the circle the object follows [m]."),
-    grip: float = typer.Option(2.0, "--grip", help="Squeeze per pad [N] (raised where a pad would slip)."),
-    noise: float = typer.Option(0.02, "--noise", help="Sensor noise, standard deviation per component [N]."),
-    jitter: bool = typer.Option(True, "--clock-jitter/--shared-clock",
-                                help="Each sensor on its own clock, or all on one."),
-    encoding: Optional[str] = typer.Option(None, "--encoding",
-                                           help="MCAP: json (default), json-nested, ros2 or ros2-vector3; "
-                                                "CSV: wide (default) or long."),
+    output: Annotated[Path, typer.Option("--output", "-o", show_default=False, metavar="PATH",
+                                         help="LOG.mcap or LOG.csv to write.")],
+    layout: Annotated[str, typer.Option("--layout", "-l", autocompletion=_complete_layout,
+                                        help="Preset name or YAML file.")] = "tripod-120",
+    duration: Annotated[float, typer.Option("--duration", help="Trial length [s].")] = 5.0,
+    rate: Annotated[float, typer.Option("--rate", help="Nominal sensor rate [Hz].")] = 100.0,
+    mass: Annotated[float, typer.Option("--mass", help="Simulated inertia of the object [kg] (paper: 5 or 10).")] = 5.0,
+    period: Annotated[float, typer.Option("--period", help="Time for one clockwise circle [s].")] = 2.5,
+    seed: Annotated[int, typer.Option("--seed", help="Random seed (noise, clocks).")] = 0,
+    circle: Annotated[float, typer.Option("--circle-radius", help="Radius of the circle the object follows [m].")] = 0.1,
+    grip: Annotated[float, typer.Option("--grip", help="Squeeze per pad [N] (raised where a pad would slip).")] = 2.0,
+    noise: Annotated[float, typer.Option("--noise", help="Sensor noise, standard deviation per component [N].")] = 0.02,
+    jitter: Annotated[bool, typer.Option("--clock-jitter/--shared-clock",
+                                         help="Each sensor on its own clock, or all on one.")] = True,
+    encoding: Annotated[Encoding | None, typer.Option(
+        "--encoding", parser=Encoding.parse, show_default=False,
+        help="MCAP: json (default), json-nested, ros2 or ros2-vector3; CSV: wide (default) or long.")] = None,
 ) -> None:
     """Write a synthetic trial like the paper's experiments: a 5 cm cylinder driven clockwise
     along a horizontal circle by the pads, with grip squeeze, sensor noise and per-pad clocks.
 
     Example:
 
+    \b
       ifdt simulate --layout dyad-120-60-120-60 --duration 5 --rate 200 --mass 10 -o dyad.mcap
     """
     from .layout import load_layout
@@ -342,11 +382,11 @@ def simulate(
     for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period),
                         ("--circle-radius", circle)):
         if not value > 0:
-            fail(f"{name} must be positive, got {value}. Fix: give a value > 0.")
+            raise IfdtError(f"{name} must be positive, got {value}", fix="give a value > 0.")
     trial = simulate_trial(lay, duration_s=duration, rate_hz=rate, mass_kg=mass, period_s=period, seed=seed,
                            circle_radius_m=circle, grip_n=grip, noise_n=noise, clock_jitter=jitter)
-    path = write_log(output, trial, lay, encoding=encoding)
-    typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg")
+    path = write_log(output, trial, lay, encoding=encoding.value if encoding else None)
+    typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg", err=True)
 
 
 def _terminated(signum, frame) -> None:
@@ -355,9 +395,7 @@ def _terminated(signum, frame) -> None:
 
 
 def main() -> None:
-    """Console-script entry point."""
-    import signal
-
+    """Console-script entry point: the app, with a kill handled like Ctrl-C."""
     signal.signal(signal.SIGTERM, _terminated)
     app()
 

@@ -1,6 +1,6 @@
 """Several methods on the same samples: the summary table of `ifdt compare`.
 
-One row per method: how many samples it decomposed, how often it produced virtual forces
+Per method: how many samples it decomposed, how often it produced virtual forces
 (bound_violation > 1e-9 relative to the sample's largest |f_i|^2: a manipulating plus compensating
 force that does more work than the measured force, eq. 6), the mean |f_c| and |f_m| per contact
 [N] over the samples it decomposed, and its time per sample [us].
@@ -14,6 +14,8 @@ import json
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from rich import box
+from rich.table import Table
 
 from .methods import Decomposition
 
@@ -57,29 +59,33 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
 
 
 def table_rows(summaries: list[MethodSummary]) -> tuple[list[str], list[list[str]]]:
-    """Header and text cells of the comparison table."""
+    """The comparison table transposed: one column per method (methods are few, pads may be
+    many), one row per quantity. Returns the header and the rows of text cells."""
     pads = list(summaries[0].mean_cf) if summaries else []
-    header = (["method", "samples", "decomposed", "empty", "virtual"]
-              + [f"|fc{p}| N" for p in pads] + [f"|fm{p}| N" for p in pads] + ["us/sample"])
-    rows = []
-    for s in summaries:
-        rows.append([s.method, str(s.samples), f"{s.decomposed:.1%}", f"{s.empty:.1%}", f"{s.virtual:.1%}"]
-                    + [_number(s.mean_cf[p]) for p in pads] + [_number(s.mean_mf[p]) for p in pads]
-                    + [f"{s.us_per_sample:.1f}"])
-    return header, rows
+    rows = [["samples", *(str(s.samples) for s in summaries)],
+            ["decomposed", *(f"{s.decomposed:.1%}" for s in summaries)],
+            ["empty set", *(f"{s.empty:.1%}" for s in summaries)],
+            ["virtual forces", *(f"{s.virtual:.1%}" for s in summaries)]]
+    rows += [[f"mean |f_c| pad {p} [N]", *(_number(s.mean_cf[p]) for s in summaries)] for p in pads]
+    rows += [[f"mean |f_m| pad {p} [N]", *(_number(s.mean_mf[p]) for s in summaries)] for p in pads]
+    rows.append(["time per sample [us]", *(f"{s.us_per_sample:.1f}" for s in summaries)])
+    return ["", *(s.method for s in summaries)], rows
 
 
 def _number(value: float) -> str:
     return "-" if not np.isfinite(value) else f"{value:.3f}"
 
 
-def render_text(summaries: list[MethodSummary]) -> str:
-    """Plain aligned columns, for pipes and files."""
+def render_table(summaries: list[MethodSummary], title: str | None = None) -> Table:
+    """The comparison as a rich Table (a terminal draws it in colour, a pipe gets plain text)."""
     header, rows = table_rows(summaries)
-    widths = [max(len(r[k]) for r in [header, *rows]) for k in range(len(header))]
-    lines = ["  ".join(cell.rjust(w) if k else cell.ljust(w) for k, (cell, w) in enumerate(zip(r, widths)))
-             for r in [header, *rows]]
-    return "\n".join(lines)
+    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column(header[0], style="bold")
+    for name in header[1:]:
+        table.add_column(name, justify="right")
+    for row in rows:
+        table.add_row(*row)
+    return table
 
 
 def render_csv(summaries: list[MethodSummary]) -> str:
@@ -96,7 +102,7 @@ def render_csv(summaries: list[MethodSummary]) -> str:
 
 
 def render_json(summaries: list[MethodSummary]) -> str:
-    """A JSON list of the rows (NaN as null)."""
+    """A JSON list of the methods' rows (NaN as null)."""
     def clean(value):
         if isinstance(value, float) and not np.isfinite(value):
             return None
@@ -104,19 +110,3 @@ def render_json(summaries: list[MethodSummary]) -> str:
             return {str(k): clean(v) for k, v in value.items()}
         return value
     return json.dumps([{k: clean(v) for k, v in asdict(s).items()} for s in summaries], indent=2)
-
-
-def render_rich(summaries: list[MethodSummary]):
-    """A rich Table for a terminal."""
-    from rich.table import Table
-
-    header, rows = table_rows(summaries)
-    table = Table(title="ifdt compare", show_lines=False)
-    for k, name in enumerate(header):
-        table.add_column(name, justify="left" if k == 0 else "right")
-    for row in rows:
-        table.add_row(*row)
-    return table
-
-
-RENDERERS = {"text": render_text, "csv": render_csv, "json": render_json}

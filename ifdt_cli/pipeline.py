@@ -237,8 +237,11 @@ class CompareRun:
 def run_compare(log: str | Path, layout: str | Path | None = None, methods: list[str] | None = None,
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
-                progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> CompareRun:
-    """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png)."""
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None,
+                output: str | Path | None = None) -> CompareRun:
+    """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
+
+    output: the results file instead (its folder must exist); the figure goes beside it."""
     from .compare import summarise
 
     methods = methods or ["vl", "yn", "ifdt"]
@@ -248,7 +251,7 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         check_options("ifdt", {"solver": options["solver"]})
     trial = load_trial(log, layout, rate_hz)
     folder = Path(output_dir) if output_dir is not None else trial.source.parent
-    if not folder.exists():        # as decompose does for several logs
+    if output is None and not folder.exists():        # as decompose does for several logs
         try:
             folder.mkdir(parents=True)
         except OSError as err:
@@ -256,7 +259,8 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
 
             raise OutputError(f"cannot create the output folder ({err.strerror})", source=str(folder),
                               fix="give a new or existing folder with -o.") from err
-    out = check_output(default_output(trial.source, ".compare.parquet", folder))
+    out = check_output(Path(output) if output is not None
+                       else default_output(trial.source, ".compare.parquet", folder))
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
@@ -266,12 +270,9 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
     write_results(out, frame, provenance(trial, settings))
     picture = None
     if figure:
-        import json
-
         from .plots import plot_compare
 
-        frame.attrs["ifdt.source"] = json.dumps({"name": trial.source.name})   # the figure's title
-
-        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout)
+        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout,
+                               title=trial.source.name)
     return CompareRun(source=trial.source, summaries=[summarise(r, trial.layout.pad_ids) for r in results],
                       output=out, figure=picture, damage=trial.damage)

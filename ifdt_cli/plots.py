@@ -1,12 +1,14 @@
 """Figures of decomposition results, like the paper's Figs. 8 and 9 (section IV).
 
-:func:`plot_results` shows one method: on top the object seen from above with the measured
+:func:`results_figure` shows one method: on top the object seen from above with the measured
 interaction forces (IFs) f_i drawn at the pads at a few instants, below one panel per contact with
-|f|, |f_m| and |f_c| [N] over time t [s]. :func:`plot_compare` puts methods side by side: per
+|f|, |f_m| and |f_c| [N] over time t [s]. :func:`compare_figure` puts methods side by side: per
 method the manipulating and the compensating force magnitudes of every contact over time.
 
-Both read a results table (DESIGN section 5) from a Parquet file or a DataFrame, never modify it,
-and write PNG, PDF or SVG (chosen by the output's suffix) atomically. Forces are in newtons in the
+Both read a results table (docs/design.md, section 6) from a Parquet file or a DataFrame, never
+modify it, and return a :class:`matplotlib.figure.Figure` (no pyplot, no backend switch: safe
+in a notebook or a GUI). :func:`plot_results` and :func:`plot_compare` also write it as PNG, PDF
+or SVG (chosen by the output's suffix), atomically. Forces are in newtons in the
 object frame; the top view shows their x-y components. Long logs are thinned for display only
 (a min/max envelope per bucket, see :func:`decimate`); the data are never changed.
 
@@ -18,29 +20,27 @@ from __future__ import annotations
 
 import json
 import textwrap
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
+from typing import Any
 
 import matplotlib
+import numpy as np
+import pandas as pd
+from matplotlib.axes import Axes
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from matplotlib.gridspec import SubplotSpec
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch, Polygon
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+from scipy.spatial import ConvexHull, QhullError
 
-# Agg before pyplot: figures are written in batch runs and CI without any display.
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.gridspec import SubplotSpec  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
-from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # noqa: E402
-
-from .atomic import replaced_atomically  # noqa: E402
-from .errors import LayoutError, OutputError  # noqa: E402
-from .layout import Layout, parse_layout  # noqa: E402
-from .methods.base import EMPTY, FAILED, MISSING, OK  # noqa: E402
-from .results import BASE_COLUMNS, read_results  # noqa: E402
+from .atomic import replaced_atomically
+from .errors import LayoutError, OutputError
+from .layout import Layout, parse_layout
+from .methods.base import EMPTY, FAILED, MISSING, OK
+from .results import BASE_COLUMNS, read_results
 
 # --- The house style, defined once -------------------------------------------------------------
 #: figure width [in]: a double column of a two-column paper; fonts stay readable at half of it
@@ -87,20 +87,35 @@ LABEL_F, LABEL_FM, LABEL_FC = r"$|f|$ measured", r"$|f_m|$ manipulating", r"$|f_
 
 
 # --- Public API --------------------------------------------------------------------------------
-def plot_results(results: str | Path | pd.DataFrame, output: str | Path, *, method: str | None = None,
-                 contacts: list[int] | None = None, start: float | None = None,
-                 end: float | None = None, layout: Layout | None = None) -> Path:
-    """Figure of one method's decomposition; returns the written file.
+def plot_results(results: str | Path | pd.DataFrame, output: str | Path, **options: Any) -> Path:
+    """Write :func:`results_figure` (same options) to output (.png, .pdf or .svg); returns it.
 
-    results: a results Parquet file or its table (DESIGN section 5). output: .png, .pdf or .svg.
+    Raises OutputError for an unsupported suffix or a missing folder before any drawing."""
+    target, fmt = _check_output(output)
+    return _save(results_figure(results, **options), target, fmt)
+
+
+def plot_compare(results: str | Path | pd.DataFrame, output: str | Path, **options: Any) -> Path:
+    """Write :func:`compare_figure` (same options) to output (.png, .pdf or .svg); returns it."""
+    target, fmt = _check_output(output)
+    return _save(compare_figure(results, **options), target, fmt)
+
+
+def results_figure(results: str | Path | pd.DataFrame, *, method: str | None = None,
+                   contacts: list[int] | None = None, start: float | None = None,
+                   end: float | None = None, layout: Layout | None = None,
+                   title: str | None = None) -> Figure:
+    """Figure of one method's decomposition.
+
+    results: a results Parquet file or its table (docs/design.md, section 6).
     method: which method to show (default ``ifdt`` if present, else the file's first).
     contacts: pad ids to show (default all). start, end: time window [s] on the ``t`` column.
     layout: the sensor layout for the top view (default: the file's ``ifdt.layout`` metadata,
-    else the pads' r_x, r_y columns). Raises OutputError for an unknown method or contact, an
-    empty window or an unsupported suffix.
+    else the pads' r_x, r_y columns). title: what the heading calls the data (default: the
+    log's name from the file's metadata, else the file's name, else the layout's name).
+    Raises OutputError for an unknown method or contact or an empty window.
     """
-    target, fmt = _check_output(output)
-    data = _load(results, layout)
+    data = _load(results, layout, title)
     name = _pick_method(data, method)
     rows = data.frame[data.frame["method"] == name]
     shown = _pick_contacts(data, contacts)
@@ -108,7 +123,8 @@ def plot_results(results: str | Path | pd.DataFrame, output: str | Path, *, meth
     series = _series(rows, name, shown)
     colours = [data.colour(c) for c in shown]
 
-    with _figure(TOP_IN + PANEL_IN * len(shown) + 0.35) as fig:
+    with matplotlib.rc_context(STYLE):
+        fig = _new_figure(TOP_IN + PANEL_IN * len(shown) + 0.35)
         grid = fig.add_gridspec(len(shown) + 1, 1, height_ratios=[TOP_IN] + [PANEL_IN] * len(shown))
         ax_map, ax_key = _top_row(grid[0])
         good = series.ok if np.any(series.ok) else series.measured
@@ -137,35 +153,36 @@ def plot_results(results: str | Path | pd.DataFrame, output: str | Path, *, meth
         heading = (f"{METHOD_NAMES.get(name, name)} ({name}): {data.title}\n"
                    f"{len(shown)} pads, {_samples_text(series)}")
         _draw_key(ax_key, handles, heading, len(instants))
-        return _save(fig, target, fmt)
+    return fig
 
 
-def plot_compare(results: str | Path | pd.DataFrame, output: str | Path, *,
-                 methods: list[str] | None = None, layout: Layout | None = None) -> Path:
-    """Methods side by side (like the paper's Figs. 8 and 9); returns the written file.
+def compare_figure(results: str | Path | pd.DataFrame, *, methods: list[str] | None = None,
+                   layout: Layout | None = None, title: str | None = None) -> Figure:
+    """Methods side by side (like the paper's Figs. 8 and 9).
 
     One column per method, rows |f_m| and |f_c| [N] of every contact over t [s], one colour per
     contact in every panel and one y scale per row. Samples a method did not decompose (empty,
     failed, missing) are gaps, shaded, and counted in the column title. A top row shows the
     object from above with the measured IFs. methods: which and in what order (default: all in
-    the file, in the paper's order vl, yn, ifdt). Raises OutputError for an unknown method.
+    the file, in the paper's order vl, yn, ifdt). layout, title: as for :func:`results_figure`.
+    Raises OutputError for an unknown method.
     """
-    target, fmt = _check_output(output)
-    data = _load(results, layout)
+    data = _load(results, layout, title)
     names = _pick_methods(data, methods)
     shown = data.contacts
     columns = [_series(data.frame[data.frame["method"] == name], name, shown) for name in names]
     colours = [data.colour(c) for c in shown]
     height = TOP_IN + 2 * COMPARE_PANEL_IN + 0.6
 
-    with _figure(height) as fig:
+    with matplotlib.rc_context(STYLE):
+        fig = _new_figure(height)
         grid = fig.add_gridspec(3, len(names), height_ratios=[TOP_IN] + [COMPARE_PANEL_IN] * 2)
         ax_map, ax_key = _top_row(grid[0, :])
         # the IFs are measured, the same for every method: draw them where all pads read
         instants = _draw_object(ax_map, data.geometry(shown), columns[0].f, columns[0].measured,
                                 colours)
 
-        rows: list[list[plt.Axes]] = [[], []]
+        rows: list[list[Axes]] = [[], []]
         for j, series in enumerate(columns):
             for i, (key, label) in enumerate((("fm", LABEL_FM), ("fc", LABEL_FC))):
                 share_y = rows[i][0] if rows[i] else None
@@ -199,7 +216,7 @@ def plot_compare(results: str | Path | pd.DataFrame, output: str | Path, *,
         handles += _status_handles(np.concatenate([s.status for s in columns]), counted=False)
         heading = f"{data.title}\n{len(shown)} pads, {_samples_text(columns[0])}"
         _draw_key(ax_key, handles, heading, len(instants), ncol=2)
-        return _save(fig, target, fmt)
+    return fig
 
 
 def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
@@ -282,33 +299,33 @@ class _Data:
             first = self.frame.groupby("contact")[["r_x", "r_y"]].first()
             every = first.to_numpy(dtype=float)
             positions = first.loc[contacts].to_numpy(dtype=float)
-            # The object frame has its origin on the object's axis (DESIGN 2): pads at one
+            # The object frame has its origin on the object's axis (docs/design.md, section 2): pads at one
             # distance from it sit on a cylinder, which is the natural outline to draw.
             dist = np.linalg.norm(every, axis=1)
             if lay is None and dist.size and dist.min() > 0 and np.ptp(dist) <= 0.01 * dist.max():
                 return _Geometry(contacts, positions, np.zeros(2), float(dist.mean()), np.zeros((0, 2)))
-        hull = _convex_hull(every)
+        hull = _outline(every)
         return _Geometry(contacts, positions, hull.mean(axis=0), None, hull)
 
 
-def _load(results: str | Path | pd.DataFrame, layout: Layout | None) -> _Data:
+def _load(results: str | Path | pd.DataFrame, layout: Layout | None, title: str | None) -> _Data:
     """The table, a name for messages and titles, its methods, contacts and layout."""
+    meta: dict[str, str] = {}
     if isinstance(results, pd.DataFrame):
-        # a table may carry the file's metadata in DataFrame.attrs, under the same keys
-        meta = {k: str(v) for k, v in results.attrs.items() if str(k).startswith("ifdt.")}
         frame, source = results, "results table"
-        title = f"layout {layout.name}" if layout is not None else source
+        default_title = f"layout {layout.name}" if layout is not None else source
         missing = [c for c in BASE_COLUMNS if c not in frame]
         if missing:
             raise OutputError(f"not an ifdt results table (no column {missing[0]})", source=source,
                               fix="pass the table of ifdt_cli.results.to_frame or read_results.")
     else:
         frame, meta = read_results(results)
-        source, title = str(results), Path(results).name
-    try:
-        title = json.loads(meta.get("ifdt.source", "{}")).get("name") or title
-    except (json.JSONDecodeError, AttributeError):
-        pass  # a damaged source record only costs the figure its heading
+        source, default_title = str(results), Path(results).name
+        try:
+            default_title = json.loads(meta.get("ifdt.source", "{}")).get("name") or default_title
+        except (json.JSONDecodeError, AttributeError):
+            pass  # a damaged source record only costs the figure its heading
+    title = title or default_title
     if frame.empty:
         raise OutputError("the results table has no rows", source=source,
                           fix="decompose a log with at least one sample first.")
@@ -417,26 +434,20 @@ def _series(rows: pd.DataFrame, method: str, contacts: list[int]) -> _Series:
 
 
 # --- Drawing -----------------------------------------------------------------------------------
-@contextmanager
-def _figure(height_in: float) -> Iterator[plt.Figure]:
-    """A figure of the house width and style (only inside this block: global rcParams stay
-    untouched); closed if drawing fails, and by _save otherwise."""
-    with matplotlib.rc_context(STYLE):
-        fig = plt.figure(figsize=(WIDTH_IN, height_in), layout="constrained")
-        try:
-            yield fig
-        except BaseException:
-            plt.close(fig)
-            raise
+def _new_figure(height_in: float) -> Figure:
+    """A figure of the house width, made while STYLE is in effect (the caller's rc_context:
+    artists read the style when created, and the global rcParams stay untouched). A plain
+    Figure: no pyplot registry to close it in, no backend chosen until it is saved."""
+    return Figure(figsize=(WIDTH_IN, height_in), layout="constrained")
 
 
-def _top_row(spec: SubplotSpec) -> tuple[plt.Axes, plt.Axes]:
+def _top_row(spec: SubplotSpec) -> tuple[Axes, Axes]:
     """The top row: the object seen from above on the left, the key on the right."""
     ax_map, ax_key = spec.subgridspec(1, 2, width_ratios=[1.0, 1.25]).subplots()
     return ax_map, ax_key
 
 
-def _line(ax: plt.Axes, t: np.ndarray, y: np.ndarray, **style: object) -> None:
+def _line(ax: Axes, t: np.ndarray, y: np.ndarray, **style: object) -> None:
     """One line, thinned for display; a single sample is drawn as a dot so it stays visible."""
     x, v = decimate(t, y)
     ax.plot(x, v, marker="." if x.size == 1 else None, **style)
@@ -448,7 +459,7 @@ def _runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
 
 
-def _shade_status(ax: plt.Axes, t: np.ndarray, status: np.ndarray) -> None:
+def _shade_status(ax: Axes, t: np.ndarray, status: np.ndarray) -> None:
     """Mark the samples of every non-ok status, one colour each: a light shade over the full
     panel height and a solid strip along the bottom edge, which keeps single samples visible.
 
@@ -476,7 +487,7 @@ def _shade_status(ax: plt.Axes, t: np.ndarray, status: np.ndarray) -> None:
                        linewidth=0, zorder=1)
 
 
-def _finish_time_axes(ax: plt.Axes, t: np.ndarray) -> None:
+def _finish_time_axes(ax: Axes, t: np.ndarray) -> None:
     """Shared limits: the whole window in x, forces from 0 N in y."""
     lo, hi = float(np.nanmin(t)), float(np.nanmax(t))
     pad = 0.5 * (hi - lo) / max(t.size - 1, 1) if hi > lo else 0.5
@@ -488,7 +499,7 @@ def _finish_time_axes(ax: plt.Axes, t: np.ndarray) -> None:
     ax.set_ylim(0.0, 1.06 * top if top > 0 else 1.0)
 
 
-def _mark_instants(ax: plt.Axes, times: np.ndarray) -> None:
+def _mark_instants(ax: Axes, times: np.ndarray) -> None:
     """Small triangles on the top edge where the top view draws the IFs, faded like the arrows."""
     for time, alpha in zip(times, _fades(times.size)):
         ax.plot([time], [1.0], marker="v", ms=4, color="0.2", alpha=alpha, clip_on=False,
@@ -500,7 +511,7 @@ def _fades(count: int) -> np.ndarray:
     return np.linspace(0.25, 1.0, count) if count > 1 else np.ones(count)
 
 
-def _draw_object(ax: plt.Axes, geometry: _Geometry, forces: np.ndarray, usable: np.ndarray,
+def _draw_object(ax: Axes, geometry: _Geometry, forces: np.ndarray, usable: np.ndarray,
                  colours: list[str]) -> np.ndarray:
     """The object from above, pads marked and numbered, and the IFs (x-y parts) at up to
     N_INSTANTS evenly spaced usable samples, each arrow ending at its pad (the finger pushes
@@ -531,7 +542,7 @@ def _draw_object(ax: plt.Axes, geometry: _Geometry, forces: np.ndarray, usable: 
     reach = [geometry.positions, centre[None] + size * np.array([[-1, -1], [1, 1]])]
     if picked.size and longest > 0:
         tails = geometry.positions[None] - metres_per_newton * vectors
-        rgba = np.array([[matplotlib.colors.to_rgba(c, a) for c in colours] for a in _fades(picked.size)])
+        rgba = np.array([[to_rgba(c, a) for c in colours] for a in _fades(picked.size)])
         ax.quiver(tails[..., 0].ravel(), tails[..., 1].ravel(),
                   (metres_per_newton * vectors[..., 0]).ravel(), (metres_per_newton * vectors[..., 1]).ravel(),
                   color=rgba.reshape(-1, 4), angles="xy", scale_units="xy", scale=1, width=0.007,
@@ -572,7 +583,7 @@ def _nice(value: float) -> float:
     return float(10**exponent)
 
 
-def _draw_key(ax: plt.Axes, handles: list, heading: str, instants: int, ncol: int = 1) -> None:
+def _draw_key(ax: Axes, handles: list, heading: str, instants: int, ncol: int = 1) -> None:
     """The legend area beside the top view: what is shown, the legend and how to read the arrows."""
     ax.set_axis_off()
     ax.text(0.0, 1.0, heading, transform=ax.transAxes, ha="left", va="top", fontsize=8)
@@ -614,29 +625,18 @@ def _samples_text(series: _Series) -> str:
     return f"{series.t.size} samples, t = {lo:.3g} to {hi:.3g} s"
 
 
-def _convex_hull(points: np.ndarray) -> np.ndarray:
-    """Counter-clockwise hull of (K, 2) points (Andrew's monotone chain); fewer than three
-    distinct or collinear points come back as the segment between the extremes."""
+def _outline(points: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull of (K, 2) points; fewer than three distinct points, or
+    collinear ones, come back as the segment between the extremes."""
     pts = np.unique(np.round(np.asarray(points, dtype=float), 12), axis=0)
     if len(pts) < 3:
         return pts
-
-    def half(sequence: np.ndarray) -> list[np.ndarray]:
-        chain: list[np.ndarray] = []
-        for p in sequence:
-            while len(chain) >= 2 and _turn(chain[-2], chain[-1], p) <= 0:
-                chain.pop()
-            chain.append(p)
-        return chain
-
-    lower, upper = half(pts), half(pts[::-1])
-    hull = np.array(lower[:-1] + upper[:-1])
-    return hull if len(hull) >= 3 else pts[[0, -1]]
-
-
-def _turn(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> float:
-    """z of (b - a) x (c - a): > 0 for a left turn a -> b -> c."""
-    return float((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+    try:
+        return pts[ConvexHull(pts).vertices]          # 2-D vertices come counter-clockwise
+    except QhullError:                                # collinear: no area to enclose
+        axis = np.linalg.svd(pts - pts.mean(axis=0))[2][0]
+        along = pts @ axis
+        return pts[[int(along.argmin()), int(along.argmax())]]
 
 
 # --- Writing -----------------------------------------------------------------------------------
@@ -654,11 +654,10 @@ def _check_output(output: str | Path) -> tuple[Path, str]:
     return path, fmt
 
 
-def _save(fig: plt.Figure, path: Path, fmt: str) -> Path:
-    """Save beside the target and rename, so a crash never leaves half a picture; close fig."""
-    try:
-        with replaced_atomically(path, "figure", fix="choose a writable output location.") as temp:
-            fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
-    finally:
-        plt.close(fig)
+def _save(fig: Figure, path: Path, fmt: str) -> Path:
+    """Save beside the target and rename, so a crash never leaves half a picture. In the house
+    style: its savefig and SVG settings are read when saving."""
+    with matplotlib.rc_context(STYLE), \
+            replaced_atomically(path, "figure", fix="choose a writable output location.") as temp:
+        fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
     return path

@@ -1,23 +1,69 @@
-"""A progress bar on stderr for long work: samples done / total, rate, time left."""
+"""What a long run shows on stderr while it works, and what it took.
+
+- :func:`progress_bar`: samples done / total, the average rate and the time left at that rate.
+- :class:`RunClock`: wall time and CPU time of a run apart (worker processes included), so a
+  parallel run does not report the sum of its workers as its duration.
+- :func:`compiling_notice`: says so while the solver's kernel is compiled on a first run.
+"""
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Iterator
+from dataclasses import dataclass
 
 from rich.console import Console
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TaskProgressColumn, TextColumn,
-                           TimeRemainingColumn)
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, Task,
+                           TaskProgressColumn, TextColumn, TimeElapsedColumn)
+from rich.text import Text
+
+try:
+    import resource
+except ImportError:  # not on Windows: CPU time of this process only
+    resource = None
+
+
+def average_rate(task: Task) -> float | None:
+    """Samples per second since the task started [1/s]; None before the first report."""
+    elapsed = task.elapsed
+    if not task.completed or not elapsed:
+        return None
+    return task.completed / elapsed
+
+
+class AverageRateColumn(ProgressColumn):
+    """The average rate since the start (rich's own speed looks at the last bursts only)."""
+
+    def render(self, task: Task) -> Text:
+        rate = average_rate(task)
+        return Text(f"{rate:,.0f} samples/s" if rate else "", style="progress.data.speed")
+
+
+class RemainingColumn(ProgressColumn):
+    """Time left if the rest goes at the average rate so far."""
+
+    def render(self, task: Task) -> Text:
+        rate = average_rate(task)
+        if rate is None or task.total is None:
+            return Text("-:--:--", style="progress.remaining")
+        left = max(task.total - task.completed, 0) / rate
+        minutes, seconds = divmod(int(round(left)), 60)
+        return Text(f"{minutes // 60}:{minutes % 60:02d}:{seconds:02d} left", style="progress.remaining")
 
 
 class Reporter:
-    """Told the total once it is known, then how many samples each finished piece held."""
+    """Told the total once it is known, then how many samples each finished piece held.
+
+    A no-op without a bar, so library calls can always be given one.
+    """
 
     def __init__(self, bar: Progress | None = None):
         self._bar = bar
-        self._task = bar.add_task("", total=None, rate="") if bar is not None else None
+        self._task = bar.add_task("", total=None) if bar is not None else None
         self._lock = threading.Lock()   # process-pool callbacks arrive on another thread
 
     def set_total(self, total: int) -> None:
@@ -25,12 +71,9 @@ class Reporter:
             self._bar.update(self._task, total=total)
 
     def __call__(self, samples: int) -> None:
-        if self._bar is None:
-            return
-        with self._lock:
-            self._bar.advance(self._task, samples)
-            speed = self._bar.tasks[0].speed
-            self._bar.update(self._task, rate=f"{speed:,.0f} samples/s" if speed else "")
+        if self._bar is not None:
+            with self._lock:
+                self._bar.advance(self._task, samples)
 
 
 @contextmanager
@@ -40,6 +83,72 @@ def progress_bar(label: str, enabled: bool = True) -> Iterator[Reporter]:
         yield Reporter()
         return
     columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TaskProgressColumn(),
-               TextColumn("{task.fields[rate]}"), TimeRemainingColumn())
+               AverageRateColumn(), TimeElapsedColumn(), RemainingColumn())
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         yield Reporter(bar)
+
+
+@dataclass(frozen=True)
+class Timing:
+    """What a run took [s]: wall clock, and CPU of this process plus its finished children."""
+
+    wall: float
+    cpu: float
+
+    def line(self) -> str:
+        return f"wall {self.wall:.2f} s, CPU {self.cpu:.2f} s"
+
+
+def _cpu_seconds() -> float:
+    if resource is None:
+        return time.process_time()
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+class RunClock:
+    """Started on creation; :meth:`stop` gives the wall and CPU time since.
+
+    CPU time counts worker processes once they have ended (a process pool's workers end when
+    the pool shuts down, before the run returns); work on a remote cluster is not counted.
+    """
+
+    def __init__(self) -> None:
+        self._wall = time.perf_counter()
+        self._cpu = _cpu_seconds()
+
+    def stop(self) -> Timing:
+        return Timing(wall=time.perf_counter() - self._wall, cpu=_cpu_seconds() - self._cpu)
+
+
+#: a kernel loaded from numba's cache is ready well within this [s]; longer means it compiles
+COMPILE_NOTICE_AFTER_S = 1.0
+
+
+def compiling_notice(prepare: Callable[[], None], say: Callable[[str], None],
+                     after_s: float = COMPILE_NOTICE_AFTER_S) -> None:
+    """Run ``prepare`` (compile or load the solver's kernel); if it takes longer than ``after_s``,
+    say that it is compiling while it does, and how long it took once done.
+
+    Whether the cache is cold is only known from the outside by how long loading takes, so the
+    notice waits that long instead of guessing from cache files. NUMBA_DISABLE_JIT skips it.
+    """
+    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
+        return
+    started = time.perf_counter()
+    shown = threading.Event()
+
+    def announce() -> None:
+        shown.set()
+        say("compiling the solver (first run only) ...")
+
+    timer = threading.Timer(after_s, announce)
+    timer.daemon = True
+    timer.start()
+    try:
+        prepare()
+    finally:
+        timer.cancel()
+        timer.join()   # a notice already on its way is printed before the line below
+    if shown.is_set():
+        say(f"compiled the solver in {time.perf_counter() - started:.0f} s")

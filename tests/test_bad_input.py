@@ -16,23 +16,16 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
-from typer.testing import CliRunner
 
-from ifdt_cli.cli import app
-from ifdt_cli.layout import layout_to_yaml, load_layout
+from ifdt_cli.layout import layout_to_yaml
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
+from conftest import DYAD, TRIPOD, invoke
 from raw_logs import bare_mcap
 
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 CSV_HEADER = "t_ns," + ",".join(f"pad{i}_f{a}" for i in (1, 2, 3) for a in "xyz")
 ROW = ",".join(["1.0"] * 9)
-
-
-def invoke(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 def assert_bad_input(result, source, *what: str) -> str:

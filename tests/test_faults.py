@@ -17,14 +17,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
 
 import ifdt_cli.methods.ifdt as ifdt_method
 import ifdt_cli.parallel as parallel
 import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
 import ifdt_cli.solvers.engine as engine
-from ifdt_cli.cli import app
 from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.layout import load_layout, parse_layout
 from ifdt_cli.methods import METHODS, decompose
@@ -35,12 +33,9 @@ from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.solvers.ipopt import LocalSolution
 from ifdt_cli.writers import write_log
 
-TRIPOD = load_layout("tripod-120")
+from conftest import TRIPOD, invoke
+
 STATUS_LINE = re.compile(r"(\d+) samples: ((?:\d+ (?:ok|empty|failed|missing)(?:, )?)+)")
-
-
-def invoke(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 def decompose_cli(log: Path, out: Path, *args) -> pd.DataFrame:

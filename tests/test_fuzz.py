@@ -31,6 +31,8 @@ from ifdt_cli.readers.decoders import MessageDecodeError, decode_json_force
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
 
+from conftest import DYAD, TRIPOD
+
 SCALE = float(os.environ.get("IFDT_FUZZ", "1"))
 
 
@@ -39,8 +41,6 @@ def fuzz(examples: int):
                     database=None, suppress_health_check=list(HealthCheck))
 
 
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 TOL = 1e-9
 
 #: magnitudes [N] from the ordinary to the extreme: huge, tiny, the smallest normal and denormals

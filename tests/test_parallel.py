@@ -17,7 +17,7 @@ from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+from conftest import SAMPLES
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ from ifdt_cli.pipeline import decompose_trial, load_trial, resolve_layout
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
 
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
+from conftest import SAMPLES
 
 
 def test_readme_api_example():

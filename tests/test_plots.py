@@ -11,18 +11,20 @@ from __future__ import annotations
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+import matplotlib
 import matplotlib.image as mpimg
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
 
 from ifdt_cli.errors import OutputError
-from ifdt_cli.layout import Layout, layout_to_yaml, load_layout, parse_layout
+from ifdt_cli.layout import Layout, layout_to_yaml, parse_layout
 from ifdt_cli.methods import decompose
 from ifdt_cli.pipeline import method_options
-from ifdt_cli.plots import (_convex_hull, _finish_time_axes, _gap_note, _load, _mark_instants, _pick_method,
-                             decimate, plot_compare, plot_results)
+from ifdt_cli.plots import compare_figure, decimate, plot_compare, plot_results, results_figure
 from ifdt_cli.results import Provenance, to_frame, write_results
 
 SAMPLES = 240
@@ -45,17 +47,27 @@ def synthetic_forces(layout: Layout, samples: int = SAMPLES) -> np.ndarray:
     return forces
 
 
-def results_table(layout: Layout, methods: tuple[str, ...]) -> pd.DataFrame:
-    forces = synthetic_forces(layout)
-    t_ns = (np.arange(SAMPLES) * 1e9 / RATE_HZ).astype(np.int64) + 1_700_000_000_000_000_000
+def table_of(layout: Layout, forces: np.ndarray, methods: tuple[str, ...] = ("vl",)) -> pd.DataFrame:
+    """The results table of these methods on forces (S, N, dims) [N], sampled at RATE_HZ."""
+    t_ns = (np.arange(len(forces)) * 1e9 / RATE_HZ).astype(np.int64) + 1_700_000_000_000_000_000
     frames = [to_frame(decompose(forces, layout.contact_positions, m, **method_options(m, layout)),
                        t_ns, layout.pad_ids, layout.contact_positions) for m in methods]
     return pd.concat(frames, ignore_index=True)
 
 
-@pytest.fixture(scope="module")
-def tripod() -> Layout:
-    return load_layout("tripod-120")
+def results_table(layout: Layout, methods: tuple[str, ...]) -> pd.DataFrame:
+    return table_of(layout, synthetic_forces(layout), methods)
+
+
+PLANAR_ROW = """
+name: planar-row
+object: {shape: custom}
+dims: 2
+pads:
+  - {id: 1, position_m: [0.02, 0.0], normal: [0, 1]}
+  - {id: 2, position_m: [0.0, 0.0], normal: [0, -1]}
+  - {id: 3, position_m: [-0.02, 0.0], normal: [0, 1]}
+"""
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +113,15 @@ def test_compare_with_yn_gaps(table: pd.DataFrame, tripod: Layout, tmp_path: Pat
     assert 0 < empty < SAMPLES - 10           # the synthetic data give yn both solutions and gaps
     out = plot_compare(table, tmp_path / "compare.png", methods=["vl", "yn", "ifdt"], layout=tripod)
     assert_png(out)
-    # the column title of yn counts what it left out
-    assert _gap_note(yn, 3).replace("\n", " ") == f"{empty} empty, {GAP.stop - GAP.start} missing of {SAMPLES} samples"
-    assert _gap_note(np.array(["ok"] * 5), 3) == "all 5 samples decomposed"
+    # the column title of each method counts what it left out
+    titles = [ax.get_title().replace("\n", " ") for ax in compare_figure(table, layout=tripod).axes if ax.get_title()]
+    missing = GAP.stop - GAP.start
+    assert titles == [f"Virtual Linkage (vl) {missing} missing of {SAMPLES} samples",
+                      f"Yoshikawa-Nagai (yn) {empty} empty, {missing} missing of {SAMPLES} samples",
+                      f"IFDT (ifdt) {missing} missing of {SAMPLES} samples"]
+    complete = table[~table["sample"].between(GAP.start, GAP.stop - 1)]
+    titles = [ax.get_title() for ax in compare_figure(complete, methods=["ifdt"]).axes if ax.get_title()]
+    assert titles == [f"IFDT (ifdt)\nall {SAMPLES - missing} samples decomposed"]
 
 
 def test_input_table_is_not_modified(table: pd.DataFrame, tmp_path: Path):
@@ -113,8 +131,7 @@ def test_input_table_is_not_modified(table: pd.DataFrame, tmp_path: Path):
     pd.testing.assert_frame_equal(table, before)
 
 
-def test_table_without_layout_and_planar_custom_layout(tmp_path: Path):
-    dyad = load_layout("dyad-120-60-120-60")
+def test_table_without_layout_and_planar_custom_layout(tmp_path: Path, dyad: Layout):
     frame = results_table(dyad, ("vl",))
     assert_png(plot_results(frame, tmp_path / "dyad.png"))     # pads from r_x, r_y
     planar = parse_layout("""
@@ -129,7 +146,20 @@ pads:
     forces = synthetic_forces(planar)
     frame = to_frame(decompose(forces, planar.contact_positions, "vl"),
                      np.arange(SAMPLES) * 10_000_000, planar.pad_ids, planar.contact_positions)
-    assert_png(plot_results(frame, tmp_path / "planar.png", layout=planar))   # hull outline
+    assert_png(plot_results(frame, tmp_path / "planar.png", layout=planar))
+    # the outline of a custom shape is the pads' convex hull
+    outline = [p for ax in results_figure(frame, layout=planar).axes for p in ax.patches if isinstance(p, Polygon)]
+    assert len(outline) == 1
+    corners = {tuple(np.round(v, 6)) for v in outline[0].get_xy()}
+    assert corners == {(0.02, 0.0), (0.0, 0.03), (-0.02, 0.0)}
+    # pads in a row enclose nothing: the outline is the segment between the outer ones
+    row = parse_layout(PLANAR_ROW)
+    frame = to_frame(decompose(synthetic_forces(row), row.contact_positions, "vl"),
+                     np.arange(SAMPLES) * 10_000_000, row.pad_ids, row.contact_positions)
+    axes = results_figure(frame, layout=row).axes
+    assert not any(isinstance(p, Polygon) for ax in axes for p in ax.patches)
+    segment = [line.get_xydata() for line in axes[0].get_lines() if len(line.get_xydata()) == 2]
+    assert any({tuple(np.round(v, 6)) for v in xy} == {(-0.02, 0.0), (0.02, 0.0)} for xy in segment)
 
 
 def test_one_sample_log(tripod: Layout, table: pd.DataFrame, tmp_path: Path):
@@ -137,10 +167,15 @@ def test_one_sample_log(tripod: Layout, table: pd.DataFrame, tmp_path: Path):
     assert_png(plot_results(one, tmp_path / "one.png"))
 
 
-def test_default_method_is_ifdt_else_first(table: pd.DataFrame):
-    assert _pick_method(_load(table, None), None) == "ifdt"
+def heading(figure) -> str:
+    """The text in the key beside the top view: what the figure shows."""
+    return next(t.get_text() for ax in figure.axes for t in ax.texts if "pads," in t.get_text())
+
+
+def test_default_method_is_ifdt_else_first_and_title(table: pd.DataFrame):
+    assert heading(results_figure(table)).startswith("IFDT (ifdt): results table")
     without = table[table["method"] != "ifdt"]
-    assert _pick_method(_load(without, None), None) == "vl"
+    assert heading(results_figure(without, title="trial 7")).startswith("Virtual Linkage (vl): trial 7")
 
 
 def test_decimate_keeps_extremes_gaps_and_order():
@@ -161,24 +196,24 @@ def test_decimate_keeps_extremes_gaps_and_order():
     assert short_t is not None and np.array_equal(short_y, y[:500])
 
 
-def test_force_axis_from_zero_fits_small_forces():
+def test_force_axis_from_zero_fits_small_forces(tripod: Layout):
     # the instant markers sit at y = 1 in axes units and must not stretch a 0.2 N axis to 1 N
-    fig, ax = plt.subplots()
-    try:
-        ax.plot([0.0, 1.0, 2.0], [0.1, 0.2, np.nan])
-        _mark_instants(ax, np.array([0.0, 2.0]))
-        _finish_time_axes(ax, np.array([0.0, 1.0, 2.0]))
-        assert ax.get_ylim() == pytest.approx((0.0, 0.212))
-        assert ax.get_xlim() == pytest.approx((-0.5, 2.5))
-    finally:
-        plt.close(fig)
+    small = table_of(tripod, synthetic_forces(tripod)[:3] * 0.0 + np.array([0.1, 0.0, 0.0]))
+    figure = results_figure(small, contacts=[1])
+    panel = figure.axes[2]                       # top view, key, then the time panel of pad 1
+    measured = max(float(np.nanmax(line.get_ydata())) for line in panel.get_lines()
+                   if line.get_transform() == panel.transData)
+    assert measured == pytest.approx(0.1)
+    assert panel.get_ylim() == pytest.approx((0.0, 0.106))
+    step = 1 / RATE_HZ
+    assert panel.get_xlim() == pytest.approx((-0.5 * step, 2.5 * step))
 
 
-def test_convex_hull():
-    square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5], [0.5, 0.0]], float)
-    hull = _convex_hull(square)
-    assert len(hull) == 4 and {tuple(p) for p in hull} == {(0, 0), (1, 0), (1, 1), (0, 1)}
-    assert len(_convex_hull(np.array([[0, 0], [1, 1], [2, 2]], float))) == 2   # collinear: a segment
+def test_no_pyplot_and_no_backend_switch(table: pd.DataFrame):
+    backend = matplotlib.get_backend()
+    figure = results_figure(table)
+    assert isinstance(figure, Figure) and plt.get_fignums() == []
+    assert matplotlib.get_backend() == backend
 
 
 @pytest.mark.parametrize("kwargs, pattern, fix", [

@@ -15,11 +15,8 @@ from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_
                               sidecar_layout_path)
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import ROS2_MSGDEFS, write_log
+from conftest import DYAD, SAMPLES, TRIPOD
 from raw_logs import bare_mcap
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 
 
 @pytest.fixture(scope="module")

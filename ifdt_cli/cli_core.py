@@ -1,0 +1,208 @@
+"""What every `ifdt` command shares: the choices it offers, the session it runs in, the one place
+where errors become messages and exit codes, and the rule for ``-o``.
+
+Kept apart from cli.py so that the commands there read as "parse, call the library, print".
+"""
+
+from __future__ import annotations
+
+import sys
+import traceback
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.console import Console
+from typer.core import TyperGroup
+
+from .errors import IfdtError, OutputError
+
+#: exit codes: 2 for anything the user can fix (bad input, usage, environment), 130 for Ctrl-C
+EXIT_USER_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+class Choice(str, Enum):
+    """A fixed set of names for an option; help and shell completion list them.
+
+    Used with ``typer.Option(parser=TheChoice.parse)`` so that an unknown name is our one-line
+    error (naming the option and the choices), not a usage box.
+    """
+
+    @classmethod
+    def parse(cls, value: Any) -> Choice:
+        if isinstance(value, cls):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            raise IfdtError(cls.unknown(str(value)), fix=f"use one of: {cls.names()}.") from None
+
+    @classmethod
+    def names(cls) -> str:
+        return ", ".join(c.value for c in cls)
+
+    @classmethod
+    def unknown(cls, value: str) -> str:
+        """The message for a name that is not one of the choices."""
+        return f"'{value}' is not a known {cls.__name__.lower()}"
+
+
+class Method(Choice):
+    """The decomposition methods (the registry in ifdt_cli.methods has one entry per value)."""
+
+    ifdt = "ifdt"
+    vl = "vl"
+    yn = "yn"
+    two_finger = "two-finger"
+
+    @classmethod
+    def unknown(cls, value: str) -> str:
+        return f"unknown method '{value}'"
+
+
+class Solver(Choice):
+    """The IFDT solvers (ifdt_cli.solvers.engine.SOLVERS)."""
+
+    batch = "batch"
+    ipopt = "ipopt"
+
+    @classmethod
+    def unknown(cls, value: str) -> str:
+        return f"--solver {value} is not an IFDT solver"
+
+
+class Encoding(Choice):
+    """Message encodings of `ifdt simulate`: the first four for .mcap, the last two for .csv."""
+
+    json = "json"
+    json_nested = "json-nested"
+    ros2 = "ros2"
+    ros2_vector3 = "ros2-vector3"
+    wide = "wide"
+    long = "long"
+
+    @classmethod
+    def unknown(cls, value: str) -> str:
+        return f"--encoding {value} is not known"
+
+
+class Format(Choice):
+    """How a command prints its results on stdout."""
+
+    text = "text"
+    json = "json"
+    csv = "csv"
+
+    @classmethod
+    def unknown(cls, value: str) -> str:
+        return f"--format {value} is not known"
+
+
+@dataclass
+class Session:
+    """The state of one `ifdt` invocation (on ``ctx.obj``): global options and the two consoles.
+
+    Results go to ``out`` (stdout), everything else -- progress, notes, warnings -- to ``err``
+    (stderr), in every mode of every command, so that stdout can be piped.
+    """
+
+    debug: bool = False
+    out: Console = field(default_factory=lambda: Console(highlight=False, soft_wrap=False))
+    err: Console = field(default_factory=lambda: Console(stderr=True, highlight=False))
+
+    def note(self, text: str) -> None:
+        """One line on stderr, printed as is (no markup, no wrapping)."""
+        typer.echo(text, err=True)
+
+
+def session(ctx: typer.Context) -> Session:
+    """The invocation's session (a default one when the app callback did not run, as in tests
+    that call a command's function directly)."""
+    if not isinstance(ctx.obj, Session):
+        ctx.obj = Session()
+    return ctx.obj
+
+
+class App(TyperGroup):
+    """The command group. Every command runs through :meth:`invoke`, which is therefore the one
+    error handler: an IfdtError becomes one paragraph on stderr and exit code 2, Ctrl-C (or a
+    kill, which main() turns into one) a short note and 130. Any other exception is a bug and
+    shows with its traceback."""
+
+    def invoke(self, ctx: typer.Context) -> Any:
+        try:
+            return super().invoke(ctx)
+        except IfdtError as err:
+            if session(ctx).debug:
+                traceback.print_exc()
+            report_error(str(err))
+            raise typer.Exit(EXIT_USER_ERROR) from None
+        except KeyboardInterrupt:
+            interrupted()
+        except SystemError as err:
+            # Ctrl-C landing inside a compiled (numba) call surfaces as a SystemError caused by it
+            if not caused_by_interrupt(err):
+                raise
+            interrupted()
+
+
+def report_error(message: str) -> None:
+    """One error paragraph on stderr."""
+    typer.echo(f"ifdt: error: {message}", err=True)
+
+
+def show_traceback(ctx: typer.Context, error: BaseException | None) -> None:
+    """With --debug, the traceback of an error that was returned as data (a failed log of a batch)."""
+    if session(ctx).debug and error is not None:
+        traceback.print_exception(error, file=sys.stderr)
+
+
+def interrupted() -> None:
+    typer.echo("ifdt: interrupted; no result was written under its final name.", err=True)
+    raise typer.Exit(EXIT_INTERRUPTED)
+
+
+def caused_by_interrupt(err: BaseException | None) -> bool:
+    seen = set()
+    while err is not None and id(err) not in seen:
+        if isinstance(err, KeyboardInterrupt):
+            return True
+        seen.add(id(err))
+        err = err.__cause__ or err.__context__
+    return False
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where ``-o`` sends a command's results: one file, or a folder that receives each result
+    under its default name; neither means beside each input."""
+
+    file: Path | None = None
+    folder: Path | None = None
+
+
+def output_target(output: Path | None, inputs: int, noun: str = "logs") -> Target:
+    """The one meaning of ``-o`` for every command: a file for one input, a folder for several.
+
+    An existing folder, or a new name without a suffix, is a folder for one input too; a folder
+    that does not exist yet is created. A file's folder must exist (nothing is guessed there).
+    """
+    if output is None:
+        return Target()
+    several = inputs > 1
+    if not (several or output.is_dir() or (not output.exists() and not output.suffix)):
+        return Target(file=output)
+    if several and output.suffix == ".parquet":
+        raise OutputError(f"-o names one file but {inputs} {noun} were given", source=str(output),
+                          fix="give a folder.")
+    try:
+        output.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        why = "a file of that name exists" if output.exists() else (err.strerror or str(err))
+        count = f" for {inputs} {noun}" if several else ""
+        raise OutputError(f"cannot create the output folder{count} ({why})", source=str(output),
+                          fix="give a new or existing folder with -o.") from err
+    return Target(folder=output)

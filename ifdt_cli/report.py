@@ -1,0 +1,93 @@
+"""What `ifdt decompose` prints about a run: one record per log, as text, a rich table, JSON
+or CSV. Pure presentation: it takes finished records and returns text or a table."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import asdict, dataclass, field
+
+from rich import box
+from rich.table import Table
+
+from .methods.base import STATUSES
+from .progress import Timing
+
+
+@dataclass(frozen=True)
+class LogRecord:
+    """One log of a decompose run. wall_s: from the start of its work to its file being
+    written [s]; method_s: time the method spent on its samples, summed over processes [s]."""
+
+    path: str
+    output: str | None = None
+    method: str | None = None
+    samples: int = 0
+    statuses: dict[str, int] = field(default_factory=dict)
+    certified: int | None = None
+    wall_s: float | None = None
+    method_s: float | None = None
+    damage: str | None = None
+    error: str | None = None
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    def status_line(self) -> str:
+        """'<path>: 1200 samples: 1190 ok, 10 missing; 1188 certified globally optimal'."""
+        counts = ", ".join(f"{n} {s}" for s, n in self.statuses.items() if n) or "no samples"
+        line = f"{self.path}: {self.samples} samples: {counts}"
+        if self.certified is not None:
+            line += f"; {self.certified} certified globally optimal"
+        return line
+
+    def timing_line(self) -> str:
+        per_sample = (self.method_s or 0.0) / max(self.samples, 1) * 1e6
+        return (f"wrote {self.output} ({self.wall_s:.2f} s; method {self.method_s:.2f} s summed over "
+                f"processes, {per_sample:.0f} us per sample)")
+
+
+def all_statuses(counts: dict[str, int]) -> dict[str, int]:
+    """Counts for every status, zeros included, in the schema's order (scripts need no guessing)."""
+    return {s: int(counts.get(s, 0)) for s in STATUSES}
+
+
+def render_json(records: list[LogRecord], timing: Timing) -> str:
+    """One JSON document: every log, and the run's wall and CPU time [s]."""
+    logs = [{**asdict(r), "statuses": all_statuses(r.statuses)} for r in records]
+    return json.dumps({"logs": logs, "wall_s": round(timing.wall, 6), "cpu_s": round(timing.cpu, 6)},
+                      indent=2)
+
+
+CSV_COLUMNS = ("path", "output", "method", "samples", *STATUSES, "certified", "wall_s", "method_s", "error")
+
+
+def render_csv(records: list[LogRecord]) -> str:
+    """One CSV row per log, numbers unformatted."""
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for r in records:
+        values = {**asdict(r), **all_statuses(r.statuses)}
+        writer.writerow(["" if values[c] is None else values[c] for c in CSV_COLUMNS])
+    return out.getvalue().rstrip("\n")
+
+
+def batch_table(records: list[LogRecord]) -> Table:
+    """Several logs at a glance; fits 80 columns (long file names wrap)."""
+    table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("log", overflow="fold")
+    table.add_column("samples", justify="right")
+    table.add_column("statuses")
+    table.add_column("certified", justify="right")
+    table.add_column("wall s", justify="right")
+    for r in records:
+        if r.failed:
+            table.add_row(r.path, "-", "FAILED (see above)", "-", "-")
+            continue
+        counts = ", ".join(f"{n} {s}" for s, n in r.statuses.items() if n) or "none"
+        table.add_row(r.path, str(r.samples), counts, "-" if r.certified is None else str(r.certified),
+                      f"{r.wall_s:.2f}")
+    return table
