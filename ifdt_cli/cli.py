@@ -250,7 +250,7 @@ def compare(
     elif fmt is Format.csv:
         typer.echo(render_csv(run.summaries))
     else:
-        state.out.print(render_table(run.summaries, title=f"{run.source.name}: methods compared"))
+        state.out.print(render_table(run.summaries, title=run.source.name))
     state.note(f"wrote {run.output}")
     if run.figure:
         state.note(f"wrote {run.figure}")
@@ -300,13 +300,16 @@ def layouts(ctx: typer.Context) -> None:
     \b
       ifdt layouts
     """
+    from rich import box
     from rich.table import Table
+    from rich.text import Text
 
     from .layout import load_layout, preset_names
 
-    table = Table(title="layout presets (use one with --layout NAME)", title_justify="left")
+    table = Table(title="layout presets (use one with --layout NAME)", title_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
     for column in ("preset", "dims", "mu", "pad", "x [m]", "y [m]", "z [m]"):
-        table.add_column(column, justify="left" if column == "preset" else "right")
+        table.add_column(Text(column), justify="left" if column == "preset" else "right")
     for name in preset_names():
         lay = load_layout(name)
         for k, pad in enumerate(lay.pads):

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from rich import box
 from rich.table import Table
+from rich.text import Text
 
 from .methods import Decomposition
 
@@ -79,12 +80,13 @@ def _number(value: float) -> str:
 def render_table(summaries: list[MethodSummary], title: str | None = None) -> Table:
     """The comparison as a rich Table (a terminal draws it in colour, a pipe gets plain text)."""
     header, rows = table_rows(summaries)
-    table = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    table = Table(title=Text(title) if title else None, title_justify="left", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
     table.add_column(header[0], style="bold")
     for name in header[1:]:
-        table.add_column(name, justify="right")
+        table.add_column(Text(name), justify="right")
     for row in rows:
-        table.add_row(*row)
+        table.add_row(*map(Text, row))    # Text: "[N]" is a unit, not rich markup
     return table
 
 

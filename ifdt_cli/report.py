@@ -7,9 +7,11 @@ import csv
 import io
 import json
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 from rich import box
 from rich.table import Table
+from rich.text import Text
 
 from .methods.base import STATUSES
 from .progress import Timing
@@ -76,7 +78,7 @@ def render_csv(records: list[LogRecord]) -> str:
 
 
 def batch_table(records: list[LogRecord]) -> Table:
-    """Several logs at a glance; fits 80 columns (long file names wrap)."""
+    """Several logs at a glance, by file name (JSON and CSV give the paths); fits 80 columns."""
     table = Table(box=box.SIMPLE_HEAD, pad_edge=False)
     table.add_column("log", overflow="fold")
     table.add_column("samples", justify="right")
@@ -85,9 +87,9 @@ def batch_table(records: list[LogRecord]) -> Table:
     table.add_column("wall s", justify="right")
     for r in records:
         if r.failed:
-            table.add_row(r.path, "-", "FAILED (see above)", "-", "-")
+            table.add_row(Text(Path(r.path).name), "-", "FAILED (see above)", "-", "-")
             continue
         counts = ", ".join(f"{n} {s}" for s, n in r.statuses.items() if n) or "none"
-        table.add_row(r.path, str(r.samples), counts, "-" if r.certified is None else str(r.certified),
+        table.add_row(Text(Path(r.path).name), str(r.samples), counts, "-" if r.certified is None else str(r.certified),
                       f"{r.wall_s:.2f}")
     return table
