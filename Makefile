@@ -1,20 +1,30 @@
 # Everything a fresh machine needs: `make demo` and `make test` install into .venv themselves.
+# `make install` (and so demo, bench, ...) installs the runtime dependencies only; `make test`
+# adds the test extra (pytest, hypothesis, dask, ruff) and runs the linter before the tests.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
 
-.PHONY: install test demo bench samples docs clean
+.PHONY: install test lint demo bench samples docs clean
 
 install: $(STAMP)
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e .
 	touch $(STAMP)
 
-test: install
+$(TEST_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(TEST_STAMP)
+
+lint: $(TEST_STAMP)
+	$(BIN)/ruff check .
+
+test: lint
 	$(BIN)/python -m pytest
 
 demo: install

@@ -410,12 +410,12 @@ def test_output_file_for_several_logs(tmp_path, logs):
 
 
 def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
-    import ifdt_cli.parallel
+    from ifdt_cli.methods import METHODS
 
     def never(*args, **kwargs):  # pragma: no cover - reaching it is the failure
         raise AssertionError("decomposed although the result cannot be written")
 
-    monkeypatch.setattr(ifdt_cli.parallel, "_chunk_job", never)
+    monkeypatch.setattr(METHODS["ifdt"], "solve", never)
     out = tmp_path / "nodir" / "x.parquet"
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"), out,
                      r"the output folder does not exist")

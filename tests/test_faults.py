@@ -19,7 +19,6 @@ import pandas as pd
 import pytest
 
 import ifdt_cli.methods.ifdt as ifdt_method
-import ifdt_cli.parallel as parallel
 import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
 import ifdt_cli.solvers.engine as engine
@@ -155,10 +154,19 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     # start cold (no multipliers), never from the failed point.
     calls: list[bool] = []
     real = engine.solve_local
+    proposing: list[bool] = []                          # set while the IPOPT proposer runs
+    propose_ipopt = engine.SOLVERS["ipopt"]
+
+    def tracked(*args):
+        proposing.append(True)
+        try:
+            return propose_ipopt(*args)
+        finally:
+            proposing.pop()
 
     def flaky(forces, basis, z0, lam_g0=None):
         local = real(forces, basis, z0, lam_g0)
-        if sys._getframe(1).f_code.co_name != "propose_ipopt":
+        if not proposing:
             return local                                # a local solve of the global search
         calls.append(lam_g0 is not None)
         if len(calls) == 6:                             # the 6th sample fails, with garbage
@@ -166,6 +174,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
                                  status="failed", iterations=200, seconds=0.0)
         return local
 
+    monkeypatch.setitem(engine.SOLVERS, "ipopt", tracked)
     monkeypatch.setattr(engine, "solve_local", flaky)
     log = write_log(tmp_path / "f.mcap", sim, TRIPOD)
     frame = decompose_cli(log, tmp_path / "f.parquet", "--solver", "ipopt")
@@ -250,16 +259,17 @@ def no_temporaries(folder: Path) -> bool:
 
 def test_ctrl_c_during_the_decomposition_leaves_no_result(tmp_path, sim, monkeypatch):
     calls = []
-    real = parallel._chunk_job
+    method = METHODS["ifdt"]
+    real = method.solve
 
-    def interrupted(*args):
+    def interrupted(*args, **kwargs):
         calls.append(1)
         if len(calls) == 3:
             raise KeyboardInterrupt
-        return real(*args)
+        return real(*args, **kwargs)
 
     monkeypatch.setattr(pipeline, "CHUNK", 20)
-    monkeypatch.setattr(parallel, "_chunk_job", interrupted)
+    monkeypatch.setattr(method, "solve", interrupted)
     log = write_log(tmp_path / "log.csv", sim, TRIPOD)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
     assert result.exit_code == 130
@@ -295,12 +305,12 @@ import pathlib, sys, time
 flag = pathlib.Path(sys.argv[1])
 where = sys.argv[2]
 if where == "work":
-    import ifdt_cli.parallel as target
+    from ifdt_cli.methods import METHODS
 
     def stall(*args, **kwargs):
         flag.write_text("working")
         time.sleep(120)
-    target._chunk_job = stall
+    METHODS["ifdt"].solve = stall
 else:
     import ifdt_cli.results as target
     real = target.pq.write_table

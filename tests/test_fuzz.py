@@ -23,7 +23,7 @@ from hypothesis import strategies as st
 
 from ifdt_cli.errors import IfdtError, InputError, LayoutError
 from ifdt_cli.grasp import grasp_matrix
-from ifdt_cli.layout import Layout, load_layout, parse_layout
+from ifdt_cli.layout import Layout, parse_layout
 from ifdt_cli.methods import decompose
 from ifdt_cli.pipeline import decompose_trial, load_trial
 from ifdt_cli.readers import describe_log, embedded_layout_text, read_streams

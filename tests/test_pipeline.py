@@ -4,7 +4,6 @@ decompositions that do not depend on the units or the origin of the object frame
 from __future__ import annotations
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
