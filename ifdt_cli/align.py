@@ -1,4 +1,4 @@
-"""Per-pad streams onto one clock (DESIGN section 4).
+"""Per-pad streams onto one clock (docs/design.md, section 4).
 
 Each pad's sensor has its own timestamps. The samples are the first pad's timestamps, or a
 fixed rate over the span all pads cover; every pad is interpolated linearly onto them. A pad

@@ -1,6 +1,6 @@
 """Sensor layouts: where each pad sits on the object and how its reading maps to the object frame.
 
-Frames (DESIGN section 2): the object frame has its origin on the object's axis, z along the
+Frames (docs/design.md, section 2): the object frame has its origin on the object's axis, z along the
 cylinder axis (up), lengths in metres. A pad on a cylinder at angle theta has z_pad = inward
 surface normal, y_pad = +z of the object, x_pad = y_pad x z_pad. Readings are newtons.
 """
@@ -59,7 +59,7 @@ class Pad:
 
 @dataclass(frozen=True)
 class Layout:
-    """A validated sensor layout (see DESIGN section 3)."""
+    """A validated sensor layout (see docs/design.md, section 3)."""
 
     name: str
     pads: tuple[Pad, ...]
@@ -270,7 +270,7 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
         raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
                           fix="give the inward surface normal as a non-zero vector.")
     if dims == 2:
-        normal[2] = 0.0  # a planar layout uses only x and y (DESIGN section 3)
+        normal[2] = 0.0  # a planar layout uses only x and y (docs/design.md, section 3)
     normal = normal / np.max(np.abs(normal))  # first to the order of 1: the norm cannot overflow
     normal = normal / np.linalg.norm(normal)
     frame = entry.get("frame", "pad")

@@ -54,7 +54,7 @@ class Trial:
 
 
 def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -> tuple[Layout, str]:
-    """The layout to use for a log and where it came from (DESIGN section 3 order)."""
+    """The layout to use for a log and where it came from (in the order of docs/design.md, section 3)."""
     log = Path(log)
     if isinstance(layout, Layout):
         return layout, "given"

@@ -5,7 +5,7 @@ interaction forces (IFs) f_i drawn at the pads at a few instants, below one pane
 |f|, |f_m| and |f_c| [N] over time t [s]. :func:`compare_figure` puts methods side by side: per
 method the manipulating and the compensating force magnitudes of every contact over time.
 
-Both read a results table (docs/design.md, section 6) from a Parquet file or a DataFrame, never
+Both read a results table (docs/design.md, section 7) from a Parquet file or a DataFrame, never
 modify it, and return a :class:`matplotlib.figure.Figure` (no pyplot, no backend switch: safe
 in a notebook or a GUI). :func:`plot_results` and :func:`plot_compare` also write it as PNG, PDF
 or SVG (chosen by the output's suffix), atomically. Forces are in newtons in the
@@ -107,7 +107,7 @@ def results_figure(results: str | Path | pd.DataFrame, *, method: str | None = N
                    title: str | None = None) -> Figure:
     """Figure of one method's decomposition.
 
-    results: a results Parquet file or its table (docs/design.md, section 6).
+    results: a results Parquet file or its table (docs/design.md, section 7).
     method: which method to show (default ``ifdt`` if present, else the file's first).
     contacts: pad ids to show (default all). start, end: time window [s] on the ``t`` column.
     layout: the sensor layout for the top view (default: the file's ``ifdt.layout`` metadata,

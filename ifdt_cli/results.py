@@ -1,4 +1,4 @@
-"""The tidy results table and its Parquet file (DESIGN section 5).
+"""The tidy results table and its Parquet file (docs/design.md, section 7).
 
 One row per (sample, method, contact). Forces in newtons and positions in metres, object frame;
 z columns are 0 for a planar (dims: 2) layout.

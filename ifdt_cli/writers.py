@@ -1,4 +1,4 @@
-"""Log writers (used by the simulator): the formats the readers accept (DESIGN section 4).
+"""Log writers (used by the simulator): the formats the readers accept (docs/design.md, section 4).
 
 - ``.mcap``, encoding ``json`` ({"fx", "fy", "fz"}), ``json-nested`` ({"force": {"x", "y",
   "z"}}), ``ros2`` (geometry_msgs/msg/WrenchStamped) or ``ros2-vector3``

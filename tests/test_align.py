@@ -1,5 +1,5 @@
 """Aligning per-pad streams onto one clock: exact for linear signals, NaN only where a pad has
-no reading (DESIGN section 4)."""
+no reading (docs/design.md, section 4)."""
 
 from __future__ import annotations
 

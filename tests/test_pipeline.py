@@ -1,4 +1,4 @@
-"""The Python API: layouts found the way DESIGN section 3 says, trials in the object frame,
+"""The Python API: layouts found the way docs/design.md, section 3 says, trials in the object frame,
 decompositions that do not depend on the units or the origin of the object frame."""
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def test_missing_samples_are_kept_not_dropped(tmp_path):
 
 
 def test_pad_frame_at_theta_zero_is_the_one_in_design():
-    # DESIGN section 2: at theta = 0, x_pad = -y_obj, y_pad = +z_obj, z_pad = -x_obj
+    # docs/design.md, section 2: at theta = 0, x_pad = -y_obj, y_pad = +z_obj, z_pad = -x_obj
     layout = parse_layout("object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 180}\n")
     rotation = np.array(layout.pads[0].rotation)
     np.testing.assert_allclose(rotation[:, 0], [0, -1, 0], atol=1e-12)

@@ -1,5 +1,5 @@
 """Readers and writers: every log format round-trips, and every bad input is an InputError
-that names what is wrong (DESIGN section 4)."""
+that names what is wrong (docs/design.md, section 4)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Yoshikawa-Nagai method held to the paper (section II-B, section III example, Fig. 5) and to
-DESIGN section 7. Forces [N] and positions [m] are in the object frame throughout."""
+docs/design.md, section 5.4. Forces [N] and positions [m] are in the object frame throughout."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Yoshikawa and Nagai's decomposition, reconstructed from the paper's section II-B (DESIGN 7).
+"""Yoshikawa and Nagai's decomposition, reconstructed from the paper's section II-B (docs/design.md, section 5.4).
 
 Forces are those the fingers apply to the object [N, object frame]; positions [m, object frame].
 

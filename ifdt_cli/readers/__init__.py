@@ -1,4 +1,4 @@
-"""Input readers: MCAP and CSV logs to per-pad force streams (DESIGN section 4).
+"""Input readers: MCAP and CSV logs to per-pad force streams (docs/design.md, section 4).
 
 ``read_streams`` picks the reader from the file suffix, so callers never branch on the format;
 every problem with the file itself is an :class:`~ifdt_cli.errors.InputError` naming the file,

@@ -1,4 +1,4 @@
-"""CSV logs, wide or long (DESIGN section 4); the header tells which.
+"""CSV logs, wide or long (docs/design.md, section 4); the header tells which.
 
 Wide: a time column ``t`` [s] or ``t_ns`` [ns], then each pad's ``columns``; a row whose cells
 for one pad are all empty has no reading of that pad (pads on different clocks can share one

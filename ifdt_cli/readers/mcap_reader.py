@@ -1,4 +1,4 @@
-"""MCAP logs: one topic per pad, time = each message's log_time [ns] (DESIGN section 4).
+"""MCAP logs: one topic per pad, time = each message's log_time [ns] (docs/design.md, section 4).
 
 Files are walked record by record with the non-seeking stream reader, so a truncated or
 damaged file still yields every message before the damage (and says where it stopped) instead
