@@ -261,7 +261,7 @@ def compare(
 
 @app.command()
 def plot(
-    results: Annotated[Path, typer.Argument(help="A .parquet file written by `ifdt decompose` or `ifdt compare`.",
+    results: Annotated[Path, typer.Argument(help="A .parquet file written by `ifdt decompose` or `ifdt compare`.", metavar="RESULTS",
                                             show_default=False)],
     output: Annotated[Path | None, typer.Option(
         "--output", "-o", show_default=False, metavar="PATH",

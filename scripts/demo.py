@@ -10,6 +10,10 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from rich import box
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
 from typer.testing import CliRunner
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,13 +39,17 @@ def main() -> int:
     print(f"\nResult: {OUT.relative_to(ROOT)} ({len(frame)} rows = samples x contacts), figure "
           f"{OUT.with_suffix('.png').relative_to(ROOT)}")
     print(f"Certified globally optimal: {frame.groupby('sample').certified.first().mean():.1%} of samples")
-    print("Per contact, mean over decomposed samples [N]:")
-    print("  pad   |f|    |f_m|  |f_c|   share of |f|^2 that only squeezes")
+    table = Table(title="Per contact, mean over decomposed samples", title_justify="left",
+                  box=box.SIMPLE_HEAD)
+    for column in ("pad", "|f| [N]", "|f_m| [N]", "|f_c| [N]", "share of |f|^2 that only squeezes"):
+        table.add_column(Text(column), justify="right")
     for pad, rows in ok.groupby("contact"):
         f = np.linalg.norm(rows[["f_x", "f_y", "f_z"]].to_numpy(), axis=1)
         fm = np.linalg.norm(rows[["fm_x", "fm_y", "fm_z"]].to_numpy(), axis=1)
         fc = np.linalg.norm(rows[["fc_x", "fc_y", "fc_z"]].to_numpy(), axis=1)
-        print(f"  {pad:>3}  {f.mean():5.2f}  {fm.mean():5.2f}  {fc.mean():5.2f}   {np.sum(fc**2) / np.sum(f**2):.0%}")
+        table.add_row(str(pad), f"{f.mean():.2f}", f"{fm.mean():.2f}", f"{fc.mean():.2f}",
+                      f"{np.sum(fc**2) / np.sum(f**2):.0%}")
+    Console(highlight=False).print(table)
     print("\nNext: ifdt compare sample_logs/tripod_fast.mcap   (vl, yn and ifdt side by side)")
     return 0
 
