@@ -152,14 +152,15 @@ def decompose(
     paths = expand_inputs(logs)
     target = output_target(output, len(paths))
     clock = RunClock()
-    _prepare_solver([method.value], state, quiet)
+    if not dask_scheduler:      # on a cluster the workers compile their own
+        _prepare_solver([method.value], state, quiet)
     with progress_bar("decompose", progress and not quiet) as reporter:
         summaries = _run_logs(paths, layout, method.value, target, rate, options, jobs, dask_scheduler,
                               reporter)
     records = [_record(s) for s in summaries]
     for summary, record in zip(summaries, records):
         if record.failed:
-            show_traceback(ctx, getattr(summary, "error", None))
+            show_traceback(ctx, summary.error)
     if len(records) == 1 and records[0].failed:
         raise IfdtError(records[0].error)
     for record in records:

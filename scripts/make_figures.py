@@ -15,7 +15,6 @@ Usage: .venv/bin/python scripts/make_figures.py [--logs DIR] [--out DIR]
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
@@ -58,9 +57,7 @@ def make_compare_figure(log: Path, output: Path, methods: list[str]) -> Path:
         counts = ", ".join(f"{n} {s}" for s, n in result.status_counts().items())
         print(f"{log} {result.method}: {counts}")
     frame = results_frame(trial, results)
-    # the file metadata a results file would carry, so the figure names its log
-    frame.attrs["ifdt.source"] = json.dumps({"name": trial.source.name})
-    return plot_compare(frame, output, methods=methods, layout=trial.layout)
+    return plot_compare(frame, output, methods=methods, layout=trial.layout, title=trial.source.name)
 
 
 def main(argv: list[str] | None = None) -> int:

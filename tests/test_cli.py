@@ -133,8 +133,7 @@ def test_compare_prints_one_column_per_method_and_writes_file(sample_copies, tmp
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert max(len(line) for line in lines) <= 80
-    header = next(line for line in lines if line.split() == ["vl", "yn", "ifdt"])
-    assert header
+    assert any(line.split() == ["vl", "yn", "ifdt"] for line in lines)      # one column per method
     rows = {line.rsplit(None, 3)[0].strip(): line.split()[-3:] for line in lines
             if len(line.split()) > 3 and line.split()[0] in ("samples", "decomposed", "virtual", "time")}
     assert rows["samples"] == ["916"] * 3
