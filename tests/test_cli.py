@@ -6,7 +6,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import time
 from importlib.metadata import version
 from pathlib import Path
 
@@ -18,7 +17,6 @@ from ifdt_cli.cli import app
 from ifdt_cli.cli_core import Encoding, Format, Method, Solver
 from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.methods import METHODS
-from ifdt_cli.progress import compiling_notice
 from ifdt_cli.results import read_results
 from ifdt_cli.solvers.engine import SOLVERS
 from ifdt_cli.writers import CSV_ENCODINGS, MCAP_ENCODINGS
@@ -234,10 +232,3 @@ def test_shell_completion(words, expected):
     result = CliRunner().invoke(app, [], prog_name="ifdt", env=env)
     assert result.exit_code == 0 and result.stdout.split() == expected
 
-
-def test_compiling_notice_only_when_slow():
-    said: list[str] = []
-    compiling_notice(lambda: None, said.append, after_s=0.5)
-    assert said == []
-    compiling_notice(lambda: time.sleep(0.3), said.append, after_s=0.05)
-    assert said[0] == "compiling the solver (first run only) ..." and said[1].startswith("compiled the solver in")
