@@ -17,8 +17,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from rich.console import Console
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, ProgressColumn, Task,
-                           TaskProgressColumn, TextColumn, TimeElapsedColumn)
+from rich.progress import (BarColumn, Progress, ProgressColumn, Task, TaskProgressColumn, TextColumn,
+                           TimeElapsedColumn)
 from rich.text import Text
 
 try:
@@ -47,33 +47,45 @@ class RemainingColumn(ProgressColumn):
     """Time left if the rest goes at the average rate so far."""
 
     def render(self, task: Task) -> Text:
-        rate = average_rate(task)
-        if rate is None or task.total is None:
+        rate, total = average_rate(task), task.fields.get("expected", task.total)
+        if rate is None or total is None:
             return Text("-:--:--", style="progress.remaining")
-        left = max(task.total - task.completed, 0) / rate
+        left = max(total - task.completed, 0) / rate
         minutes, seconds = divmod(int(round(left)), 60)
         return Text(f"{minutes // 60}:{minutes % 60:02d}:{seconds:02d} left", style="progress.remaining")
+
+
+class CountColumn(ProgressColumn):
+    """Samples done / expected; the expected count shows before the bar has a total."""
+
+    def render(self, task: Task) -> Text:
+        expected = task.fields.get("expected")
+        return Text(f"{int(task.completed)}/{expected if expected is not None else '?'}",
+                    style="progress.download")
 
 
 class Reporter:
     """Told the total once it is known, then how many samples each finished piece held.
 
+    Samples are reported as the pieces a log is cut into finish, so until the first one has,
+    the bar pulses (work under way, rate unknown) instead of standing still at 0%.
     A no-op without a bar, so library calls can always be given one.
     """
 
     def __init__(self, bar: Progress | None = None):
         self._bar = bar
-        self._task = bar.add_task("", total=None) if bar is not None else None
+        self._task = bar.add_task("", total=None, expected=None) if bar is not None else None
         self._lock = threading.Lock()   # process-pool callbacks arrive on another thread
 
     def set_total(self, total: int) -> None:
         if self._bar is not None:
-            self._bar.update(self._task, total=total)
+            self._bar.update(self._task, expected=total)
 
     def __call__(self, samples: int) -> None:
         if self._bar is not None:
             with self._lock:
-                self._bar.advance(self._task, samples)
+                task = self._bar.tasks[0]
+                self._bar.update(self._task, advance=samples, total=task.fields.get("expected"))
 
 
 @contextmanager
@@ -82,7 +94,7 @@ def progress_bar(label: str, enabled: bool = True) -> Iterator[Reporter]:
     if not enabled or not sys.stderr.isatty():
         yield Reporter()
         return
-    columns = (TextColumn(label), BarColumn(), MofNCompleteColumn(), TaskProgressColumn(),
+    columns = (TextColumn(label), BarColumn(), CountColumn(), TaskProgressColumn(),
                AverageRateColumn(), TimeElapsedColumn(), RemainingColumn())
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         yield Reporter(bar)

@@ -13,7 +13,7 @@ from rich.progress import Progress
 
 from ifdt_cli.cli_core import Target, output_target
 from ifdt_cli.errors import OutputError
-from ifdt_cli.progress import AverageRateColumn, RemainingColumn, Reporter, RunClock, compiling_notice
+from ifdt_cli.progress import AverageRateColumn, CountColumn, RemainingColumn, Reporter, RunClock, compiling_notice
 from ifdt_cli.report import LogRecord, render_csv, render_json
 
 
@@ -34,8 +34,10 @@ def test_time_left_comes_from_the_average_rate_since_the_start():
     task = bar.tasks[0]
     assert RemainingColumn().render(task).plain == "-:--:--"        # nothing known yet
     reporter.set_total(1000)
+    assert task.total is None and CountColumn().render(task).plain == "0/1000"   # pulsing, expected known
     clock.now = 10.0
     reporter(100)                  # a burst of 100 after 10 s ...
+    assert task.total == 1000 and CountColumn().render(task).plain == "100/1000"
     clock.now = 11.0
     reporter(150)                  # ... and one of 150 a second later: 250 in 11 s on average
     assert AverageRateColumn().render(task).plain == "23 samples/s"
