@@ -103,15 +103,15 @@ class Format(Choice):
 
 @dataclass
 class Session:
-    """The state of one `ifdt` invocation (on ``ctx.obj``): global options and the two consoles.
+    """The state of one `ifdt` invocation (on ``ctx.obj``): the global options and the console.
 
-    Results go to ``out`` (stdout), everything else -- progress, notes, warnings -- to ``err``
-    (stderr), in every mode of every command, so that stdout can be piped.
+    Results go to ``out`` (stdout, sized to the terminal, 80 columns when piped); everything
+    else -- progress, notes, warnings -- goes to stderr through :meth:`note` or the progress bar,
+    in every mode of every command, so that stdout can be piped.
     """
 
     debug: bool = False
     out: Console = field(default_factory=lambda: Console(highlight=False, soft_wrap=False))
-    err: Console = field(default_factory=lambda: Console(stderr=True, highlight=False))
 
     def note(self, text: str) -> None:
         """One line on stderr, printed as is (no markup, no wrapping)."""
