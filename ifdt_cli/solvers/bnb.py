@@ -285,27 +285,6 @@ def _factor_matrix(factor, rank, count, mu, m, shifted, low):
 
 
 @njit(cache=True, error_model="numpy")
-def _dual_value(factor, rank, lin, const, count, mu, m, shifted, low, b, y):
-    """phi(mu) = b (M - I)^{-1} b / 4 - sum mu_k e_k and y = (M - I)^{-1} b / 2; (ok, phi)."""
-    if not _factor_matrix(factor, rank, count, mu, m, shifted, low):
-        return False, np.inf
-    for p in range(m):
-        s = 0.0
-        for k in range(count):
-            s += mu[k] * lin[k, p]
-        b[p] = s
-    _cho_solve(low, b, y)
-    phi = 0.0
-    for p in range(m):
-        y[p] *= 0.5
-        phi += b[p] * y[p]
-    phi *= 0.5
-    for k in range(count):
-        phi -= mu[k] * const[k]
-    return True, phi
-
-
-@njit(cache=True, error_model="numpy")
 def _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
@@ -423,11 +402,11 @@ def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab,
 
 
 @njit(cache=True, error_model="numpy")
-def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, nodes, gap, pool, pool_size):
+def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size):
     """Tighten one normalised sample's bound and improve its point.
 
     blocks (N, d, m), forces (N, d), best (m,) a feasible point (updated in place), root_bound a
-    proven bound with root_mu its multipliers (N,). Local maxima found go into pool (POOL, m).
+    proven bound. Local maxima found go into pool (POOL, m).
     Returns (best value, proven bound <= root_bound, nodes spent, pool size).
     """
     n, d, m = blocks.shape
@@ -458,23 +437,28 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, node
     candidate = np.empty(m)
     mu = np.zeros(kmax)
     y = np.empty(m)
-    shifted = np.empty((m, m))
-    low = np.empty((m, m))
-    b = np.empty(m)
 
-    # the root: its multipliers come from the batched relaxation
+    # the root again, with the log det barrier: the batched relaxation's multipliers sit on the
+    # edge of M - I > 0, where its maximiser and least-curved direction are not reliable
     count = _load_node(blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin,
                        const, live)
-    for k in range(n):
-        mu[k] = root_mu[k]
+    bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces, candidate)
+    spent = 1
+    if not np.isfinite(bound):
+        return best_value, root_bound, spent, pool_size
+    root_bound = min(root_bound, bound)
+    if value > best_value:
+        value = _ascend(blocks, forces, live_contacts, candidate)
+        if value > best_value:
+            best_value = value
+            for p in range(m):
+                best[p] = candidate[p]
+            pool_size = _remember(pool, pool_size, candidate, value)
+    for p in range(m):
+        node_y[0, p] = y[p]
     _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
-    ok, _ = _dual_value(factor, rank, lin, const, count, mu, m, shifted, low, b, y)
-    if not ok:
-        return best_value, root_bound, 0, pool_size
-    node_y[0] = y
     size = _heap_push(keys, items, 0, root_bound, 0)
     used = 1
-    spent = 0
     pruned = -np.inf
     while size > 0 and spent < nodes and used + 2 <= capacity:
         top = keys[0]
@@ -615,13 +599,13 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, root_mu, nodes, gap):
+def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, nodes, gap):
     """Certify the open samples of one group, in order.
 
     blocks (N, d, m); forces (S, N, d) normalised; open_index (K,) the samples to work on;
     follows (K,) True where an open sample directly follows the previous open one (its local
-    maxima are carried over); root_bound (S,), root_candidate (S, m), root_mu (S, N) from the
-    batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
+    maxima are carried over); root_bound (S,) and root_candidate (S, m) from the batched
+    relaxation. Returns z (K, m), bound (K,), nodes (K,).
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -667,7 +651,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
         bound = root_bound[s]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, root_mu[s],
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
                                                                     nodes, gap, fresh, fresh_size)
         pool_size = fresh_size
         for j in range(fresh_size):
@@ -688,4 +672,4 @@ def warm_up() -> None:
     blocks = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
     certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
-                 np.zeros((1, 1)), np.full((1, 2), 2.0), 4, 1e-6)
+                 np.zeros((1, 1)), 4, 1e-6)

@@ -51,6 +51,44 @@ def _cho_solve(low, b, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _forward(low, rhs, out):
+    """out = L^{-1} rhs for a lower triangular L."""
+    n = low.shape[0]
+    for i in range(n):
+        s = rhs[i]
+        for k in range(i):
+            s -= low[i, k] * out[k]
+        out[i] = s / low[i, i]
+
+
+@njit(cache=True, error_model="numpy")
+def _psd_factor(a, out):
+    """Columns F with a = F F^T for a positive semidefinite a (pivoted Cholesky, pivots below
+    1e-12 of the largest diagonal dropped); returns the rank, the number of columns filled."""
+    n = a.shape[0]
+    work = a.copy()
+    top = 0.0
+    for p in range(n):
+        top = max(top, work[p, p])
+    rank = 0
+    for _ in range(n):
+        pivot = 0
+        for p in range(1, n):
+            if work[p, p] > work[pivot, pivot]:
+                pivot = p
+        if not work[pivot, pivot] > 1e-12 * top:
+            break
+        root = np.sqrt(work[pivot, pivot])
+        for p in range(n):
+            out[p, rank] = work[p, pivot] / root
+        for p in range(n):
+            for q in range(n):
+                work[p, q] -= out[p, rank] * out[q, rank]
+        rank += 1
+    return rank
+
+
+@njit(cache=True, error_model="numpy")
 def _dual(gram, lin, const, live, mu, shifted, low, b, y):
     """Fill M - I, its factor, b and y = (M - I)^{-1} b / 2; return (ok, phi) with
     phi = b . y / 2 - sum mu_k e_k (e_k: the constant terms of the constraints)."""
@@ -105,22 +143,22 @@ def _constraints(gram, lin, const, live, y, g, v):
 
 @njit(cache=True, error_model="numpy")
 def _dual_hessian(low, v, w, col, hess, mask):
-    """hess = 1/2 V (M - I)^{-1} V^T over the masked constraints (identity elsewhere); w gets
-    (M - I)^{-1} v_k. low is the Cholesky factor of M - I."""
+    """hess = 1/2 V (M - I)^{-1} V^T over the masked constraints (identity elsewhere), as
+    1/2 W W^T with rows w_k = L^{-1} v_k (w is filled); low is the Cholesky factor L of M - I."""
     n, m = v.shape
     for i in range(n):
-        _cho_solve(low, v[i], col)
-        for p in range(m):
-            w[i, p] = col[p]
+        if mask[i]:
+            _forward(low, v[i], w[i])
     for i in range(n):
-        for j in range(n):
+        for j in range(i + 1):
             if mask[i] and mask[j]:
                 h = 0.0
                 for p in range(m):
-                    h += v[i, p] * w[j, p]
+                    h += w[i, p] * w[j, p]
                 hess[i, j] = 0.5 * h
             else:
                 hess[i, j] = 1.0 if i == j else 0.0
+            hess[j, i] = hess[i, j]
 
 
 @njit(cache=True, error_model="numpy")
@@ -287,41 +325,46 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
         mu[i] = 2.0 if live[i] else 0.0
     tau = tau_start
     iterations = 0
-    inverse = np.empty((m, m))
-    unit = np.zeros(m)
-    prods = np.empty((n, m, m))
     weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
+    # rank factors G_k = F_k F_k^T: the log det terms then cost O(rank^2 m) per pair of constraints
+    factors = np.zeros((n, m, m))
+    ranks = np.zeros(n, dtype=np.int64)
+    if logdet:
+        for i in range(n):
+            if live[i]:
+                ranks[i] = _psd_factor(gram[i], factors[i])
+    reduced = np.empty((n, m, m))        # rows r: L^{-1} F_k[:, r]
     for _ in range(max_iter):
         ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
         if not ok or phi <= prune_below:
             break
         _constraints(gram, lin, const, live, y, grad, v)
         if logdet:
-            for p in range(m):
-                unit[:] = 0.0
-                unit[p] = 1.0
-                _cho_solve(low, unit, col)
-                inverse[:, p] = col
             for i in range(n):
-                prods[i] = inverse @ gram[i]
+                for r in range(ranks[i]):
+                    _forward(low, factors[i, :, r], reduced[i, r])
         _dual_hessian(low, v, w, col, hess, live)
         for i in range(n):
             if not live[i]:
                 grad[i] = 0.0
                 continue
+            # tr((M - I)^{-1} G_i) and tr((M - I)^{-1} G_i (M - I)^{-1} G_j) from the factors
             trace = 0.0
-            if logdet:
+            for r in range(ranks[i]):
                 for p in range(m):
-                    trace += prods[i, p, p]
+                    trace += reduced[i, r, p] ** 2
             grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace
             hess[i, i] += tau / mu[i] ** 2
             if logdet:
                 for j in range(n):
                     if live[j]:
                         curvature = 0.0
-                        for p in range(m):
-                            for q in range(m):
-                                curvature += prods[i, p, q] * prods[j, q, p]
+                        for r in range(ranks[i]):
+                            for t in range(ranks[j]):
+                                dot = 0.0
+                                for p in range(m):
+                                    dot += reduced[i, r, p] * reduced[j, t, p]
+                                curvature += dot * dot
                         hess[i, j] += tau * curvature
         if not _cholesky(hess, hlow):
             break
