@@ -35,6 +35,9 @@ from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR, TAU_START
 NODE_PATH_GAP = 1e-8
 #: Newton steps per node at most
 NODE_STEPS = 60
+#: a node is closed once its bound is within this share of the certificate's gap above the best
+#: point: the largest closed bound then still certifies
+PRUNE_SHARE = 0.5
 #: two slab directions closer than this (|cos|) are the same one
 SAME_DIRECTION = 0.95
 #: a slab narrower than this fraction of the search radius is not cut again along its direction
@@ -402,11 +405,12 @@ def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab,
 
 
 @njit(cache=True, error_model="numpy")
-def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size):
+def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root_y, nodes, gap, pool, pool_size):
     """Tighten one normalised sample's bound and improve its point.
 
     blocks (N, d, m), forces (N, d), best (m,) a feasible point (updated in place), root_bound a
-    proven bound. Local maxima found go into pool (POOL, m).
+    proven bound with root_mu (N,) its multipliers and root_y (m,) its maximiser. Local maxima
+    found go into pool (POOL, m).
     Returns (best value, proven bound <= root_bound, nodes spent, pool size).
     """
     n, d, m = blocks.shape
@@ -438,22 +442,29 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     mu = np.zeros(kmax)
     y = np.empty(m)
 
-    # the root again, with the log det barrier: the batched relaxation's multipliers sit on the
-    # edge of M - I > 0, where its maximiser and least-curved direction are not reliable
+    # the root: the batched relaxation's multipliers and maximiser, or solved again if those broke down
     count = _load_node(blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin,
                        const, live)
-    bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces, candidate)
-    spent = 1
-    if not np.isfinite(bound):
-        return best_value, root_bound, spent, pool_size
-    root_bound = min(root_bound, bound)
-    if value > best_value:
-        value = _ascend(blocks, forces, live_contacts, candidate)
+    spent = 0
+    usable = np.all(np.isfinite(root_mu)) and np.all(np.isfinite(root_y))
+    for k in range(n):
+        mu[k] = root_mu[k] if usable else 0.0
+    for p in range(m):
+        y[p] = root_y[p] if usable else 0.0
+    if not usable:
+        bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces,
+                                   candidate)
+        spent = 1
+        if not np.isfinite(bound):
+            return best_value, root_bound, spent, pool_size
+        root_bound = min(root_bound, bound)
         if value > best_value:
-            best_value = value
-            for p in range(m):
-                best[p] = candidate[p]
-            pool_size = _remember(pool, pool_size, candidate, value)
+            value = _ascend(blocks, forces, live_contacts, candidate)
+            if value > best_value:
+                best_value = value
+                for p in range(m):
+                    best[p] = candidate[p]
+                pool_size = _remember(pool, pool_size, candidate, value)
     for p in range(m):
         node_y[0, p] = y[p]
     _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
@@ -465,7 +476,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
         if top - best_value <= gap * max(top, 1e-12):
             break
         top, parent, size = _heap_pop(keys, items, size)
-        if top <= best_value * (1.0 + 0.1 * gap):
+        if top <= best_value * (1.0 + PRUNE_SHARE * gap):
             pruned = max(pruned, top)
             continue
         direction = node_split[parent]
@@ -515,7 +526,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
             node_n[child] = k_slabs
             count = _load_node(blocks, forces, live_contacts, node_dir[child], node_lo[child], node_hi[child],
                                k_slabs, factor, rank, lin, const, live)
-            prune_below = best_value * (1.0 + 0.1 * gap)
+            prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
             bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
                                        candidate)
             spent += 1
@@ -599,13 +610,13 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, nodes, gap):
+def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, root_mu, root_y, nodes, gap):
     """Certify the open samples of one group, in order.
 
     blocks (N, d, m); forces (S, N, d) normalised; open_index (K,) the samples to work on;
     follows (K,) True where an open sample directly follows the previous open one (its local
-    maxima are carried over); root_bound (S,) and root_candidate (S, m) from the batched
-    relaxation. Returns z (K, m), bound (K,), nodes (K,).
+    maxima are carried over); root_bound (S,), root_candidate (S, m), root_mu (S, N) and
+    root_y (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -651,7 +662,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
         bound = root_bound[s]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, root_mu[s], root_y[s],
                                                                     nodes, gap, fresh, fresh_size)
         pool_size = fresh_size
         for j in range(fresh_size):
@@ -672,4 +683,4 @@ def warm_up() -> None:
     blocks = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
     certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
-                 np.zeros((1, 1)), 4, 1e-6)
+                 np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)

@@ -441,8 +441,8 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
 
 def warm_up() -> None:
     """Compile (or load from the cache) the kernel now, so that no timing includes it. The calls
-    have the argument pattern of relaxation.shor_bound and branch._bound: numba compiles one
-    specialisation per pattern."""
+    have the argument patterns of relaxation.shor_bound: numba compiles one specialisation per
+    pattern."""
     args = (np.eye(1)[None].copy(), np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_),
             2, 1e-10, 1e-12, 0.01, 0.1, 0.05)
     shor_path(*args)

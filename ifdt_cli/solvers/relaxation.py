@@ -50,14 +50,23 @@ class RelaxationResult:
 
 
 MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
+#: Newton steps of the compiled root path (with the log det barrier): measured on simulated 1 kHz
+#: trials, 30 steps certify as many samples as 80 (tripods 99.9-100%, the dyad 24%) at a third of
+#: the cost on the dyad, whose open samples go on to branch and bound anyway
+ROOT_STEPS = 30
 
 
-def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True) -> RelaxationResult:
+def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
+               max_iter: int = ROOT_STEPS) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
-    The compiled kernel (kernel.py) runs the same Newton path as shor_bound_numpy, sample by
-    sample. Newton steps stop when the barrier's own gap N tau is below PATH_GAP x max(phi, FLOOR),
-    so a bound of zero (no compensating force possible) is reached as closely as a bound of one.
+    The compiled kernel (kernel.py) runs the Newton path of shor_bound_numpy sample by sample,
+    by default with a -tau log det(M - I) barrier term too: where the relaxation is not tight the
+    dual optimum lies on the edge of M - I > 0, where the multiplier barrier alone stalls, and the
+    multipliers it ends with are a sound start for branch and bound. With logdet=False and
+    max_iter=MAX_ITER it is the same path as the numpy reference. Newton steps stop when the
+    barrier's own gap is below PATH_GAP x max(phi, FLOOR), so a bound of zero (no compensating force
+    possible) is reached as closely as a bound of one.
     """
     from .kernel import shor_path
 
@@ -65,8 +74,8 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True) -
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
     live = np.einsum("nmm->n", gram) > 1e-14
     const = np.zeros(lin.shape[:2])
-    phi, y, mu, iterations = shor_path(gram, lin, const, live, MAX_ITER, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
-                                       POLISH_BELOW if polish else 0.0)
+    phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
+                                       POLISH_BELOW if polish else 0.0, logdet)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
