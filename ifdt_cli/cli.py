@@ -100,7 +100,7 @@ def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
     if "ifdt" not in methods:
         return
     from .progress import compiling_notice
-    from .solvers.kernel import warm_up
+    from .solvers.bnb import warm_up
 
     compiling_notice(warm_up, (lambda _: None) if quiet else state.note)
 

@@ -27,6 +27,15 @@ def invoke(*args: object) -> Result:
     return CliRunner().invoke(app, [str(a) for a in args])
 
 
+@pytest.fixture(scope="session", autouse=True)
+def compiled_solver() -> None:
+    """Compile (or load) the numba kernels once, first: on a cold cache the CLI would otherwise
+    print its first-run notice inside whichever test happens to run first."""
+    from ifdt_cli.solvers.bnb import warm_up
+
+    warm_up()
+
+
 @pytest.fixture(scope="session")
 def tripod() -> Layout:
     return TRIPOD

@@ -47,3 +47,33 @@ def random_case(rng: np.random.Generator, n: int, d: int, squeeze: float = 0.8) 
     inward = -positions / np.linalg.norm(positions, axis=1, keepdims=True)
     forces = rng.normal(size=(n, d)) + squeeze * inward
     return positions, forces
+
+
+def local_maxima(forces: np.ndarray, positions: np.ndarray, starts: int = 60, seed: int = 0,
+                 tolerance: float = 1e-3) -> list[tuple[float, np.ndarray]]:
+    """Distinct local maxima (|f_c|^2 [N^2], f_c (n, d) [N]) found by SLSQP from many random
+    starts, best first; two are distinct when their f_c differ by more than `tolerance` of the
+    best one's length. Independent of the package: original variables, no null space."""
+    n, d = forces.shape
+    w = grasp_matrix(positions)
+    f = forces.ravel()
+    rng = np.random.default_rng(seed)
+
+    def slack(x):
+        return np.array([x[i*d:(i+1)*d] @ f[i*d:(i+1)*d] - x[i*d:(i+1)*d] @ x[i*d:(i+1)*d] for i in range(n)])
+
+    cons = [{"type": "eq", "fun": lambda x: w @ x, "jac": lambda x: w}, {"type": "ineq", "fun": slack}]
+    found: list[tuple[float, np.ndarray]] = []
+    for _ in range(starts):
+        x0 = f * rng.uniform(0, 1, size=n * d) + 0.3 * np.abs(f).max() * rng.normal(size=n * d)
+        res = minimize(lambda x: -x @ x, x0, jac=lambda x: -2 * x, constraints=cons, method="SLSQP",
+                       options={"maxiter": 500, "ftol": 1e-14})
+        x = res.x
+        if res.success and np.max(np.abs(w @ x)) < 1e-9 and np.min(slack(x)) > -1e-10 and x @ x > 0:
+            found.append((float(x @ x), x.reshape(n, d)))
+    found.sort(key=lambda item: -item[0])
+    distinct: list[tuple[float, np.ndarray]] = []
+    for value, fc in found:
+        if all(np.linalg.norm(fc - other) > tolerance * np.sqrt(found[0][0]) for _, other in distinct):
+            distinct.append((value, fc))
+    return distinct

@@ -6,7 +6,7 @@ import pytest
 from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.layout import load_layout
 from ifdt_cli.methods import decompose
-from reference import PAPER_POSITIONS, multistart_ifdt, paper_forces, random_case
+from reference import PAPER_POSITIONS, local_maxima, multistart_ifdt, paper_forces, random_case
 
 SOLVERS = ["batch", "ipopt"]
 
@@ -157,3 +157,37 @@ def test_batch_and_ipopt_agree():
     both = batch.diagnostics["certified"] & ipopt.diagnostics["certified"]
     assert both.mean() > 0.9
     np.testing.assert_allclose(batch.objective[both], ipopt.objective[both], rtol=1e-8)
+
+
+# A smooth 3D trajectory of four contacts along which two local maxima cross (found by search).
+CROSS_POSITIONS = np.array([[0.955, 0.011, 0.336], [-0.17, -0.1, -1.307], [0.878, 0.599, 1.434],
+                            [-0.575, 0.145, -0.876]])
+CROSS_START = np.array([[-0.501, -0.108, 0.411], [-0.017, 0.705, 0.336], [0.205, -0.54, -1.045],
+                        [0.542, 0.27, -0.682]])
+CROSS_END = np.array([[-1.369, 0.016, 0.392], [-1.186, -0.271, -0.096], [0.405, -0.407, -0.445],
+                      [1.237, 1.662, -1.505]])
+
+
+def test_runner_up_and_switch_where_two_local_maxima_cross():
+    t = np.linspace(0, 1, 81)[:, None, None]
+    forces = (1 - t) * CROSS_START + t * CROSS_END
+    result = decompose(forces, CROSS_POSITIONS, "ifdt")
+    diagnostics = result.diagnostics
+    assert np.all(diagnostics["certified"])
+    switches = np.flatnonzero(diagnostics["switch"])
+    assert switches.size == 1
+    crossing = int(switches[0])
+    close = np.flatnonzero(diagnostics["margin"] < 0.05)
+    assert crossing in close and crossing - 1 in close and close.size >= 6
+    for k in close[::2]:
+        maxima = local_maxima(forces[k], CROSS_POSITIONS, starts=40)
+        assert len(maxima) >= 2
+        assert abs(maxima[0][0] - result.objective[k]) <= 1e-6 * maxima[0][0]
+        assert abs(diagnostics["runner_up"][k] - maxima[1][0]) <= 1e-6 * maxima[1][0]
+    # independently: the best local maximum jumps between crossing - 1 and crossing, and not at
+    # other steps of the same length
+    for k in (10, crossing, 60):
+        before, after = (local_maxima(forces[j], CROSS_POSITIONS, starts=40)[0][1] for j in (k - 1, k))
+        jumped = np.linalg.norm(after - before) > 0.1 * np.linalg.norm(after)
+        assert jumped == (k == crossing)
+    assert np.isnan(diagnostics["margin"][0]) or diagnostics["margin"][0] > 0.05

@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cho_solve, _cholesky, _solve_sample, _solve_square
+from .kernel import _cholesky, _solve_sample, _solve_square
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR, TAU_START
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
@@ -212,9 +212,43 @@ def _tangent_step(blocks, forces, live, point, value, active, g, v, trial, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _concave_along(blocks, forces, z, active, mu):
+    """Second-order condition at a KKT point z: the Lagrangian's Hessian 2 (I - sum mu_i G_i) is
+    negative semidefinite on the tangent space of the active constraints."""
+    n, d, m = blocks.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _contact_terms(blocks, forces, z, g, v)
+    # projector onto the tangent space: I - V^T (V V^T)^{-1} V over the active rows
+    projector = np.eye(m)
+    for i in range(n):
+        if not active[i]:
+            continue
+        # Gram-Schmidt: remove the already projected-out directions from v_i, then project it out
+        row = projector @ v[i]
+        size = 0.0
+        for p in range(m):
+            size += row[p] ** 2
+        if size > 1e-24:
+            for p in range(m):
+                for q in range(m):
+                    projector[p, q] -= row[p] * row[q] / size
+    hessian = np.eye(m)
+    for i in range(n):
+        if active[i]:
+            for a in range(d):
+                for p in range(m):
+                    for q in range(m):
+                        hessian[p, q] -= mu[i] * blocks[i, a, p] * blocks[i, a, q]
+    reduced = projector @ hessian @ projector
+    return np.linalg.eigvalsh(reduced)[m - 1] <= 1e-9
+
+
+@njit(cache=True, error_model="numpy")
 def _ascend(blocks, forces, live, z, steps=40):
     """Polish a feasible point to a nearby local maximum (a KKT point); z is replaced by the best
-    feasible point seen, never a worse one. Returns its squared length.
+    feasible point seen, never a worse one. Returns its squared length and whether it is a KKT
+    point (Newton converged on its active set, multipliers non-negative, every constraint met).
 
     Each round takes the constraints active to a tolerance and tries Newton on their KKT system
     (quadratic convergence once that set is right); where Newton does not land on a better
@@ -224,7 +258,8 @@ def _ascend(blocks, forces, live, z, steps=40):
     best = np.empty(m)
     value = _ray(blocks, forces, z, best)
     if value == 0.0:
-        return 0.0
+        return 0.0, False
+    kkt = False
     point = best.copy()
     trial = np.empty(m)
     moved = np.empty(m)
@@ -243,18 +278,26 @@ def _ascend(blocks, forces, live, z, steps=40):
                 trial[p] = point[p]
             if _kkt_newton(blocks, forces, live, trial, active, mu, 12) <= 1e-10:
                 reached = _ray(blocks, forces, trial, moved)
+                length = 0.0
+                for p in range(m):
+                    length += trial[p] ** 2
                 if reached >= value * (1.0 - 1e-14):
-                    positive = True
+                    # a local maximum: feasible as it stands (the ray did not shorten it),
+                    # multipliers non-negative, and no ascent direction along the active surfaces
+                    positive = reached >= length * (1.0 - 1e-9)
                     for i in range(n):
                         if active[i] and mu[i] < 0.0:
                             positive = False
+                    if positive:
+                        positive = _concave_along(blocks, forces, moved, active, mu)
                     if reached > value:
                         value = reached
                         for p in range(m):
                             best[p] = moved[p]
                             point[p] = moved[p]
                     if positive:
-                        break          # a KKT point: feasible, multipliers non-negative
+                        kkt = True     # feasible, multipliers non-negative: a KKT point
+                        break
         # the active set by tolerance was wrong: move along the boundary and try again
         for i in range(n):
             active[i] = live[i] and g[i] >= -1e-9 * value
@@ -267,7 +310,7 @@ def _ascend(blocks, forces, live, z, steps=40):
             point[p] = moved[p]
     for p in range(m):
         z[p] = best[p]
-    return value
+    return value, kkt
 
 
 @njit(cache=True, error_model="numpy")
@@ -459,7 +502,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             return best_value, root_bound, spent, pool_size
         root_bound = min(root_bound, bound)
         if value > best_value:
-            value = _ascend(blocks, forces, live_contacts, candidate)
+            value, _ = _ascend(blocks, forces, live_contacts, candidate)
             if value > best_value:
                 best_value = value
                 for p in range(m):
@@ -533,7 +576,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             for p in range(m):
                 node_y[child, p] = y[p]
             if value > best_value * (1.0 + 1e-12):
-                value = _ascend(blocks, forces, live_contacts, candidate)
+                value, _ = _ascend(blocks, forces, live_contacts, candidate)
                 if value > best_value:
                     best_value = value
                     for p in range(m):
@@ -643,7 +686,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
             best_value += best[p] * best[p]
         fresh_size = 0
         if best_value > 0.0:
-            best_value = _ascend(blocks, f, live, best)
+            best_value, _ = _ascend(blocks, f, live, best)
             fresh_size = _remember(fresh, fresh_size, best, best_value)
         # starts: the previous sample's local maxima, else a spread of directions
         if follows[k] and pool_size > 0:
@@ -652,7 +695,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
             starts = _start_points(blocks, f, n + 2 * m)
         for j in range(starts.shape[0]):
             _ray(blocks, f, starts[j], point)
-            value = _ascend(blocks, f, live, point)
+            value, _ = _ascend(blocks, f, live, point)
             if value > 0.0:
                 fresh_size = _remember(fresh, fresh_size, point, value)
             if value > best_value:
@@ -675,8 +718,8 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the relaxation kernel and this module now, so that no
-    timing includes it: a tiny two-contact planar sample whose root is left open on purpose."""
+    """Compile (or load from the cache) every IFDT kernel now (the relaxation, this module and
+    basins.py), so that no timing includes it: a tiny two-contact planar sample."""
     from . import kernel
 
     kernel.warm_up()
@@ -684,3 +727,6 @@ def warm_up() -> None:
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
     certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
                  np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)
+    from .basins import track_basins
+
+    track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_))

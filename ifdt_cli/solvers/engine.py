@@ -107,6 +107,9 @@ class IfdtSolution:
     gap: np.ndarray
     certified: np.ndarray
     nodes: np.ndarray        # branch-and-bound nodes spent per sample (0 where the root certified)
+    runner_up: np.ndarray    # [N^2] |f_c|^2 of the best local maximum in another basin, NaN if none
+    margin: np.ndarray       # (objective - runner_up) / objective, NaN where no runner-up
+    switch: np.ndarray       # True where the optimum left the previous sample's basin
 
 
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
@@ -115,6 +118,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
 
     Samples the relaxation does not certify get local ascents and then branch and bound (at most
     branch_nodes node relaxations each)."""
+    from .basins import track_basins
     from .bnb import warm_up
 
     warm_up()  # compiling or loading the kernels is not part of any sample's time
@@ -128,6 +132,9 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     gap = np.zeros(s)
     broken = np.zeros(s, dtype=bool)
     nodes = np.zeros(s, dtype=np.int64)
+    runner_up = np.full(s, np.nan)
+    margin = np.full(s, np.nan)
+    switch = np.zeros(s, dtype=bool)
     for group in split_groups(forces, contact_positions):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
@@ -153,6 +160,15 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             nodes[group.index[open_index]] = spent
             # the compiled call covers all open samples: its time is shared by the work each took
             seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
+        # other local maxima: the runner-up basin and the samples where the optimum changes basin
+        start = time.perf_counter()
+        second, jumped = track_basins(group.blocks, group.forces, z, group_restart)
+        seconds += (time.perf_counter() - start) / group.index.size
+        value = np.sum(z**2, axis=1)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            runner_up[group.index] = second * group.scale * group.scale
+            margin[group.index] = np.where(value > 0, (value - second) / value, np.nan)
+        switch[group.index] = jumped
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
@@ -165,4 +181,5 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         broken[group.index] = reached > bound * (1 + 1e-9) + 1e-300
     return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
                         solve_us=solve_us, upper_bound=upper, gap=gap,
-                        certified=(gap <= CERTIFIED_GAP) & ~broken, nodes=nodes)
+                        certified=(gap <= CERTIFIED_GAP) & ~broken, nodes=nodes, runner_up=runner_up,
+                        margin=margin, switch=switch)

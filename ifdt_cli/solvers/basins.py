@@ -1,0 +1,156 @@
+"""Other local maxima of each sample: how close the runner-up basin is, and where the optimum jumps.
+
+IFDT maximises a convex function over a convex set, so a sample can have several local maxima
+(KKT points: where the local ascent of bnb.py ends), and along a trial the global one can change
+basin while the measured forces move smoothly: f_c and f_m then jump. Each basin's maximum moves
+little from one sample to the next, so the local maxima of the previous sample, polished on this
+one, follow their basins; a cold multi-start at every restart and every REFRESH samples finds
+basins that appear. Only points where the ascent ends at a verified KKT point count as local
+maxima, and two of them are different basins when they differ by more than BASIN_TOL of the
+optimum's length (in normalised null-space coordinates, problem.py).
+
+For every sample: the runner-up, the best local maximum found in another basin (NaN if none), and
+switch, True where the previous sample's optimum, polished on this sample, ends in a different
+basin than this sample's optimum. A basin first found when it becomes the optimum is followed back
+through the samples before the switch, so the runner-up is known on both sides of a crossing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .bnb import POOL, _ascend, _ray, _remember, _start_points
+
+#: two local maxima closer than this fraction of the optimum's length are the same basin
+BASIN_TOL = 1e-3
+#: a cold multi-start every this many samples (and at each restart) looks for new basins
+REFRESH = 50
+#: after a switch, the new basin is followed back through at most this many samples
+BACK = 1000
+
+
+@njit(cache=True, error_model="numpy")
+def _distance(a, b):
+    s = 0.0
+    for p in range(a.shape[0]):
+        s += (a[p] - b[p]) ** 2
+    return np.sqrt(s)
+
+
+@njit(cache=True, error_model="numpy")
+def _follow_back(blocks, forces, best, restart, live, k, optimum, runner_up):
+    """After a switch at sample k, follow the new optimum's basin back through the samples before
+    it, where it was a runner-up (found only once it won): each earlier sample's runner-up is at
+    least that basin's local maximum. Stops where the basin ends or merges with the optimum."""
+    m = optimum.shape[0]
+    point = optimum.copy()
+    moved = np.empty(m)
+    for j in range(k - 1, max(k - BACK, 0) - 1, -1):
+        if restart[j + 1]:
+            break
+        _ray(blocks, forces[j], point, moved)
+        reached, kkt = _ascend(blocks, forces[j], live, moved)
+        if not kkt:
+            break
+        value = 0.0
+        for p in range(m):
+            value += best[j, p] ** 2
+        if _distance(moved, best[j]) <= BASIN_TOL * np.sqrt(value) or reached > value:
+            break
+        if not reached <= runner_up[j]:
+            runner_up[j] = reached
+        for p in range(m):
+            point[p] = moved[p]
+
+
+@njit(cache=True, error_model="numpy")
+def track_basins(blocks, forces, best, restart):
+    """Runner-up and basin switches for one group of normalised samples, in order.
+
+    blocks (N, d, m); forces (S, N, d); best (S, m) each sample's best feasible point, replaced
+    by its polished local maximum where that is better; restart (S,) True where a sample does not
+    follow the previous one. Returns runner_up (S,) [normalised N^2, NaN where no other basin was
+    found] and switch (S,) bool.
+    """
+    n, d, m = blocks.shape
+    samples = forces.shape[0]
+    runner_up = np.full(samples, np.nan)
+    switch = np.zeros(samples, dtype=np.bool_)
+    live = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        s = 0.0
+        for a in range(d):
+            for p in range(m):
+                s += blocks[i, a, p] ** 2
+        live[i] = s > 1e-14
+    pool = np.zeros((POOL, m))
+    pool_size = 0
+    fresh = np.zeros((POOL, m))
+    previous = np.zeros(m)
+    point = np.empty(m)
+    tracked = np.empty(m)
+    for k in range(samples):
+        f = forces[k]
+        optimum = best[k].copy()
+        value, _ = _ascend(blocks, f, live, optimum)
+        start = 0.0
+        for p in range(m):
+            start += best[k, p] ** 2
+        if value > start:
+            for p in range(m):
+                best[k, p] = optimum[p]
+        else:
+            value = start
+            for p in range(m):
+                optimum[p] = best[k, p]
+        if value == 0.0:
+            pool_size = 0
+            continue
+        follows = k > 0 and not restart[k]
+        size = _remember(fresh, 0, optimum, value)
+        if follows:
+            starts = pool[:pool_size].copy()
+        else:
+            starts = np.zeros((0, m))
+        if not follows or k % REFRESH == 0:
+            starts = np.concatenate((starts, _start_points(blocks, f, n + 2 * m)))
+        for j in range(starts.shape[0]):
+            _ray(blocks, f, starts[j], point)
+            reached, kkt = _ascend(blocks, f, live, point)
+            if kkt:
+                size = _remember(fresh, size, point, reached)
+        reached = 0.0
+        if follows:
+            _ray(blocks, f, previous, tracked)
+            reached, kkt = _ascend(blocks, f, live, tracked)
+            if kkt:
+                size = _remember(fresh, size, tracked, reached)
+            else:
+                reached = 0.0   # the previous basin did not end at a local maximum here
+        top = 0.0
+        for p in range(m):
+            top += fresh[0, p] ** 2
+        if top > value:         # a better local maximum than the given point (possible if uncertified)
+            value = top
+            for p in range(m):
+                optimum[p] = fresh[0, p]
+                best[k, p] = fresh[0, p]
+        tolerance = BASIN_TOL * np.sqrt(value)
+        switch[k] = reached > 0.0 and _distance(tracked, optimum) > tolerance
+        for j in range(size):
+            if _distance(fresh[j], optimum) > tolerance:
+                other = 0.0
+                for p in range(m):
+                    other += fresh[j, p] ** 2
+                if not other <= runner_up[k]:      # NaN until the first one
+                    runner_up[k] = other
+        if switch[k]:
+            _follow_back(blocks, forces, best, restart, live, k, optimum, runner_up)
+        pool_size = size
+        for j in range(size):
+            for p in range(m):
+                pool[j, p] = fresh[j, p]
+        for p in range(m):
+            previous[p] = optimum[p]
+    return runner_up, switch
