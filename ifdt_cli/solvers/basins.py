@@ -24,10 +24,22 @@ from .bnb import POOL, _ascend, _ray, _remember, _start_points
 
 #: two local maxima closer than this fraction of the optimum's length are the same basin
 BASIN_TOL = 1e-3
+#: the previous optimum, moved to this sample's boundary, this close (relative) to this sample's
+#: optimum is taken to be in its basin without an ascent (sensor noise moves the optimum ~1% per
+#: sample at 1 kHz; two basins whose maxima are that close are one for every practical purpose)
+NEAR = 5e-2
 #: a cold multi-start every this many samples (and at each restart) looks for new basins
 REFRESH = 50
 #: after a switch, the new basin is followed back through at most this many samples
 BACK = 1000
+
+
+@njit(cache=True, error_model="numpy")
+def _length(a):
+    s = 0.0
+    for p in range(a.shape[0]):
+        s += a[p] ** 2
+    return np.sqrt(s)
 
 
 @njit(cache=True, error_model="numpy")
@@ -65,12 +77,13 @@ def _follow_back(blocks, forces, best, restart, live, k, optimum, runner_up):
 
 
 @njit(cache=True, error_model="numpy")
-def track_basins(blocks, forces, best, restart):
+def track_basins(blocks, forces, best, restart, exact):
     """Runner-up and basin switches for one group of normalised samples, in order.
 
     blocks (N, d, m); forces (S, N, d); best (S, m) each sample's best feasible point, replaced
     by its polished local maximum where that is better; restart (S,) True where a sample does not
-    follow the previous one. Returns runner_up (S,) [normalised N^2, NaN where no other basin was
+    follow the previous one; exact (S,) True where best is a KKT point already (a tight root
+    relaxation ends on one). Returns runner_up (S,) [normalised N^2, NaN where no other basin was
     found] and switch (S,) bool.
     """
     n, d, m = blocks.shape
@@ -93,56 +106,64 @@ def track_basins(blocks, forces, best, restart):
     for k in range(samples):
         f = forces[k]
         optimum = best[k].copy()
-        value, _ = _ascend(blocks, f, live, optimum)
-        start = 0.0
+        value = 0.0
         for p in range(m):
-            start += best[k, p] ** 2
-        if value > start:
-            for p in range(m):
-                best[k, p] = optimum[p]
-        else:
-            value = start
-            for p in range(m):
-                optimum[p] = best[k, p]
+            value += optimum[p] ** 2
+        if not exact[k] and value > 0.0:
+            polished, _ = _ascend(blocks, f, live, optimum)
+            if polished > value:
+                value = polished
+                for p in range(m):
+                    best[k, p] = optimum[p]
+            else:
+                for p in range(m):
+                    optimum[p] = best[k, p]
         if value == 0.0:
             pool_size = 0
             continue
         follows = k > 0 and not restart[k]
+        tolerance = BASIN_TOL * np.sqrt(value)
         size = _remember(fresh, 0, optimum, value)
-        if follows:
-            starts = pool[:pool_size].copy()
-        else:
-            starts = np.zeros((0, m))
-        if not follows or k % REFRESH == 0:
-            starts = np.concatenate((starts, _start_points(blocks, f, n + 2 * m)))
-        for j in range(starts.shape[0]):
-            _ray(blocks, f, starts[j], point)
-            reached, kkt = _ascend(blocks, f, live, point)
-            if kkt:
-                size = _remember(fresh, size, point, reached)
+        # the previous optimum's basin here: where its boundary point is next to this optimum, the
+        # ascent from it would end there (no switch); elsewhere the ascent says where it ends
         reached = 0.0
         if follows:
             _ray(blocks, f, previous, tracked)
-            reached, kkt = _ascend(blocks, f, live, tracked)
+            if _distance(tracked, optimum) > NEAR * np.sqrt(value):
+                reached, kkt = _ascend(blocks, f, live, tracked)
+                if kkt:
+                    size = _remember(fresh, size, tracked, reached)
+                else:
+                    reached = 0.0   # the previous basin did not end at a local maximum here
+        # the other basins known from the previous sample, and a cold multi-start now and then
+        count = 0
+        starts = np.empty((pool_size + n + 2 * m, m))
+        if follows:
+            for j in range(pool_size):
+                if _distance(pool[j], previous) > BASIN_TOL * _length(previous):
+                    starts[count] = pool[j]
+                    count += 1
+        if not follows or k % REFRESH == 0:
+            cold = _start_points(blocks, f, n + 2 * m)
+            for j in range(cold.shape[0]):
+                starts[count] = cold[j]
+                count += 1
+        for j in range(count):
+            _ray(blocks, f, starts[j], point)
+            found, kkt = _ascend(blocks, f, live, point)
             if kkt:
-                size = _remember(fresh, size, tracked, reached)
-            else:
-                reached = 0.0   # the previous basin did not end at a local maximum here
-        top = 0.0
-        for p in range(m):
-            top += fresh[0, p] ** 2
+                size = _remember(fresh, size, point, found)
+        top = _length(fresh[0]) ** 2
         if top > value:         # a better local maximum than the given point (possible if uncertified)
             value = top
             for p in range(m):
                 optimum[p] = fresh[0, p]
                 best[k, p] = fresh[0, p]
-        tolerance = BASIN_TOL * np.sqrt(value)
+            tolerance = BASIN_TOL * np.sqrt(value)
         switch[k] = reached > 0.0 and _distance(tracked, optimum) > tolerance
         for j in range(size):
             if _distance(fresh[j], optimum) > tolerance:
-                other = 0.0
-                for p in range(m):
-                    other += fresh[j, p] ** 2
+                other = _length(fresh[j]) ** 2
                 if not other <= runner_up[k]:      # NaN until the first one
                     runner_up[k] = other
         if switch[k]:

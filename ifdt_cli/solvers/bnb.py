@@ -729,4 +729,4 @@ def warm_up() -> None:
                  np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)
     from .basins import track_basins
 
-    track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_))
+    track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))

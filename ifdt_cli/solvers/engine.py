@@ -154,6 +154,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, np.sum(z**2, axis=1))
         open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
+        exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
             spent, taken = _certify_open(group, open_index, group_restart, z, bound, relaxation, branch_nodes)
             proposal.iterations[open_index] += spent
@@ -162,7 +163,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
         # other local maxima: the runner-up basin and the samples where the optimum changes basin
         start = time.perf_counter()
-        second, jumped = track_basins(group.blocks, group.forces, z, group_restart)
+        second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact)
         seconds += (time.perf_counter() - start) / group.index.size
         value = np.sum(z**2, axis=1)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
