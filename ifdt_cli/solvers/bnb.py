@@ -42,6 +42,8 @@ PRUNE_SHARE = 0.5
 SAME_DIRECTION = 0.95
 #: a slab narrower than this fraction of the search radius is not cut again along its direction
 THIN = 1e-3
+#: the middle piece of a slab cut around the best point spans this share of the slab's width
+TRISECT = 1.0 / 64.0
 #: local maxima carried from one sample to the next
 POOL = 4
 
@@ -458,7 +460,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     """
     n, d, m = blocks.shape
     slabs = 2 * m
-    capacity = nodes + 3
+    capacity = nodes + 4
     kmax = n + slabs
     node_dir = np.zeros((capacity, slabs, m))
     node_lo = np.zeros((capacity, slabs))
@@ -514,7 +516,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     size = _heap_push(keys, items, 0, root_bound, 0)
     used = 1
     pruned = -np.inf
-    while size > 0 and spent < nodes and used + 2 <= capacity:
+    cuts = np.empty(2)
+    while size > 0 and spent < nodes and used + 3 <= capacity:
         top = keys[0]
         if top - best_value <= gap * max(top, 1e-12):
             break
@@ -539,7 +542,23 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             for j in range(1, slabs):
                 if node_hi[parent, j] - node_lo[parent, j] > node_hi[parent, existing] - node_lo[parent, existing]:
                     existing = j
-        for side in range(2):
+        # where to cut: an existing slab around the best point if it lies inside (a narrow middle
+        # piece that closes at once and two outer pieces without it), else in halves; a new slab at
+        # the maximiser
+        if existing >= 0:
+            lower, upper = node_lo[parent, existing], node_hi[parent, existing]
+            inside = 0.0
+            for p in range(m):
+                inside += node_dir[parent, existing, p] * best[p]
+            margin = TRISECT * (upper - lower)
+            if best_value > 0.0 and lower + 2.0 * margin < inside < upper - 2.0 * margin:
+                cuts[0], cuts[1], pieces = inside - margin, inside + margin, 3
+            else:
+                cuts[0], pieces = 0.5 * (lower + upper), 2
+        else:
+            lower, upper = -radius, radius
+            cuts[0], pieces = min(max(at, -0.9 * radius), 0.9 * radius), 2
+        for side in range(pieces):
             child = used
             used += 1
             k_slabs = node_n[parent]
@@ -548,23 +567,20 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
                 node_hi[child, j] = node_hi[parent, j]
                 for p in range(m):
                     node_dir[child, j, p] = node_dir[parent, j, p]
+            low_end = lower if side == 0 else cuts[side - 1]
+            high_end = upper if side == pieces - 1 else cuts[side]
             if existing >= 0:
-                lower, upper = node_lo[parent, existing], node_hi[parent, existing]
-                cut = 0.5 * (lower + upper)
-                if side == 0:
-                    node_hi[child, existing] = cut
-                else:
-                    node_lo[child, existing] = cut
+                node_lo[child, existing] = low_end
+                node_hi[child, existing] = high_end
             else:
-                cut = min(max(at, -0.9 * radius), 0.9 * radius)
                 norm = 0.0
                 for p in range(m):
                     norm += direction[p] ** 2
                 norm = np.sqrt(norm)
                 for p in range(m):
                     node_dir[child, k_slabs, p] = direction[p] / norm
-                node_lo[child, k_slabs] = -radius if side == 0 else cut
-                node_hi[child, k_slabs] = cut if side == 0 else radius
+                node_lo[child, k_slabs] = low_end
+                node_hi[child, k_slabs] = high_end
                 k_slabs += 1
             node_n[child] = k_slabs
             count = _load_node(blocks, forces, live_contacts, node_dir[child], node_lo[child], node_hi[child],
