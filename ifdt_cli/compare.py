@@ -3,7 +3,9 @@
 Per method: how many samples it decomposed, how often it produced virtual forces
 (bound_violation > 1e-9 relative to the sample's largest |f_i|^2: a manipulating plus compensating
 force that does more work than the measured force, eq. 6), the mean |f_c| and |f_m| per contact
-[N] over the samples it decomposed, and its time per sample [us].
+[N] over the samples it decomposed, and its time per sample [us]. For vl also whether the
+virtual-linkage grasp description of the layout is singular (``vl_linkage_singular``): eq. (4)
+still gives its minimum-norm answer there, while the paper reports no VL solution.
 """
 
 from __future__ import annotations
@@ -15,10 +17,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from rich import box
+from rich.console import Group, RenderableType
 from rich.table import Table
 from rich.text import Text
 
 from .methods import Decomposition
+from .methods.vl import LINKAGE_NOTE
 
 #: a bound violation larger than this fraction of the largest |f_i|^2 counts as a virtual force
 VIRTUAL_RTOL = 1e-9
@@ -36,6 +40,9 @@ class MethodSummary:
     mean_cf: dict[int, float]    # per pad id [N]
     mean_mf: dict[int, float]    # per pad id [N]
     us_per_sample: float
+    #: vl only: true when the diagnostic is true on every decomposed sample (geometry only, so
+    #: it is all or none); None for the other methods and when vl decomposed no sample
+    vl_linkage_singular: bool | None = None
 
 
 def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary:
@@ -49,6 +56,7 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
     mf = np.linalg.norm(d.manipulating[ok], axis=2)
     samples = d.n_samples
     tried = d.status != "missing"          # missing samples cost no method time
+    singular = d.diagnostics.get("vl_linkage_singular")
     return MethodSummary(
         method=d.method, samples=samples,
         decomposed=n_ok / samples if samples else 0.0,
@@ -56,7 +64,8 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
         virtual=float(virtual.sum()) / n_ok if n_ok else 0.0,
         mean_cf={pid: float(cf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
         mean_mf={pid: float(mf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
-        us_per_sample=float(np.mean(d.solve_us[tried])) if np.any(tried) else 0.0)
+        us_per_sample=float(np.mean(d.solve_us[tried])) if np.any(tried) else 0.0,
+        vl_linkage_singular=bool(np.all(singular[ok])) if singular is not None and n_ok else None)
 
 
 def table_rows(summaries: list[MethodSummary]) -> tuple[list[str], list[list[str]]]:
@@ -70,15 +79,27 @@ def table_rows(summaries: list[MethodSummary]) -> tuple[list[str], list[list[str
     rows += [[f"mean |f_c| pad {p} [N]", *(_number(s.mean_cf[p]) for s in summaries)] for p in pads]
     rows += [[f"mean |f_m| pad {p} [N]", *(_number(s.mean_mf[p]) for s in summaries)] for p in pads]
     rows.append(["time per sample [us]", *(f"{s.us_per_sample:.1f}" for s in summaries)])
+    if any(s.vl_linkage_singular is not None for s in summaries):
+        rows.append(["linkage singular", *(_yes_no(s.vl_linkage_singular) for s in summaries)])
     return ["", *(s.method for s in summaries)], rows
+
+
+def _yes_no(value: bool | None) -> str:
+    return "-" if value is None else ("yes" if value else "no")
+
+
+def linkage_singular(summaries: list[MethodSummary]) -> bool:
+    """Whether any compared method is vl on a layout whose virtual linkage is singular."""
+    return any(s.vl_linkage_singular for s in summaries)
 
 
 def _number(value: float) -> str:
     return "-" if not np.isfinite(value) else f"{value:.3f}"
 
 
-def render_table(summaries: list[MethodSummary], title: str | None = None) -> Table:
-    """The comparison as a rich Table (a terminal draws it in colour, a pipe gets plain text)."""
+def render_table(summaries: list[MethodSummary], title: str | None = None) -> RenderableType:
+    """The comparison as a rich Table (a terminal draws it in colour, a pipe gets plain text),
+    followed by LINKAGE_NOTE where vl ran on a singular virtual linkage."""
     header, rows = table_rows(summaries)
     table = Table(title=Text(title) if title else None, title_justify="left", box=box.SIMPLE_HEAD,
                   pad_edge=False)
@@ -87,7 +108,7 @@ def render_table(summaries: list[MethodSummary], title: str | None = None) -> Ta
         table.add_column(Text(name), justify="right")
     for row in rows:
         table.add_row(*map(Text, row))    # Text: "[N]" is a unit, not rich markup
-    return table
+    return Group(table, Text(LINKAGE_NOTE)) if linkage_singular(summaries) else table
 
 
 def render_csv(summaries: list[MethodSummary]) -> str:
@@ -96,10 +117,12 @@ def render_csv(summaries: list[MethodSummary]) -> str:
     writer = csv.writer(out, lineterminator="\n")
     pads = list(summaries[0].mean_cf) if summaries else []
     writer.writerow(["method", "samples", "decomposed", "empty", "virtual"]
-                    + [f"mean_fc_{p}" for p in pads] + [f"mean_fm_{p}" for p in pads] + ["us_per_sample"])
+                    + [f"mean_fc_{p}" for p in pads] + [f"mean_fm_{p}" for p in pads]
+                    + ["us_per_sample", "vl_linkage_singular"])
     for s in summaries:
         writer.writerow([s.method, s.samples, s.decomposed, s.empty, s.virtual]
-                        + [s.mean_cf[p] for p in pads] + [s.mean_mf[p] for p in pads] + [s.us_per_sample])
+                        + [s.mean_cf[p] for p in pads] + [s.mean_mf[p] for p in pads]
+                        + [s.us_per_sample, "" if s.vl_linkage_singular is None else s.vl_linkage_singular])
     return out.getvalue().rstrip("\n")
 
 

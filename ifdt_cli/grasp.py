@@ -6,6 +6,8 @@ Force vectors are stacked contact by contact: f = [f_1, ..., f_N], shape (N*d,).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 
@@ -66,3 +68,45 @@ def null_space_basis(contact_positions: np.ndarray, rtol: float = 1e-10) -> np.n
 def contact_blocks(basis: np.ndarray, dims: int) -> np.ndarray:
     """The rows of the basis that belong to each contact: A_i with f_c,i = A_i z, shape (N, d, m)."""
     return basis.reshape(basis.shape[0] // dims, dims, basis.shape[1])
+
+
+def pair_tensions(contact_positions: np.ndarray, pairs: Sequence[tuple[int, int]] | None = None) -> np.ndarray:
+    """The pair tension directions as contact forces, shape (N*d, P), one column per pair.
+
+    Column p of pair (i, j) holds e_ij = (r_j - r_i) / |r_j - r_i| at contact i and -e_ij at
+    contact j: equal and opposite forces on the line through the two contacts, so W @ column = 0.
+    pairs: 0-based (i, j); default every pair i < j in lexicographic order. Coincident contacts
+    give a zero column (their line is undefined).
+    """
+    r = np.asarray(contact_positions, dtype=float)
+    n, d = r.shape
+    if pairs is None:
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
+    columns = np.zeros((n, d, len(pairs)))
+    for p, (i, j) in enumerate(pairs):
+        gap = r[j] - r[i]
+        length = float(np.linalg.norm(gap))
+        if length > 1e-9 * max(float(np.abs(r).max()), 1e-300):
+            columns[i, :, p] = gap / length
+            columns[j, :, p] = -gap / length
+    return columns.reshape(n * d, len(pairs))
+
+
+def linkage_singular(contact_positions: np.ndarray, rtol: float = 1e-9) -> bool:
+    """Whether the Virtual Linkage grasp description of Williams and Khatib is singular.
+
+    That description stacks the resultant wrench (W) and one tension per pair of contacts
+    (E^T, see :func:`pair_tensions`). The tensions are internal forces (W E = 0), so [W; E^T] has
+    full rank d N exactly when the tensions span the whole null space of W, i.e. every internal
+    force of the layout is a combination of pair tensions. They do not, and this returns True,
+    when rank(E) < d N - rank(W): four coplanar contacts in space (the tensions stay in the
+    plane, missing the out-of-plane squeeze, rank 5 < 6), collinear or coincident contacts.
+    Geometry only; positions are normalised first, so the answer does not depend on units.
+    """
+    r, _ = normalised_positions(contact_positions)
+    internal = null_space_basis(r).shape[1]
+    if internal == 0:           # a single contact: no internal force to represent
+        return False
+    s = np.linalg.svd(pair_tensions(r), compute_uv=False)
+    rank = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
+    return rank < internal

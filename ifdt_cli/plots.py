@@ -40,6 +40,7 @@ from .atomic import replaced_atomically
 from .errors import LayoutError, OutputError
 from .layout import Layout, parse_layout
 from .methods.base import EMPTY, FAILED, MISSING, OK
+from .methods.vl import LINKAGE_NOTE
 from .results import BASE_COLUMNS, read_results
 
 # --- The house style, defined once -------------------------------------------------------------
@@ -205,6 +206,8 @@ def compare_figure(results: str | Path | pd.DataFrame, *, methods: list[str] | N
                 if not np.any(series.ok):
                     ax.text(0.5, 0.5, "no decomposition", transform=ax.transAxes, ha="center",
                             va="center", color="0.35")
+                if i == 0 and _linkage_singular(data.frame, series.method):
+                    _linkage_note(ax, len(names))
         # after every column is drawn: one y scale per row must fit all methods
         for row in rows:
             _finish_time_axes(row[0], columns[0].t)
@@ -616,6 +619,22 @@ def _gap_note(status: np.ndarray, columns: int) -> str:
     else:
         note = ", ".join(f"{n} {s}" for s, n in counts.items()) + f" of {status.size} samples"
     return textwrap.fill(note, width=max(16, int(WIDTH_IN * 72 / columns / 4.6)))
+
+
+def _linkage_singular(frame: pd.DataFrame, method: str) -> bool:
+    """Whether the file marks this method's rows vl_linkage_singular (vl on a singular layout)."""
+    if "vl_linkage_singular" not in frame:
+        return False
+    flags = frame.loc[frame["method"] == method, "vl_linkage_singular"]
+    return bool(flags.fillna(False).astype(bool).any())
+
+
+def _linkage_note(ax: Axes, columns: int) -> None:
+    """LINKAGE_NOTE in the top corner of a panel, wrapped to its width (~3.4 pt per character
+    at 6 pt), on a light box so that the lines behind it stay visible."""
+    text = textwrap.fill(LINKAGE_NOTE.replace("\n", " "), width=max(20, int(WIDTH_IN * 72 / columns / 3.4)))
+    ax.text(0.03, 0.96, text, transform=ax.transAxes, ha="left", va="top", fontsize=6, color="0.15",
+            bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "0.6", "linewidth": 0.5}, zorder=5)
 
 
 def _samples_text(series: _Series) -> str:

@@ -1,11 +1,21 @@
-"""Virtual Linkage model (Williams and Khatib; paper eq. 4): f_m = W^T (W W^T)^+ W f."""
+"""Virtual Linkage model (Williams and Khatib; paper eq. 4): f_m = W^T (W W^T)^+ W f.
+
+Eq. (4) always has a solution (the minimum-norm manipulating forces), but the virtual-linkage
+grasp description behind the model -- the resultant wrench plus one tension per pair of contacts
+-- is singular on some layouts (the paper's dyad: four coplanar pads, section IV-B, where it
+reports no VL solution). The per-sample diagnostic ``vl_linkage_singular`` says so; it depends
+on the geometry only (:func:`ifdt_cli.grasp.linkage_singular`).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..grasp import grasp_matrix, normalised_positions
+from ..grasp import grasp_matrix, linkage_singular, normalised_positions
 from .base import OK, Method, MethodOutput, register
+
+#: what `ifdt compare` says (table and figure) where vl_linkage_singular holds
+LINKAGE_NOTE = "virtual linkage singular: the paper reports no VL solution;\nshown: eq. (4), minimum norm"
 
 
 @register
@@ -13,7 +23,7 @@ class VirtualLinkage(Method):
     name = "vl"
     summary = "Virtual Linkage: minimum-norm manipulating forces (pseudo-inverse, eq. 4)"
     defaults = {}
-    diagnostic_columns = {"vl_condition": float}
+    diagnostic_columns = {"vl_condition": float, "vl_linkage_singular": bool}
 
     def solve(self, forces, contact_positions, restart, **options):
         s, n, d = forces.shape
@@ -25,5 +35,6 @@ class VirtualLinkage(Method):
         manipulating = forces.reshape(s, n * d) @ projector.T
         compensating = forces - manipulating.reshape(s, n, d)
         condition = np.full(s, float(np.linalg.cond(gram)))
+        singular = np.full(s, linkage_singular(r))
         return MethodOutput(compensating=compensating, status=np.full(s, OK, dtype=object),
-                            diagnostics={"vl_condition": condition})
+                            diagnostics={"vl_condition": condition, "vl_linkage_singular": singular})

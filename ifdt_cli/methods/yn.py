@@ -78,7 +78,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from ..errors import MethodError
-from ..grasp import normalised_positions, null_space_basis
+from ..grasp import normalised_positions, null_space_basis, pair_tensions
 from .base import EMPTY, OK, Method, MethodOutput, register
 
 #: relative tolerance [1] of the rank tests on B_c and M_k
@@ -175,11 +175,8 @@ def _geometry(shape: tuple[int, int], positions: bytes, normals: bytes | None,
     if np.any(dist < 1e-9):
         return _no_decomposition(pairs, n, d, "two contacts coincide")
     e = gaps / dist[:, None]
-    blocks = np.zeros((n, d, p_count))
-    for p, (i, j) in enumerate(pairs):
-        blocks[i, :, p] = e[p]
-        blocks[j, :, p] = -e[p]
-    squeeze = blocks.reshape(n * d, p_count)
+    squeeze = pair_tensions(r, pairs)
+    blocks = squeeze.reshape(n, d, p_count)
     null_dim = null_space_basis(r).shape[1]
     rank = _rank(squeeze)
     if not p_count == rank == null_dim:
