@@ -261,6 +261,46 @@ def compare(
 
 
 @app.command()
+def summary(
+    ctx: typer.Context,
+    results: Annotated[list[str], typer.Argument(
+        help="Results of `ifdt decompose` or `ifdt compare` (.parquet), or folders of them.",
+        metavar="RESULTS", show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="FILE",
+        help="Also write the table to FILE: .csv, .json or .parquet, by its suffix.")] = None,
+    fmt: FormatOption = Format.text,
+) -> None:
+    """Per-trial statistics: one row per (log, method, contact) and, where the layout names
+    partners, per (log, method, partner): samples, ok, certified share (ifdt), mean and 95th
+    percentile of |f_m| and |f_c| [N], share of the total |f_m|, share of samples it leads (the
+    largest |f_m|), switches (ifdt). The same columns for every file, so a folder of results is
+    one table.
+
+    Examples:
+
+    \b
+      ifdt summary sample_logs/dyad.ifdt.parquet
+      ifdt summary results/ -o study.csv
+      ifdt summary results/ --format json > study.json
+    """
+    from .summary_report import check_table_output, render_csv, render_json, render_text, results_files, \
+        summarise_files, write_table
+
+    paths = results_files(results)
+    kind = check_table_output(output, paths) if output is not None else None
+    table = summarise_files(paths)
+    if fmt is Format.json:
+        typer.echo(render_json(table))
+    elif fmt is Format.csv:
+        typer.echo(render_csv(table))
+    else:
+        session(ctx).out.print(render_text(table))
+    if output is not None:
+        session(ctx).note(f"wrote {write_table(table, output, kind)}")
+
+
+@app.command()
 def plot(
     results: Annotated[Path, typer.Argument(help="A .parquet file written by `ifdt decompose` or `ifdt compare`.", metavar="RESULTS",
                                             show_default=False)],
