@@ -57,11 +57,10 @@ COLUMNS: dict[str, str] = {
 }
 #: the unit of every force statistic
 FORCE_UNIT = "N"
-#: result columns a summary needs
-NEEDED = ["sample", "method", "contact", "status"] + [f"{p}_{a}" for p in ("fm", "fc") for a in "xyz"]
 FM = ["fm_x", "fm_y", "fm_z"]
 FC = ["fc_x", "fc_y", "fc_z"]
-LEVELS = ("contact", "partner")
+#: result columns a summary needs
+NEEDED = ["sample", "method", "contact", "status", *FM, *FC]
 
 
 def partners_from_layout(text: str | None, source: str) -> dict[str, tuple[int, ...]]:

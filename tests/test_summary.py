@@ -225,3 +225,10 @@ def test_csv_on_stdout_is_the_table(results):
     assert result.exit_code == 0
     table = pd.read_csv(io.StringIO(result.stdout))
     assert list(table.columns) == list(COLUMNS) and (table.unit == "N").all()
+
+
+def test_help_has_examples():
+    result = invoke("summary", "--help")
+    assert result.exit_code == 0
+    assert "  ifdt summary results/ -o study.csv" in result.stdout
+    assert "--output" in result.stdout and "text|json|csv" in result.stdout
