@@ -29,8 +29,8 @@ SWITCH_EVERY = 7          # the synthetic `switch` column: every 7th sample from
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> dict:
     """A folder with two ifdt decompose results: a short dyad trial whose layout metadata names
-    partners and that carries a boolean `switch` column, and a short tripod trial without either,
-    in which pad 2 falls silent for a while (missing samples)."""
+    partners and whose boolean `switch` column flags known samples, and a short tripod trial
+    with neither, in which pad 2 falls silent for a while (missing samples)."""
     logs = tmp_path_factory.mktemp("logs")
     folder = tmp_path_factory.mktemp("results")
     for name, layout in (("dyad", DYAD), ("tripod", TRIPOD)):
@@ -48,9 +48,16 @@ def results(tmp_path_factory) -> dict:
     meta = dict(dyad.schema.metadata)
     # the layout as it will be written once Layout has partners: the YAML with a partners block
     meta[b"ifdt.layout"] += b"\npartners:\n  one: [1, 2]\n  two: [3, 4]\n"
+    # switches at known samples (a short smooth trial may have none), in place of ifdt's own
     switch = pa.array((dyad.column("sample").to_numpy() % SWITCH_EVERY) == 3)
+    if "switch" in dyad.column_names:
+        dyad = dyad.drop_columns(["switch"])
     pq.write_table(dyad.append_column("switch", switch).replace_schema_metadata(meta),
                    folder / "dyad.ifdt.parquet")
+    # the tripod as written before ifdt had a switch column: switches are null there
+    tripod = pq.read_table(folder / "tripod.ifdt.parquet")
+    if "switch" in tripod.column_names:
+        pq.write_table(tripod.drop_columns(["switch"]), folder / "tripod.ifdt.parquet")
     return {"folder": folder, "dyad": folder / "dyad.ifdt.parquet", "tripod": folder / "tripod.ifdt.parquet"}
 
 
