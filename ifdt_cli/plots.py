@@ -144,6 +144,7 @@ def results_figure(results: str | Path | pd.DataFrame, *, method: str | None = N
             if k < len(shown) - 1:
                 ax.tick_params(labelbottom=False)
         _mark_instants(first, series.t[instants])
+        _mark_events(ax, series)
         _finish_time_axes(first, series.t)
         ax.set_xlabel("t [s]")
 
@@ -151,6 +152,7 @@ def results_figure(results: str | Path | pd.DataFrame, *, method: str | None = N
                    Line2D([], [], color="0.15", label=LABEL_FM),
                    Line2D([], [], color="0.15", ls=FC_DASH, label=LABEL_FC)]
         handles += _status_handles(series.status, counted=True)
+        handles += _event_handles(series)
         heading = (f"{METHOD_NAMES.get(name, name)} ({name}): {data.title}\n"
                    f"{len(shown)} pads, {_samples_text(series)}")
         _draw_key(ax_key, handles, heading, len(instants))
@@ -402,6 +404,8 @@ class _Series:
     f: np.ndarray
     fc: np.ndarray
     fm: np.ndarray
+    switch: np.ndarray          # (S,) bool: the optimum changed basin here (ifdt; else all False)
+    uncertified: np.ndarray     # (S,) bool: an ok sample whose certificate did not close (ifdt)
 
     @property
     def ok(self) -> np.ndarray:
@@ -433,7 +437,14 @@ def _series(rows: pd.DataFrame, method: str, contacts: list[int]) -> _Series:
         values = np.full((n, len(contacts), 3), np.nan)
         values[s_idx, c_idx] = rows[[f"{prefix}_{a}" for a in "xyz"]].to_numpy(dtype=float)
         vectors[prefix] = values
-    return _Series(method=method, t=t, status=status, **vectors)
+    flags = {}
+    # (flag, column, its value that raises the flag); a null cell never raises it
+    for name, column, raised in (("switch", "switch", True), ("uncertified", "certified", False)):
+        flag = np.zeros(n, dtype=bool)
+        if column in rows.columns:
+            flag[s_idx] = (rows[column].astype("boolean") == raised).fillna(False).to_numpy(dtype=bool)
+        flags[name] = flag & (status == OK)
+    return _Series(method=method, t=t, status=status, **vectors, **flags)
 
 
 # --- Drawing -----------------------------------------------------------------------------------
@@ -507,6 +518,30 @@ def _mark_instants(ax: Axes, times: np.ndarray) -> None:
     for time, alpha in zip(times, _fades(times.size)):
         ax.plot([time], [1.0], marker="v", ms=4, color="0.2", alpha=alpha, clip_on=False,
                 transform=ax.get_xaxis_transform(), zorder=5)
+
+
+#: markers on the time axis: where the optimum changed basin, and where a certificate did not close
+EVENT_STYLE = {"switch": ("|", "#7b2d8e", "basin switch"), "uncertified": ("x", "#d7263d", "not certified")}
+
+
+def _mark_events(ax: Axes, series: _Series) -> None:
+    """Basin switches and uncertified samples as markers on the bottom edge of the last panel."""
+    for name, (marker, colour, _) in EVENT_STYLE.items():
+        times = series.t[getattr(series, name)]
+        if times.size:
+            ax.plot(times, np.zeros(times.size), ls="none", marker=marker, ms=6, mew=1.2, color=colour,
+                    clip_on=False, transform=ax.get_xaxis_transform(), zorder=6)
+
+
+def _event_handles(series: _Series) -> list[Line2D]:
+    """Key entries for the markers, with their counts (only those that occur)."""
+    handles = []
+    for name, (marker, colour, label) in EVENT_STYLE.items():
+        count = int(np.sum(getattr(series, name)))
+        if count:
+            handles.append(Line2D([], [], ls="none", marker=marker, ms=6, mew=1.2, color=colour,
+                                  label=f"{label} ({count})"))
+    return handles
 
 
 def _fades(count: int) -> np.ndarray:

@@ -28,6 +28,9 @@ BASIN_TOL = 1e-3
 #: optimum is taken to be in its basin without an ascent (sensor noise moves the optimum ~1% per
 #: sample at 1 kHz; two basins whose maxima are that close are one for every practical purpose)
 NEAR = 5e-2
+#: where the ascent from the previous optimum ends without a verified KKT point, the optimum still
+#: counts as switched if that end is farther than JUMP (relative) and within CLOSE of its value
+JUMP, CLOSE = 0.1, 0.05
 #: a cold multi-start every this many samples (and at each restart) looks for new basins
 REFRESH = 50
 #: after a switch, the new basin is followed back through at most this many samples
@@ -127,14 +130,13 @@ def track_basins(blocks, forces, best, restart, exact):
         # the previous optimum's basin here: where its boundary point is next to this optimum, the
         # ascent from it would end there (no switch); elsewhere the ascent says where it ends
         reached = 0.0
+        kkt = False
         if follows:
             _ray(blocks, f, previous, tracked)
             if _distance(tracked, optimum) > NEAR * np.sqrt(value):
                 reached, kkt = _ascend(blocks, f, live, tracked)
                 if kkt:
                     size = _remember(fresh, size, tracked, reached)
-                else:
-                    reached = 0.0   # the previous basin did not end at a local maximum here
         # the other basins known from the previous sample, and a cold multi-start now and then
         count = 0
         starts = np.empty((pool_size + n + 2 * m, m))
@@ -160,7 +162,11 @@ def track_basins(blocks, forces, best, restart, exact):
                 optimum[p] = fresh[0, p]
                 best[k, p] = fresh[0, p]
             tolerance = BASIN_TOL * np.sqrt(value)
-        switch[k] = reached > 0.0 and _distance(tracked, optimum) > tolerance
+        # the previous basin goes on elsewhere: at a verified local maximum, or (where the ascent
+        # could not verify one) at a nearly as good point far from this optimum
+        away = _distance(tracked, optimum)
+        switch[k] = reached > 0.0 and ((kkt and away > tolerance)
+                                       or (away > JUMP * np.sqrt(value) and reached >= (1.0 - CLOSE) * value))
         for j in range(size):
             if _distance(fresh[j], optimum) > tolerance:
                 other = _length(fresh[j]) ** 2
