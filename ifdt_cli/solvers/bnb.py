@@ -29,12 +29,16 @@ import numpy as np
 from numba import njit
 
 from .kernel import _cholesky, _solve_sample, _solve_square
-from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR, TAU_START
+from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
 NODE_PATH_GAP = 1e-8
 #: Newton steps per node at most
 NODE_STEPS = 60
+#: a node's barrier weight starts here (the root's path starts at 0.1). Measured on the bundled
+#: dyad and a simulated 4,000-sample one: 0.1 -> 41 nodes per open sample, 0.02 -> 15 (both 100%
+#: certified); 0.003 and below stall (95% and 59% certified within the budget)
+NODE_TAU_START = 0.02
 #: a node is closed once its bound is within this share of the certificate's gap above the best
 #: point: the largest closed bound then still certifies
 PRUNE_SHARE = 0.5
@@ -350,7 +354,7 @@ def _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, bl
     work_n = np.empty((3, count))
     mus = np.empty(count)
     phi, _ = _solve_sample(gram, lin[:count], const[:count], live[:count], NODE_STEPS, NODE_PATH_GAP, FLOOR,
-                           TAU_FACTOR, TAU_START, POLISH_BELOW, True, mus, y, work_mm, work_m, work_nm, work_nn,
+                           TAU_FACTOR, NODE_TAU_START, POLISH_BELOW, True, mus, y, work_mm, work_m, work_nm, work_nn,
                            work_n, prune_below)
     for k in range(count):
         mu[k] = mus[k]
