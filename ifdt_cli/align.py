@@ -1,9 +1,13 @@
-"""Per-pad streams onto one clock (DESIGN section 4).
+"""Per-pad streams onto one clock.
 
 Each pad's sensor has its own timestamps. The samples are the first pad's timestamps, or a
 fixed rate over the span all pads cover; every pad is interpolated linearly onto them. A pad
 has no reading at a sample (NaN) when the readings that bracket it are further apart than the
 gap tolerance, or when the sample lies more than half a sample period outside its span.
+
+:class:`StreamAligner` does this on blocks of readings as a reader delivers them, holding only
+the readings it still needs (bounded memory); the samples it emits do not depend on how the
+readings were cut into blocks. :func:`align_streams` is the same on whole streams.
 """
 
 from __future__ import annotations
@@ -13,14 +17,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import IfdtError
-from .readers.streams import Stream
+from .model import Stream
 
 GAP_PERIODS = 5.0  # default gap tolerance, in median sample periods of the pad
+#: the median sample period is taken over a pad's first readings (all of them when it has
+#: fewer), so that it is known before the end of a long log; a steady clock has settled by then
+PERIOD_WINDOW = 4096
 #: a resampled clock may hold at most this many times the readings of the busiest pad: beyond
-#: it a --rate is a typo (kHz for Hz) that adds no information and would exhaust the memory
+#: it a --rate is a typo (kHz for Hz) that adds no information and would take forever
 MAX_UPSAMPLING = 100
-
-
 @dataclass(frozen=True)
 class Aligned:
     """Readings of N pads on S common samples.
@@ -38,6 +43,15 @@ class Aligned:
         return ~np.all(np.isfinite(self.readings), axis=(1, 2))
 
 
+    @staticmethod
+    def concatenate(parts: list[Aligned]) -> Aligned:
+        """Consecutive pieces of one clock as one."""
+        if len(parts) == 1:
+            return parts[0]
+        return Aligned(np.concatenate([p.t_ns for p in parts]),
+                       np.concatenate([p.readings for p in parts]))
+
+
 def align_streams(streams: dict[int, Stream], pad_ids: list[int], rate_hz: float | None = None,
                   max_gap_s: float | None = None, source: str | None = None) -> Aligned:
     """Interpolate the streams of ``pad_ids`` onto one clock.
@@ -48,21 +62,146 @@ def align_streams(streams: dict[int, Stream], pad_ids: list[int], rate_hz: float
     overlap); None: the first pad's timestamps. max_gap_s: gap tolerance [s] for every pad;
     None: 5 x each pad's median sample period. source: the log, named in errors.
     """
-    if not pad_ids:
-        raise ValueError("align_streams needs at least one pad id")
-    if max_gap_s is not None and not max_gap_s > 0:
-        raise IfdtError(f"the gap tolerance must be positive, got {max_gap_s!r} s", source=source,
-                        fix="give a gap tolerance > 0 seconds, or none for 5 sample periods.")
-    clean = {p: _sorted_unique(streams[p]) for p in pad_ids}
-    periods = {p: _median_period_ns(clean[p][0]) for p in pad_ids}
-    t = _sample_clock(clean, pad_ids, rate_hz, source)
-    fallback = _median_period_ns(t)
-    readings = np.full((t.size, len(pad_ids), 3), np.nan)
-    for k, p in enumerate(pad_ids):
-        period = periods[p] if periods[p] > 0 else fallback
-        tol = max_gap_s * 1e9 if max_gap_s is not None else GAP_PERIODS * period
-        readings[:, k] = _interpolate(*clean[p], t, tol, period / 2)
-    return Aligned(t_ns=t, readings=readings)
+    aligner = StreamAligner(pad_ids, rate_hz, max_gap_s, source)
+    parts = [aligner.push({p: streams[p] for p in pad_ids}), aligner.finish()]
+    return Aligned.concatenate([p for p in parts if p.t_ns.size] or parts[-1:])
+
+
+class StreamAligner:
+    """Aligns blocks of readings as they arrive (see :func:`align_streams` for the arguments).
+
+    :meth:`push` takes the next readings of some pads (each pad's readings in time order from
+    block to block) and returns the samples that no later reading can change; :meth:`finish`
+    returns the rest. Until every pad has PERIOD_WINDOW readings (or has ended) nothing is
+    emitted, since the gap tolerances depend on them.
+    """
+
+    def __init__(self, pad_ids: list[int], rate_hz: float | None = None,
+                 max_gap_s: float | None = None, source: str | None = None):
+        if not pad_ids:
+            raise ValueError("StreamAligner needs at least one pad id")
+        if max_gap_s is not None and not max_gap_s > 0:
+            raise IfdtError(f"the gap tolerance must be positive, got {max_gap_s!r} s", source=source,
+                            fix="give a gap tolerance > 0 seconds, or none for 5 sample periods.")
+        if rate_hz is not None and (not rate_hz > 0 or not np.isfinite(rate_hz)):
+            raise IfdtError(f"the resampling rate must be a positive number, got {rate_hz!r} Hz",
+                            source=source, fix="give --rate a rate in Hz, e.g. --rate 100.")
+        self.pad_ids = list(pad_ids)
+        self.rate_hz = rate_hz
+        self.max_gap_s = max_gap_s
+        self.source = source
+        empty = (np.empty(0, np.int64), np.empty((0, 3)))
+        self._buffers = {p: empty for p in pad_ids}       # sorted, unique readings still needed
+        self._counts = dict.fromkeys(pad_ids, 0)            # unique readings seen per pad
+        self._firsts: dict[int, int] = {}                   # first timestamp per pad [ns]
+        self._tolerance: dict[int, tuple[float, float]] | None = None   # (gap, edge) [ns]
+        self._next_ns: int | None = None                    # clock: next sample not yet emitted
+        self._emitted = 0
+
+    def push(self, block: dict[int, Stream]) -> Aligned:
+        """Take more readings; the samples they complete (maybe none)."""
+        for p, stream in block.items():
+            if p in self._buffers and len(stream):
+                self._add(p, stream)
+        return self._emit(done=False)
+
+    def finish(self) -> Aligned:
+        """No more readings: the remaining samples."""
+        return self._emit(done=True)
+
+    def _add(self, p: int, stream: Stream) -> None:
+        old_t, old_v = self._buffers[p]
+        t, v = _sorted_unique(Stream.concatenate([Stream(old_t, old_v), stream]))
+        self._counts[p] += t.size - old_t.size
+        self._firsts.setdefault(p, int(t[0]))
+        self._buffers[p] = (t, v)
+
+    def _fix_tolerances(self) -> None:
+        # nothing has been emitted, so no buffer has been trimmed: each starts at its first reading
+        periods = {p: _median_period_ns(self._buffers[p][0][:PERIOD_WINDOW + 1]) for p in self.pad_ids}
+        if self.rate_hz is None:
+            fallback = periods[self.pad_ids[0]]
+        else:
+            step = 1e9 / self.rate_hz
+            fallback = _median_period_ns(np.rint(np.arange(PERIOD_WINDOW + 1) * step).astype(np.int64))
+        self._tolerance = {}
+        for p in self.pad_ids:
+            period = periods[p] if periods[p] > 0 else fallback
+            gap = self.max_gap_s * 1e9 if self.max_gap_s is not None else GAP_PERIODS * period
+            self._tolerance[p] = (gap, period / 2)
+
+    def _emit(self, done: bool) -> Aligned:
+        nothing = Aligned(np.empty(0, np.int64), np.full((0, len(self.pad_ids), 3), np.nan))
+        if self._tolerance is None:
+            ready = all(self._counts[p] > PERIOD_WINDOW for p in self.pad_ids)
+            if not (ready or done):
+                return nothing
+            self._fix_tolerances()
+        t = self._clock(done)
+        if t.size == 0:
+            return nothing
+        readings = np.full((t.size, len(self.pad_ids), 3), np.nan)
+        for k, p in enumerate(self.pad_ids):
+            ts, vs = self._buffers[p]
+            readings[:, k] = _interpolate(ts, vs, t, *self._tolerance[p])
+        self._emitted += t.size
+        self._next_ns = int(t[-1]) + 1
+        self._trim()
+        return Aligned(t_ns=t, readings=readings)
+
+    def _frontier(self, done: bool) -> float:
+        """The latest sample time no later reading can change [ns]: a reading at a buffer's last
+        timestamp may still be replaced (the last of equal timestamps wins), so strictly before."""
+        if done:
+            return np.inf
+        return min(float(self._buffers[p][0][-1]) - 1 if self._buffers[p][0].size else -np.inf
+                   for p in self.pad_ids)
+
+    def _clock(self, done: bool) -> np.ndarray:
+        frontier = self._frontier(done)
+        first_t = self._buffers[self.pad_ids[0]][0]
+        if self.rate_hz is None:
+            lo = 0 if self._next_ns is None else np.searchsorted(first_t, self._next_ns)
+            hi = np.searchsorted(first_t, frontier, side="right") if np.isfinite(frontier) else first_t.size
+            return first_t[lo:hi].copy()
+        if len(self._firsts) < len(self.pad_ids):
+            if not done:
+                return np.empty(0, np.int64)
+            if not first_t.size:
+                return np.empty(0, np.int64)
+        step = 1e9 / self.rate_hz
+        start = max(self._firsts.values())
+        ends = [self._buffers[p][0][-1] for p in self.pad_ids if self._buffers[p][0].size]
+        end = min(min(ends), frontier) if ends else frontier
+        if done and start > min(ends) and self._emitted == 0:
+            # no common span: keep the first pad's, the others are marked missing there
+            start, end = int(first_t[0]), int(first_t[-1])
+        if end < start:
+            return np.empty(0, np.int64)
+        count = int(np.floor((end - start) / step + 1e-9)) + 1
+        self._check_upsampling(count, start, end, done)
+        k = np.arange(self._emitted, count)
+        # offsets from start in integers so large epoch stamps lose no precision
+        return start + np.rint(k * step).astype(np.int64)
+
+    def _check_upsampling(self, count: int, start: int, end: float, done: bool) -> None:
+        readings = max(self._counts.values())
+        if count <= MAX_UPSAMPLING * max(readings, 1):
+            return
+        span_s = (end - start) / 1e9
+        raise IfdtError(f"--rate {self.rate_hz:g} Hz would make {count} samples of {span_s:g} s from "
+                        f"{'at most ' if done else 'the first '}{readings} readings per pad (more than "
+                        f"{MAX_UPSAMPLING} times as many)", source=self.source,
+                        fix=f"give a rate near the sensors' own, about "
+                        f"{max(readings - 1, 1) / max(span_s, 1e-9):.3g} Hz, or leave --rate out.")
+
+    def _trim(self) -> None:
+        """Drop readings no later sample needs: keep from the one before the next sample on."""
+        for p in self.pad_ids:
+            ts, vs = self._buffers[p]
+            keep = max(int(np.searchsorted(ts, self._next_ns)) - 1, 0)
+            if keep:
+                self._buffers[p] = (ts[keep:], vs[keep:])
 
 
 def _sorted_unique(stream: Stream) -> tuple[np.ndarray, np.ndarray]:
@@ -78,33 +217,6 @@ def _sorted_unique(stream: Stream) -> tuple[np.ndarray, np.ndarray]:
 def _median_period_ns(t: np.ndarray) -> float:
     """Median spacing of sorted timestamps [ns]; 0 with fewer than two."""
     return float(np.median(np.diff(t))) if t.size > 1 else 0.0
-
-
-def _sample_clock(clean: dict[int, tuple[np.ndarray, np.ndarray]], pad_ids: list[int],
-                  rate_hz: float | None, source: str | None = None) -> np.ndarray:
-    first_t = clean[pad_ids[0]][0]
-    if rate_hz is None:
-        return first_t.copy()
-    if not rate_hz > 0 or not np.isfinite(rate_hz):
-        raise IfdtError(f"the resampling rate must be a positive number, got {rate_hz!r} Hz",
-                        source=source, fix="give --rate a rate in Hz, e.g. --rate 100.")
-    spans = [(c[0][0], c[0][-1]) for c in clean.values() if c[0].size]
-    start, end = max(s[0] for s in spans), min(s[1] for s in spans)
-    if start > end:  # no common span: keep the first pad's, the others are marked missing there
-        if not first_t.size:
-            return np.empty(0, dtype=np.int64)
-        start, end = first_t[0], first_t[-1]
-    step = 1e9 / rate_hz
-    count = int(np.floor((end - start) / step + 1e-9)) + 1
-    readings = max(c[0].size for c in clean.values())
-    if count > MAX_UPSAMPLING * max(readings, 1):
-        span_s = (end - start) / 1e9
-        raise IfdtError(f"--rate {rate_hz:g} Hz would make {count} samples of {span_s:g} s from at most "
-                        f"{readings} readings per pad (more than {MAX_UPSAMPLING} times as many)",
-                        source=source, fix=f"give a rate near the sensors' own, about "
-                        f"{max(readings - 1, 1) / max(span_s, 1e-9):.3g} Hz, or leave --rate out.")
-    # offsets from start in integers so large epoch stamps lose no precision
-    return start + np.rint(np.arange(count) * step).astype(np.int64)
 
 
 def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,

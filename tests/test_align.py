@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ifdt_cli.align import align_streams
+from ifdt_cli.align import Aligned, StreamAligner, align_streams
 from ifdt_cli.errors import IfdtError
 from ifdt_cli.readers import Stream
 
@@ -124,3 +124,31 @@ def test_bad_rate_is_an_error():
         align_streams(two_rates(), [1, 2], rate_hz=0.0)
     with pytest.raises(IfdtError, match="gap tolerance must be positive"):
         align_streams(two_rates(), [1, 2], max_gap_s=-1.0)
+
+
+def _blocks(streams: dict[int, Stream], cuts: int, rng) -> list[dict[int, Stream]]:
+    """The streams cut into `cuts` blocks at random times, as a reader would deliver them."""
+    span = [min(s.t_ns[0] for s in streams.values()), max(s.t_ns[-1] for s in streams.values()) + 1]
+    edges = np.sort(np.concatenate([span, rng.integers(span[0], span[1], cuts - 1)]))
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        out.append({p: Stream(s.t_ns[(s.t_ns >= lo) & (s.t_ns < hi)], s.values[(s.t_ns >= lo) & (s.t_ns < hi)])
+                    for p, s in streams.items()})
+    return out
+
+
+@pytest.mark.parametrize("rate_hz", [None, 250.0])
+@pytest.mark.parametrize("cuts", [1, 2, 7, 300])
+def test_streaming_does_not_depend_on_the_blocks(rate_hz, cuts):
+    rng = np.random.default_rng(cuts)
+    t1 = clock(1000.0, 2_000_000, 6.0)
+    t2 = np.sort(clock(977.0, 0, 6.0) + rng.integers(-50_000, 50_000, int(6.0 * 977)))
+    t2 = np.delete(t2, np.arange(3000, 3040))          # a gap longer than the tolerance
+    streams = {1: Stream(t1, linear(t1)), 2: Stream(t2, 2 * linear(t2))}
+    whole = align_streams(streams, [1, 2], rate_hz=rate_hz)
+    aligner = StreamAligner([1, 2], rate_hz=rate_hz)
+    parts = [aligner.push(b) for b in _blocks(streams, cuts, rng)] + [aligner.finish()]
+    joined = Aligned.concatenate([p for p in parts if p.t_ns.size])
+    np.testing.assert_array_equal(joined.t_ns, whole.t_ns)
+    np.testing.assert_array_equal(joined.readings, whole.readings)
+    assert whole.missing.sum() >= 30 * (rate_hz or 1000) / 1000 - 1   # the 41 ms gap, in both

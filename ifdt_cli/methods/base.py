@@ -10,15 +10,17 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from importlib import import_module
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ..errors import MethodError
+from ..model import Decomposition, Status
 
-OK, EMPTY, FAILED, MISSING = "ok", "empty", "failed", "missing"
-STATUSES = (OK, EMPTY, FAILED, MISSING)
+OK, EMPTY, FAILED, MISSING = Status.OK, Status.EMPTY, Status.FAILED, Status.MISSING
 
 
 @dataclass(frozen=True)
@@ -26,7 +28,7 @@ class MethodOutput:
     """What a method returns for S valid samples.
 
     compensating: (S, N, d) [N, object frame]; rows whose status is not ``ok`` may hold anything.
-    status: (S,) strings from STATUSES. iterations: (S,) int. solve_us: (S,) [microseconds].
+    status: (S,) Status values. iterations: (S,) int. solve_us: (S,) [microseconds].
     diagnostics: extra per-sample columns, each of shape (S,), named as in the Parquet schema.
     """
 
@@ -35,49 +37,6 @@ class MethodOutput:
     iterations: np.ndarray | None = None
     solve_us: np.ndarray | None = None
     diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class Decomposition:
-    """Per-sample decomposition of S samples of N contacts in d dimensions.
-
-    forces, compensating, manipulating: (S, N, d) [N, object frame]; non-``ok`` samples carry
-    NaN in compensating and manipulating. objective: |f_c|^2 [N^2]. bound_violation:
-    max_i |f_c,i|^2 + |f_m,i|^2 - |f_i|^2 [N^2] (> 0: virtual forces). status: (S,) strings.
-    """
-
-    method: str
-    forces: np.ndarray
-    compensating: np.ndarray
-    manipulating: np.ndarray
-    status: np.ndarray
-    objective: np.ndarray
-    bound_violation: np.ndarray
-    iterations: np.ndarray
-    solve_us: np.ndarray
-    diagnostics: dict[str, np.ndarray] = field(default_factory=dict)
-    options: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.forces.shape[0])
-
-    @staticmethod
-    def concatenate(parts: "list[Decomposition]") -> "Decomposition":
-        """Join consecutive decompositions of one method along the sample axis."""
-        first = parts[0]
-        keys = list(first.diagnostics)
-        return Decomposition(
-            method=first.method,
-            **{name: np.concatenate([getattr(p, name) for p in parts])
-               for name in ("forces", "compensating", "manipulating", "status", "objective",
-                            "bound_violation", "iterations", "solve_us")},
-            diagnostics={k: np.concatenate([p.diagnostics[k] for p in parts]) for k in keys},
-            options=first.options)
-
-    def status_counts(self) -> dict[str, int]:
-        """Number of samples per status, in the order of STATUSES (zero counts left out)."""
-        return {s: int(np.sum(self.status == s)) for s in STATUSES if np.any(self.status == s)}
 
 
 class Method(ABC):
@@ -108,22 +67,53 @@ class Method(ABC):
         """
 
 
-METHODS: dict[str, Method] = {}
+class _Registry(Mapping):
+    """Methods by name, each imported on first use: its name maps to "module:Class" until then,
+    so listing the names (or reading results) never loads CasADi or numba."""
+
+    def __init__(self, paths: dict[str, str]):
+        self._paths = dict(paths)
+        self._loaded: dict[str, Method] = {}
+
+    def add(self, cls: type[Method]) -> None:
+        self._paths.setdefault(cls.name, f"{cls.__module__}:{cls.__qualname__}")
+        self._loaded[cls.name] = cls()
+
+    def __getitem__(self, name: str) -> Method:
+        if name not in self._loaded:
+            module, _, qualname = self._paths[name].partition(":")
+            cls = getattr(import_module(module), qualname)
+            if name not in self._loaded:   # the import may have registered it already
+                self._loaded[name] = cls()
+        return self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._paths)
+
+    def __len__(self) -> int:
+        return len(self._paths)
+
+
+METHODS = _Registry({
+    "ifdt": "ifdt_cli.methods.ifdt:Ifdt",
+    "vl": "ifdt_cli.methods.vl:VirtualLinkage",
+    "yn": "ifdt_cli.methods.yn:YoshikawaNagai",
+    "two-finger": "ifdt_cli.methods.two_finger:TwoFinger",
+})
 
 
 def register(cls: type[Method]) -> type[Method]:
     """Class decorator: add a method to the registry under its ``name``."""
-    METHODS[cls.name] = cls()
+    METHODS.add(cls)
     return cls
 
 
 def get_method(name: str) -> Method:
     """The registered method called ``name``; MethodError lists the known ones otherwise."""
-    try:
-        return METHODS[name]
-    except KeyError:
+    if name not in METHODS:
         known = "; ".join(f"{m} ({METHODS[m].summary})" for m in sorted(METHODS))
-        raise MethodError(f"unknown method '{name}'", fix=f"use one of: {known}.") from None
+        raise MethodError(f"unknown method '{name}'", fix=f"use one of: {known}.")
+    return METHODS[name]
 
 
 def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "ifdt",
