@@ -10,10 +10,15 @@ Library entry points (the CLI is a thin layer over these):
 [[0.0, 2.0], [0.0, -1.0], [0.0, -1.0]]
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
 
-from .errors import IfdtError  # noqa: E402
-from .layout import Layout, load_layout  # noqa: E402
+from .errors import IfdtError
+from .layout import Layout, load_layout
+
+try:
+    __version__ = version("ifdt-cli")
+except PackageNotFoundError:  # run from a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = ["IfdtError", "Layout", "load_layout", "decompose", "load_trial", "__version__"]
 

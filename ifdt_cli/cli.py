@@ -112,10 +112,9 @@ def decompose(
 
       ifdt decompose trials/ -o results/ --jobs 2
     """
-    from .parallel import Failure, default_jobs, expand_inputs, run_batch, run_on_dask
+    from .parallel import Failure, default_jobs, expand_inputs, local_executor, run_batch, run_on_dask
+    from .pipeline import RunPlan, check_options
     from .progress import progress_bar
-
-    from .pipeline import check_options
 
     check_options(method, {"solver": solver, "mu": mu})   # before any log is read
     paths = expand_inputs(logs)
@@ -134,15 +133,15 @@ def decompose(
                 fail(f"{output}: cannot create the output folder for {len(paths)} logs ({why}). "
                      "Fix: give a new or existing folder with -o.")
             folder = output
-    options = {"solver": solver, "mu": mu}
+    plan = RunPlan(method=method, layout=layout, options={"solver": solver, "mu": mu}, rate_hz=rate,
+                   output_dir=folder)
     started = time.perf_counter()
     with progress_bar("decompose", progress) as reporter:
         if dask_scheduler:
-            summaries = run_on_dask(dask_scheduler, paths, layout, method, folder, rate, options,
-                                    outputs=outputs, progress=reporter)
+            summaries = run_on_dask(dask_scheduler, paths, plan, outputs=outputs, progress=reporter)
         else:
-            summaries = run_batch(paths, layout, method, folder, rate, options, jobs or default_jobs(),
-                                  progress=reporter, outputs=outputs, on_total=reporter.set_total)
+            with local_executor(jobs or default_jobs(), len(paths)) as executor:
+                summaries = run_batch(paths, plan, executor, outputs=outputs, progress=reporter)
     failures = [s for s in summaries if isinstance(s, Failure)]
     if len(paths) == 1 and failures:
         _debug_traceback(failures[0])
@@ -336,7 +335,7 @@ def simulate(
     """
     from .layout import load_layout
     from .simulate import simulate_trial
-    from .writers import write_log
+    from .io import write_log
 
     lay = load_layout(layout)
     for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period),

@@ -1,9 +1,9 @@
-"""Many logs and long logs: work split into chunks, run in processes or on a Dask cluster.
+"""Many logs: each log one task for any ``concurrent.futures.Executor``, local processes or a
+Dask cluster (``Client.get_executor()``).
 
-Each log is read and aligned once; its samples are cut into the same CHUNK-sized pieces whatever
-the number of jobs, and every piece starts cold (decompose_trial does the same with one job), so
-the result does not depend on --jobs. Locally the chunks go to a process pool and the parent
-writes each log's file; on a Dask cluster each task is one whole log, written by the task.
+A task is :func:`~ifdt_cli.pipeline.process_log` on one log: it reads, decomposes and writes that
+log's results file where it runs (a cluster's workers must see the same file system) and hands
+back its summary. The result of a log does not depend on where it ran.
 """
 
 from __future__ import annotations
@@ -12,35 +12,32 @@ import glob
 import multiprocessing
 import os
 import signal
-import time
-from concurrent.futures import Future, ProcessPoolExecutor
+from collections.abc import Iterator
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import numpy as np
 
 from .errors import IfdtError, InputError
-from .methods import Decomposition, decompose
-from .pipeline import (Progress, chunk_slices, RunSummary, default_output, load_trial, method_options,
-                       run_decompose, write_decomposition)
-from .readers import SUFFIXES
+from .io import is_log
+from .pipeline import Progress, RunPlan, RunSummary, process_log
 from .results import check_output
 
 
 def expand_inputs(items: list[str | Path]) -> list[Path]:
-    """Files as given, folders as the logs they hold (sorted), glob patterns expanded."""
+    """Files as given, bag folders as one log, other folders as the logs they hold (sorted),
+    glob patterns expanded."""
     logs: list[Path] = []
     for item in items:
         path = Path(item)
-        if path.is_dir():
-            found = sorted(p for p in path.iterdir() if p.suffix.lower() in SUFFIXES and p.is_file())
+        if path.is_dir() and not is_log(path):
+            found = sorted(p for p in path.iterdir() if is_log(p))
             if not found:
                 raise InputError("the folder holds no .mcap or .csv logs", source=str(path),
-                                 fix="give a folder with logs, or the log files themselves.")
+                                 fix="give a folder with logs (or ROS 2 bags), or the log files themselves.")
             logs.extend(found)
         elif not path.exists() and any(ch in str(item) for ch in "*?["):
-            matches = sorted(Path(p) for p in glob.glob(str(item)) if Path(p).suffix.lower() in SUFFIXES)
+            matches = sorted(p for p in map(Path, glob.glob(str(item))) if is_log(p))
             if not matches:
                 raise InputError("the pattern matches no .mcap or .csv logs", source=str(item),
                                  fix="check the pattern, or quote it so the shell does not expand it.")
@@ -61,16 +58,51 @@ class Failure:
     error: BaseException | None = field(default=None, repr=False, compare=False)
 
 
-def _chunk_job(forces: np.ndarray, positions: np.ndarray, method: str, options: dict) -> Decomposition:
-    return decompose(forces, positions, method, **options)
+def process_or_fail(log: Path, plan: RunPlan, output: Path, progress: Progress | None = None) -> RunSummary | Failure:
+    """:func:`process_log`, an IfdtError returned as a Failure (a task's result, picklable)."""
+    try:
+        return process_log(log, plan, output, progress)
+    except IfdtError as err:
+        return Failure(source=Path(log), message=str(err), error=err)
+
+
+def run_batch(logs: list[Path], plan: RunPlan, executor: Executor | None = None, *,
+              outputs: list[Path] | None = None, progress: Progress | None = None) -> list[RunSummary | Failure]:
+    """Decompose many logs; one summary (or Failure) per log, in order.
+
+    executor: where the logs run, one task per log; None runs them here one after the other
+    (progress then per chunk, else per log). outputs: explicit result paths, one per log
+    (default: ``plan.output_for(log)``). Every output is checked before any work starts.
+    """
+    targets = [Path(outputs[k]) if outputs else plan.output_for(log) for k, log in enumerate(logs)]
+    checked: list[Failure | None] = []
+    for log, target in zip(logs, targets):
+        try:
+            check_output(target)     # an unwritable result fails now, not after the work
+            checked.append(None)
+        except IfdtError as err:
+            checked.append(Failure(source=Path(log), message=str(err), error=err))
+    if executor is None:
+        return [failed or process_or_fail(Path(log), plan, target, progress)
+                for log, target, failed in zip(logs, targets, checked)]
+    futures: list[Future | Failure] = []
+    for log, target, failed in zip(logs, targets, checked):
+        if failed is not None:
+            futures.append(failed)
+            continue
+        future = executor.submit(process_or_fail, Path(log), plan, target)
+        if progress is not None:
+            future.add_done_callback(_report_done(progress))
+        futures.append(future)
+    return [f.result() if isinstance(f, Future) else f for f in futures]
 
 
 def _report_done(progress: Progress):
-    """A future's done-callback that reports its samples; silent for failed or cancelled ones
-    (an interrupt cancels the pending chunks, and fut.exception() raises on those)."""
+    """A future's done-callback that reports its log's samples; silent for failed or cancelled
+    ones (an interrupt cancels the pending logs, and fut.exception() raises on those)."""
     def report(fut: Future) -> None:
-        if not fut.cancelled() and fut.exception() is None:
-            progress(fut.result().n_samples)
+        if not fut.cancelled() and fut.exception() is None and isinstance(fut.result(), RunSummary):
+            progress(fut.result().samples)
     return report
 
 
@@ -81,98 +113,42 @@ def _worker_signals() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    # ProcessPoolExecutor has no public way to end running tasks (terminate_workers is 3.14+)
-    for process in list((getattr(pool, "_processes", None) or {}).values()):
-        process.terminate()
-
-
 def _context():
     # fork shares the parent's imports (CasADi, numba cache) for free where it exists
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 
 
-def run_batch(logs: list[Path], layout: str | Path | None = None, method: str = "ifdt",
-              output_dir: Path | None = None, rate_hz: float | None = None,
-              options: dict[str, Any] | None = None, jobs: int = 1,
-              progress: Progress | None = None, outputs: list[Path] | None = None,
-              on_total=None) -> list[RunSummary | Failure]:
-    """Decompose many logs with `jobs` processes; one summary (or Failure) per log, in order.
+@contextmanager
+def local_executor(jobs: int, logs: int) -> Iterator[Executor | None]:
+    """A pool of ``jobs`` processes for ``logs`` logs, or None (run here) when one would do.
 
-    outputs: explicit result paths, one per log (default: <stem>.ifdt.parquet beside each log
-    or in output_dir). on_total(n) is told the total number of samples once the logs are read.
+    On Ctrl-C or a kill the workers are stopped at once instead of finishing their logs.
     """
-    trials, results = [], []
-    for k, log in enumerate(logs):
-        try:
-            trial = load_trial(log, layout, rate_hz)
-            # an unwritable result fails now, not after the work
-            check_output(outputs[k] if outputs else default_output(trial.source, folder=output_dir))
-            trials.append(trial)
-        except IfdtError as err:
-            trials.append(Failure(source=Path(log), message=str(err), error=err))
-    if on_total is not None:
-        on_total(sum(t.n_samples for t in trials if not isinstance(t, Failure)))
-    pool = (ProcessPoolExecutor(max_workers=jobs, mp_context=_context(), initializer=_worker_signals)
-            if jobs > 1 else None)
+    if jobs <= 1 or logs <= 1:
+        yield None
+        return
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(max_workers=min(jobs, logs), mp_context=_context(), initializer=_worker_signals)
     try:
-        pending: list[tuple[int, list[Future] | list[Decomposition], float]] = []
-        for k, trial in enumerate(trials):
-            if isinstance(trial, Failure):
-                pending.append((k, [], 0.0))
-                continue
-            opts = method_options(method, trial.layout, options, strict=True)
-            pieces = [trial.forces[piece] for piece in chunk_slices(trial.n_samples)]
-            start = time.perf_counter()
-            if pool is None:
-                done = []
-                for piece in pieces:
-                    done.append(_chunk_job(piece, trial.contact_positions, method, opts))
-                    if progress is not None:
-                        progress(done[-1].n_samples)
-                pending.append((k, done, start))
-            else:
-                futures = [pool.submit(_chunk_job, piece, trial.contact_positions, method, opts) for piece in pieces]
-                if progress is not None:
-                    for f in futures:
-                        f.add_done_callback(_report_done(progress))
-                pending.append((k, futures, start))
-        for k, parts, start in pending:
-            trial = trials[k]
-            if isinstance(trial, Failure):
-                results.append(trial)
-                continue
-            target = outputs[k] if outputs else default_output(trial.source, folder=output_dir)
-            try:
-                chunks = [p.result() if isinstance(p, Future) else p for p in parts]
-                results.append(write_decomposition(trial, Decomposition.concatenate(chunks), target, start))
-            except IfdtError as err:
-                results.append(Failure(source=trial.source, message=str(err), samples=trial.n_samples, error=err))
+        yield pool
     except BaseException:
-        # Ctrl-C or a kill: stop the workers now instead of waiting for their chunks to finish
-        if pool is not None:
-            _stop_workers(pool)
+        # no public way to end running tasks before Python 3.14's terminate_workers: the pool's
+        # workers are the children this process started since
+        if hasattr(pool, "terminate_workers"):
+            pool.terminate_workers()
+        else:
+            for child in set(multiprocessing.active_children()) - before:
+                child.terminate()
         raise
     finally:
-        if pool is not None:
-            pool.shutdown(cancel_futures=True)
-    return results
+        pool.shutdown(cancel_futures=True)
 
 
-def _dask_task(log: str, layout, method, target: str, rate_hz, options) -> RunSummary | Failure:
-    try:
-        return run_decompose(log, layout, method, target, rate_hz, options)
-    except IfdtError as err:
-        return Failure(source=Path(log), message=str(err), error=err)
-
-
-def run_on_dask(scheduler: str, logs: list[Path], layout: str | Path | None = None, method: str = "ifdt",
-                output_dir: Path | None = None, rate_hz: float | None = None,
-                options: dict[str, Any] | None = None, outputs: list[Path] | None = None,
+def run_on_dask(scheduler: str, logs: list[Path], plan: RunPlan, *, outputs: list[Path] | None = None,
                 progress: Progress | None = None) -> list[RunSummary | Failure]:
-    """The same work on an existing Dask distributed cluster: one task per log, written by the
-    task (the cluster's workers must see the same file system); summaries come back."""
+    """:func:`run_batch` on an existing Dask distributed cluster, one task per log, written by
+    the task (the cluster's workers must see the same file system)."""
     try:
         from distributed import Client
     except ImportError as err:
@@ -183,19 +159,11 @@ def run_on_dask(scheduler: str, logs: list[Path], layout: str | Path | None = No
     except (OSError, TimeoutError) as err:
         raise IfdtError(f"cannot reach the Dask scheduler at {scheduler} ({err})",
                         fix="check the address (e.g. tcp://127.0.0.1:8786) and that the scheduler runs.") from err
+    # the workers may run elsewhere: absolute paths
+    absolute = [Path(log).resolve() for log in logs]
+    targets = [Path(t).resolve() for t in outputs] if outputs else [plan.output_for(log).resolve() for log in logs]
     try:
-        futures = []
-        for k, log in enumerate(logs):
-            target = outputs[k] if outputs else default_output(Path(log), folder=output_dir)
-            futures.append(client.submit(_dask_task, str(Path(log).resolve()), layout, method,
-                                         str(Path(target).resolve()), rate_hz, options, pure=False))
-        results = []
-        for future in futures:
-            summary = future.result()
-            if progress is not None and isinstance(summary, RunSummary):
-                progress(summary.samples)
-            results.append(summary)
-        return results
+        return run_batch(absolute, plan, client.get_executor(), outputs=targets, progress=progress)
     finally:
         client.close()
 
@@ -206,3 +174,4 @@ def default_jobs() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+

@@ -1,60 +1,66 @@
 """From a log file to results: read -> align -> map to the object frame -> decompose -> write.
 
-These are the functions the CLI calls and a user can import:
+:func:`process_log` is the one path that decomposes a log into its results file, for the CLI,
+the process pool, Dask and the scripts alike. It streams: blocks of readings are aligned as
+they are read, decomposed CHUNK samples at a time and written row group by row group, so its
+memory does not grow with the length of the log. The chunks are cut at the same samples
+whatever the size of the blocks read (sample 0, CHUNK, 2 CHUNK, ...), and each starts cold as
+:func:`decompose_trial` does in memory: the results do not depend on how the log was read.
 
->>> trial = load_trial("sample_logs/dyad.mcap")                  # doctest: +SKIP
->>> result = decompose_trial(trial, "ifdt")                      # doctest: +SKIP
+>>> summary = process_log("sample_logs/dyad.mcap", RunPlan(method="vl"))    # doctest: +SKIP
+>>> trial = load_trial("sample_logs/dyad.mcap")                            # doctest: +SKIP
+>>> result = decompose_trial(trial, "ifdt")                                # doctest: +SKIP
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .align import align_streams
-from .errors import InputError, LayoutError, MethodError
+from .align import Aligned, StreamAligner
+from .errors import InputError, LayoutError, MethodError, OutputError
+from .io import BLOCK_READINGS, LogReader, embedded_layout_text, open_log, sidecar_layout_path
 from .layout import Layout, layout_to_yaml, load_layout, parse_layout, preset_names
-from .methods import Decomposition, decompose, get_method
-from .readers import embedded_layout_text, read_streams, sidecar_layout_path
-from .results import Provenance, check_output, to_frame, write_results
+from .methods import decompose, get_method
+from .model import Decomposition, Stream, Trial, count_statuses
+from .results import Provenance, check_output, frame_of, result_batch, result_file, write_results
 
-#: samples per call to a method: the unit of progress reports and of parallel work
+#: samples per call to a method: the unit of progress reports, and where warm starts restart
 CHUNK = 2000
 Progress = Callable[[int], None]
 
 
 @dataclass(frozen=True)
-class Trial:
-    """One recorded trial on one clock, in the object frame.
+class RunPlan:
+    """What to do with every log of a run.
 
-    t_ns: (S,) int64 [ns, the log's clock]; forces: (S, N, d) [N, object frame], NaN where a pad
-    had no reading; contact_positions: (N, d) [m]; layout_origin says where the layout came from.
+    method: a registered method name; layout: a preset name, YAML path or Layout, None for the
+    log's own (embedded, else sidecar); options: method option overrides by name (None = unset);
+    rate_hz: resample at this rate [Hz], None for the first pad's clock; output_dir: where
+    results go, None for beside each log; block_readings: readings read per block (memory).
     """
 
-    source: Path
-    layout: Layout
-    t_ns: np.ndarray
-    forces: np.ndarray
-    layout_origin: str
-    damage: str | None = None
+    method: str = "ifdt"
+    layout: str | Path | Layout | None = None
+    options: Mapping[str, Any] = field(default_factory=dict)
     rate_hz: float | None = None
+    output_dir: Path | None = None
+    block_readings: int = BLOCK_READINGS
 
-    @property
-    def contact_positions(self) -> np.ndarray:
-        return self.layout.contact_positions
-
-    @property
-    def n_samples(self) -> int:
-        return int(self.t_ns.size)
+    def output_for(self, log: str | Path) -> Path:
+        """The results file of a log: `<stem>.ifdt.parquet` beside it or in output_dir."""
+        return default_output(Path(log), folder=self.output_dir)
 
 
 def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -> tuple[Layout, str]:
-    """The layout to use for a log and where it came from (DESIGN section 3 order)."""
+    """The layout to use for a log and where it came from: the given one, else the log's
+    embedded layout, else its sidecar `<stem>.layout.yaml`."""
     log = Path(log)
     if isinstance(layout, Layout):
         return layout, "given"
@@ -72,9 +78,44 @@ def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -
         fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).")
 
 
-def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
-               rate_hz: float | None = None) -> Trial:
-    """Read a log, align its pads onto one clock and map the readings to the object frame."""
+@dataclass
+class TrialStream:
+    """A log being read as a trial: samples on one clock in the object frame, chunk by chunk.
+
+    :meth:`chunks` yields (t_ns (S,) int64 [ns, log clock], forces (S, N, d) [N, object frame],
+    NaN where a pad had no reading); damage is known once they have all been read.
+    """
+
+    source: Path
+    layout: Layout
+    layout_origin: str
+    rate_hz: float | None
+    reader: LogReader
+    block_readings: int = BLOCK_READINGS
+
+    @property
+    def damage(self) -> str | None:
+        return self.reader.damage
+
+    def chunks(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        pads = {p.id: p for p in self.layout.pads}
+        aligner = StreamAligner(self.layout.pad_ids, rate_hz=self.rate_hz, source=str(self.source))
+        for block in self.reader.blocks(self.layout, self.block_readings):
+            # a saturated reading is unknown, not a value to interpolate from: NaN before aligning
+            # makes every sample that depends on it missing
+            clean = {pid: Stream(s.t_ns, np.where(pads[pid].saturated(s.values)[:, None], np.nan, s.values))
+                     for pid, s in block.items()}
+            yield from self._mapped(aligner.push(clean))
+        yield from self._mapped(aligner.finish())
+
+    def _mapped(self, aligned: Aligned) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        if aligned.t_ns.size:
+            yield aligned.t_ns, self.layout.to_object_frame(aligned.readings)
+
+
+def open_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_hz: float | None = None,
+               block_readings: int = BLOCK_READINGS) -> TrialStream:
+    """A log opened for reading as a trial, its layout resolved; nothing is read yet."""
     log = Path(log)
     if not log.exists():
         raise InputError("no such file", source=str(log), fix="check the path of the log.")
@@ -82,19 +123,23 @@ def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
                          fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
-    streams = read_streams(log, resolved)
-    # a saturated reading is unknown, not a value to interpolate from: NaN before aligning
-    # makes every sample that depends on it missing
-    pads = {p.id: p for p in resolved.pads}
-    raw = {pid: replace(s, values=np.where(pads[pid].saturated(s.values)[:, None], np.nan, s.values))
-           for pid, s in streams.streams.items()}
-    aligned = align_streams(raw, resolved.pad_ids, rate_hz=rate_hz, source=str(log))
-    forces = resolved.to_object_frame(aligned.readings)
-    return Trial(source=log, layout=resolved, t_ns=aligned.t_ns, forces=forces,
-                 layout_origin=origin, damage=streams.damage, rate_hz=rate_hz)
+    return TrialStream(source=log, layout=resolved, layout_origin=origin, rate_hz=rate_hz,
+                       reader=open_log(log), block_readings=block_readings)
 
 
-def method_options(method: str, layout: Layout, overrides: dict[str, Any] | None = None,
+def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
+               rate_hz: float | None = None) -> Trial:
+    """Read a whole log, align its pads onto one clock and map the readings to the object frame."""
+    stream = open_trial(log, layout, rate_hz)
+    parts = list(stream.chunks())
+    d = stream.layout.dims
+    t = np.concatenate([p[0] for p in parts]) if parts else np.empty(0, np.int64)
+    forces = np.concatenate([p[1] for p in parts]) if parts else np.empty((0, len(stream.layout.pads), d))
+    return Trial(source=stream.source, layout=stream.layout, t_ns=t, forces=forces,
+                 layout_origin=stream.layout_origin, damage=stream.damage, rate_hz=rate_hz)
+
+
+def method_options(method: str, layout: Layout, overrides: Mapping[str, Any] | None = None,
                    strict: bool = False) -> dict[str, Any]:
     """A method's options: what it takes from the layout, then the user's overrides (None = unset).
 
@@ -109,19 +154,20 @@ def method_options(method: str, layout: Layout, overrides: dict[str, Any] | None
     return options
 
 
-def check_options(method: str, overrides: dict[str, Any]) -> None:
+def check_options(method: str, overrides: Mapping[str, Any]) -> None:
     """Fail early, before any log is read, on a method or an option value that cannot work."""
-    from .solvers.engine import SOLVERS
-
     impl = get_method(method)
     given = {k: v for k, v in overrides.items() if v is not None}
     foreign = sorted(set(given) - set(impl.defaults))
     if foreign:
         raise MethodError(f"--{foreign[0]} does not apply to the method '{method}'",
                           fix=f"leave it out, or choose a method that takes it ({_takers(foreign[0])}).")
-    if given.get("solver") is not None and given["solver"] not in SOLVERS:
-        raise MethodError(f"--solver {given['solver']} is not an IFDT solver",
-                          fix=f"use one of: {', '.join(SOLVERS)}.")
+    if given.get("solver") is not None:
+        from .solvers.engine import SOLVERS
+
+        if given["solver"] not in SOLVERS:
+            raise MethodError(f"--solver {given['solver']} is not an IFDT solver",
+                              fix=f"use one of: {', '.join(SOLVERS)}.")
 
 
 def _takers(option: str) -> str:
@@ -130,43 +176,40 @@ def _takers(option: str) -> str:
     return ", ".join(name for name, m in sorted(METHODS.items()) if option in m.defaults) or "none"
 
 
-def decompose_trial(trial: Trial, method: str = "ifdt", options: dict[str, Any] | None = None,
-                    progress: Progress | None = None, chunk: int | None = None, strict: bool = False) -> Decomposition:
-    """Decompose every sample of a trial, CHUNK samples at a time (each chunk starts cold)."""
+def recorded_options(method: str, options: Mapping[str, Any]) -> dict[str, Any]:
+    """A method's options as the file metadata records them: defaults and given values (the
+    normals are in the layout)."""
+    return {k: v for k, v in {**get_method(method).defaults, **options}.items() if k != "normals"}
+
+
+def decompose_trial(trial: Trial, method: str = "ifdt", options: Mapping[str, Any] | None = None,
+                    progress: Progress | None = None, chunk: int | None = None,
+                    strict: bool = False) -> Decomposition:
+    """Decompose every sample of a trial in memory, CHUNK samples at a time (each chunk starts
+    cold), as :func:`process_log` does while streaming."""
     opts = method_options(method, trial.layout, options, strict)
+    size = chunk or CHUNK
     parts = []
-    for piece in chunk_slices(trial.n_samples, chunk):
-        parts.append(decompose(trial.forces[piece], trial.contact_positions, method, **opts))
+    for start in range(0, max(trial.n_samples, 1), size):
+        parts.append(decompose(trial.forces[start:start + size], trial.contact_positions, method, **opts))
         if progress is not None:
             progress(parts[-1].n_samples)
     return Decomposition.concatenate(parts)
 
 
-def chunk_slices(samples: int, chunk: int | None = None) -> list[slice]:
-    """The pieces a trial is decomposed in (CHUNK samples), the same for one process or many (at
-    least one, so that an empty trial still yields its empty result)."""
-    chunk = chunk or CHUNK
-    return [slice(start, start + chunk) for start in range(0, max(samples, 1), chunk)]
-
-
 def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataFrame:
-    """The tidy table of one or more methods on the same trial."""
-    frames = [to_frame(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
-    frame = pd.concat(frames, ignore_index=True) if len(frames) > 1 else frames[0]
-    if "certified" in frame:   # null, not False, on the rows of methods that certify nothing
-        frame["certified"] = frame["certified"].astype("boolean")
-    return frame
+    """The tidy table of one or more methods on the same trial (method after method)."""
+    import pyarrow as pa
+
+    batches = [result_batch(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
+    return frame_of(pa.Table.from_batches(batches))
 
 
-def recorded_options(decomposition: Decomposition) -> dict[str, Any]:
-    """A method's options as the file metadata records them (the normals are in the layout)."""
-    return {k: v for k, v in decomposition.options.items() if k != "normals"}
-
-
-def provenance(trial: Trial, settings: dict[str, Any]) -> Provenance:
-    """The file metadata of a trial's results: layout, settings, source, damage."""
-    return Provenance(layout_yaml=layout_to_yaml(trial.layout), source=trial.source, damage=trial.damage,
-                      settings={"rate_hz": trial.rate_hz, "layout": trial.layout_origin, **settings})
+def provenance(source: Path, layout: Layout, layout_origin: str, rate_hz: float | None,
+               settings: dict[str, Any], damage: str | None = None) -> Provenance:
+    """The file metadata of a log's results: layout, settings, source, damage."""
+    return Provenance(layout_yaml=layout_to_yaml(layout), source=source, damage=damage,
+                      settings={"rate_hz": rate_hz, "layout": layout_origin, **settings})
 
 
 @dataclass(frozen=True)
@@ -193,34 +236,84 @@ class RunSummary:
 
 
 def default_output(log: Path, suffix: str = ".ifdt.parquet", folder: Path | None = None) -> Path:
-    """`<stem>.ifdt.parquet` beside the log, or in the given folder."""
+    """`<stem>.ifdt.parquet` beside the log (a bag folder: beside the folder), or in the folder."""
     return (folder or log.parent) / f"{log.stem}{suffix}"
 
 
-def write_decomposition(trial: Trial, result: Decomposition, target: str | Path,
-                        started: float | None = None) -> RunSummary:
-    """Write one method's results for a trial and say what was written."""
-    target = Path(target)
-    frame = results_frame(trial, [result])
-    settings = {"method": result.method, "options": recorded_options(result)}
-    write_results(target, frame, provenance(trial, settings))
-    certified = int(np.sum(result.diagnostics["certified"])) if "certified" in result.diagnostics else None
-    return RunSummary(source=trial.source, output=target, method=result.method, samples=trial.n_samples,
-                      statuses=result.status_counts(),
-                      seconds=time.perf_counter() - started if started is not None else 0.0,
-                      solve_seconds=float(np.sum(result.solve_us)) / 1e6, certified=certified,
-                      damage=trial.damage)
+class _Tally:
+    """Per-status counts, certified samples and method time over the chunks of a log."""
+
+    def __init__(self) -> None:
+        self.samples = 0
+        self.statuses: dict[str, int] = {}
+        self.certified: int | None = None
+        self.solve_us = 0.0
+
+    def add(self, d: Decomposition) -> None:
+        self.samples += d.n_samples
+        for status, n in count_statuses(d.status).items():
+            self.statuses[status] = self.statuses.get(status, 0) + n
+        if "certified" in d.diagnostics:
+            self.certified = (self.certified or 0) + int(np.sum(d.diagnostics["certified"]))
+        self.solve_us += float(np.sum(d.solve_us))
+
+    def ordered(self) -> dict[str, int]:
+        from .model import STATUSES
+
+        return {s: self.statuses[s] for s in STATUSES if s in self.statuses}
 
 
-def run_decompose(log: str | Path, layout: str | Path | None = None, method: str = "ifdt",
-                  output: str | Path | None = None, rate_hz: float | None = None,
-                  options: dict[str, Any] | None = None, progress: Progress | None = None) -> RunSummary:
-    """Decompose one log and write its results file."""
+def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None,
+                progress: Progress | None = None) -> RunSummary:
+    """Decompose one log with the plan's method and write its results file (streaming).
+
+    output: the results file, default ``plan.output_for(log)``. progress(n) is told of every
+    n samples decomposed. Raises IfdtError on bad input, options or output.
+    """
     start = time.perf_counter()
-    trial = load_trial(log, layout, rate_hz)
-    out = check_output(Path(output) if output is not None else default_output(trial.source))
-    result = decompose_trial(trial, method, options, progress=progress, strict=True)
-    return write_decomposition(trial, result, out, start)
+    trial = open_trial(log, plan.layout, plan.rate_hz, plan.block_readings)
+    target = check_output(Path(output) if output is not None else plan.output_for(trial.source))
+    options = method_options(plan.method, trial.layout, plan.options, strict=True)
+    settings = {"method": get_method(plan.method).name, "options": recorded_options(plan.method, options)}
+    meta = provenance(trial.source, trial.layout, trial.layout_origin, plan.rate_hz, settings)
+    positions = trial.layout.contact_positions
+    pad_ids = trial.layout.pad_ids
+    tally = _Tally()
+    first_ns: int | None = None
+    held_t: list[np.ndarray] = []
+    held_f: list[np.ndarray] = []
+    held = 0
+
+    def run(t: np.ndarray, forces: np.ndarray) -> None:
+        result = decompose(forces, positions, plan.method, **options)
+        sink.write(result_batch(result, t, pad_ids, positions, first_sample=tally.samples,
+                                first_ns=first_ns))
+        tally.add(result)
+        if progress is not None:
+            progress(result.n_samples)
+
+    with result_file(target, meta) as sink:
+        for t, forces in trial.chunks():
+            if first_ns is None:
+                first_ns = int(t[0])
+            held_t.append(t)
+            held_f.append(forces)
+            held += t.size
+            if held < CHUNK:
+                continue
+            t_all, f_all = np.concatenate(held_t), np.concatenate(held_f)
+            cut = held // CHUNK * CHUNK
+            for k in range(0, cut, CHUNK):
+                run(t_all[k:k + CHUNK], f_all[k:k + CHUNK])
+            held_t, held_f, held = [t_all[cut:]], [f_all[cut:]], held - cut
+        if held or tally.samples == 0:   # the rest; an empty trial still has its (empty) result
+            d = trial.layout.dims
+            run(np.concatenate(held_t) if held_t else np.empty(0, np.int64),
+                np.concatenate(held_f) if held_f else np.empty((0, len(pad_ids), d)))
+        sink.close(trial.damage)
+    return RunSummary(source=trial.source, output=target, method=plan.method, samples=tally.samples,
+                      statuses=tally.ordered(), seconds=time.perf_counter() - start,
+                      solve_seconds=tally.solve_us / 1e6, certified=tally.certified, damage=trial.damage)
 
 
 @dataclass(frozen=True)
@@ -238,7 +331,9 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
                 progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> CompareRun:
-    """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png)."""
+    """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
+
+    In memory (the comparison table and the figure need every sample of every method)."""
     from .compare import summarise
 
     methods = methods or ["vl", "yn", "ifdt"]
@@ -252,8 +347,6 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         try:
             folder.mkdir(parents=True)
         except OSError as err:
-            from .errors import OutputError
-
             raise OutputError(f"cannot create the output folder ({err.strerror})", source=str(folder),
                               fix="give a new or existing folder with -o.") from err
     out = check_output(default_output(trial.source, ".compare.parquet", folder))
@@ -261,9 +354,9 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
     frame = results_frame(trial, results)
-    settings = {"methods": methods,
-                "options": {r.method: recorded_options(r) for r in results}}
-    write_results(out, frame, provenance(trial, settings))
+    settings = {"methods": methods, "options": {r.method: recorded_options(r.method, r.options) for r in results}}
+    write_results(out, frame, provenance(trial.source, trial.layout, trial.layout_origin, rate_hz, settings,
+                                         trial.damage))
     picture = None
     if figure:
         import json

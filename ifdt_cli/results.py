@@ -1,14 +1,19 @@
-"""The tidy results table and its Parquet file (DESIGN section 5).
+"""The tidy results table and its Parquet file (the schema is described in docs/).
 
 One row per (sample, method, contact). Forces in newtons and positions in metres, object frame;
-z columns are 0 for a planar (dims: 2) layout.
+z columns are 0 for a planar (dims: 2) layout. Every results file, of any method or of a
+comparison, has the same Arrow schema (:data:`SCHEMA`): the same columns with the same types,
+a column a method does not fill is null, units in each field's metadata, zstd compression; so
+the files of many logs read as one dataset (pyarrow, pandas, polars, duckdb).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +24,7 @@ import pyarrow.parquet as pq
 from . import __version__
 from .atomic import probe_writable, replaced_atomically
 from .errors import OutputError
-from .methods.base import Decomposition
+from .model import STATUSES, Decomposition
 
 AXES = ("x", "y", "z")
 BASE_COLUMNS = (
@@ -28,6 +33,37 @@ BASE_COLUMNS = (
     + [f"fc_{a}" for a in AXES] + [f"fm_{a}" for a in AXES]
     + ["status", "objective", "bound_violation", "iterations", "solve_us"]
 )
+#: strings from a small set: stored dictionary-encoded
+CATEGORY = pa.dictionary(pa.int32(), pa.string())
+#: the methods' per-sample diagnostic columns, repeated on each contact row: Arrow type, unit
+DIAGNOSTICS: dict[str, tuple[pa.DataType, str | None]] = {
+    "vl_condition": (pa.float64(), None),            # vl: condition number of W W^T
+    "vl_linkage_singular": (pa.bool_(), None),       # vl: W W^T singular
+    "upper_bound": (pa.float64(), "N^2"),            # ifdt: proven bound on max |f_c|^2
+    "gap": (pa.float64(), None),                     # ifdt: relative optimality gap
+    "certified": (pa.bool_(), None),                 # ifdt: gap <= 1e-6
+    "runner_up": (pa.float64(), "N^2"),              # ifdt: best other local optimum
+    "margin": (pa.float64(), "N^2"),                 # ifdt: optimum minus runner-up
+    "switch": (pa.bool_(), None),                    # ifdt: the optimum changed branch
+    "yn_grasp_mode": (CATEGORY, None),               # yn: the chosen grasp mode
+    "yn_selection": (CATEGORY, None),                # yn: the chosen selection vector
+    "yn_feasible": (pa.int64(), None),               # yn: feasible combinations
+}
+UNITS = {"t": "s", "t_ns": "ns", "objective": "N^2", "bound_violation": "N^2", "solve_us": "us",
+         **{f"r_{a}": "m" for a in AXES},
+         **{f"{p}_{a}": "N" for p in ("f", "fc", "fm") for a in AXES}}
+TYPES = {"sample": pa.int64(), "t": pa.float64(), "t_ns": pa.int64(), "method": CATEGORY,
+         "contact": pa.int64(), "status": CATEGORY, "iterations": pa.int64()}
+
+
+def _field(name: str, kind: pa.DataType, unit: str | None) -> pa.Field:
+    return pa.field(name, kind, metadata={"unit": unit} if unit else None)
+
+
+SCHEMA = pa.schema([_field(c, TYPES.get(c, pa.float64()), UNITS.get(c)) for c in BASE_COLUMNS]
+                   + [_field(c, kind, unit) for c, (kind, unit) in DIAGNOSTICS.items()])
+#: rows per Parquet row group (a few ten MB in memory while writing)
+ROW_GROUP_ROWS = 1 << 18
 
 
 def _pad3(values: np.ndarray) -> np.ndarray:
@@ -37,42 +73,79 @@ def _pad3(values: np.ndarray) -> np.ndarray:
     return np.concatenate([values, np.zeros(values.shape[:-1] + (3 - values.shape[-1],))], axis=-1)
 
 
-def to_frame(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
-             contact_positions: np.ndarray) -> pd.DataFrame:
-    """The tidy table of one method's decomposition of S samples (S * N rows, sample-major)."""
-    s, n, _ = decomposition.forces.shape
+def _categories(values: np.ndarray, categories: list[str] | None = None) -> pa.DictionaryArray:
+    """Strings (None for null) as a dictionary array; fixed ``categories`` keep the codes stable."""
+    codes, uniques = pd.factorize(pd.Series(values, dtype=object)) if categories is None else \
+        (pd.Categorical(pd.Series(values, dtype=object).astype(str), categories=categories).codes, categories)
+    indices = pa.array(np.asarray(codes, dtype=np.int32), mask=np.asarray(codes) < 0)
+    return pa.DictionaryArray.from_arrays(indices, pa.array(list(uniques), pa.string()))
+
+
+def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
+                 contact_positions: np.ndarray, first_sample: int = 0,
+                 first_ns: int | None = None) -> pa.RecordBatch:
+    """The rows of one method's decomposition of S samples (S * N rows, sample-major).
+
+    t_ns: (S,) the samples' times [ns, log clock]; first_sample: index of the first of them in
+    the log; first_ns: time of the log's first sample [ns] (t is counted from it), default t_ns[0].
+    """
+    d = decomposition
+    s, n, _ = d.forces.shape
     t_ns = np.asarray(t_ns, dtype=np.int64)
-    columns: dict[str, np.ndarray] = {
-        "sample": np.repeat(np.arange(s, dtype=np.int64), n),
-        "t": np.repeat((t_ns - t_ns[0]) / 1e9 if s else np.zeros(0), n),
-        "t_ns": np.repeat(t_ns, n),
-        "method": np.full(s * n, decomposition.method, dtype=object),
-        "contact": np.tile(np.asarray(pad_ids, dtype=np.int64), s),
+    origin = first_ns if first_ns is not None else (int(t_ns[0]) if s else 0)
+    columns: dict[str, pa.Array] = {
+        "sample": pa.array(np.repeat(np.arange(first_sample, first_sample + s, dtype=np.int64), n)),
+        "t": pa.array(np.repeat((t_ns - origin) / 1e9, n)),
+        "t_ns": pa.array(np.repeat(t_ns, n)),
+        "method": pa.DictionaryArray.from_arrays(pa.array(np.zeros(s * n, np.int32)), pa.array([d.method])),
+        "contact": pa.array(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),
     }
     positions = np.broadcast_to(_pad3(np.asarray(contact_positions, float)), (s, n, 3))
-    for prefix, values in (("r", positions), ("f", _pad3(decomposition.forces)),
-                           ("fc", _pad3(decomposition.compensating)), ("fm", _pad3(decomposition.manipulating))):
+    for prefix, values in (("r", positions), ("f", _pad3(d.forces)), ("fc", _pad3(d.compensating)),
+                           ("fm", _pad3(d.manipulating))):
         flat = values.reshape(s * n, 3)
         for k, axis in enumerate(AXES):
-            columns[f"{prefix}_{axis}"] = flat[:, k].astype(float)
-    for name in ("status", "objective", "bound_violation", "iterations", "solve_us"):
-        columns[name] = np.repeat(getattr(decomposition, name), n)
-    for name, values in decomposition.diagnostics.items():
-        columns[name] = np.repeat(values, n)
-    frame = pd.DataFrame(columns)
-    frame["status"] = frame["status"].astype(str)
-    frame["iterations"] = frame["iterations"].astype(np.int64)
-    if "certified" in frame:
-        frame["certified"] = frame["certified"].astype(bool)
-    return frame
+            columns[f"{prefix}_{axis}"] = pa.array(np.ascontiguousarray(flat[:, k], dtype=np.float64))
+    columns["status"] = _categories(np.repeat(np.asarray(d.status, dtype=object), n), list(STATUSES))
+    for name in ("objective", "bound_violation", "iterations", "solve_us"):
+        columns[name] = pa.array(np.repeat(getattr(d, name), n), TYPES.get(name, pa.float64()))
+    for name, (kind, _) in DIAGNOSTICS.items():
+        if name not in d.diagnostics:
+            columns[name] = pa.nulls(s * n, kind)
+        elif kind == CATEGORY:
+            columns[name] = _categories(np.repeat(d.diagnostics[name], n))
+        else:
+            columns[name] = pa.array(np.repeat(np.asarray(d.diagnostics[name]).astype(kind.to_pandas_dtype()), n), kind)
+    extra = [k for k in d.diagnostics if k not in DIAGNOSTICS]   # a method registered by a user
+    schema = SCHEMA
+    for name in extra:
+        columns[name] = pa.array(np.repeat(d.diagnostics[name], n))
+        schema = schema.append(pa.field(name, columns[name].type))
+    return pa.RecordBatch.from_arrays([columns[f.name] for f in schema], schema=schema)
+
+
+def to_frame(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
+             contact_positions: np.ndarray) -> pd.DataFrame:
+    """The tidy table of one method's decomposition of S samples, as pandas."""
+    return frame_of(pa.Table.from_batches([result_batch(decomposition, t_ns, pad_ids, contact_positions)]))
+
+
+def frame_of(table: pa.Table) -> pd.DataFrame:
+    """A results table in pandas: strings as str, bool columns nullable (pd.BooleanDtype)."""
+    plain = pa.schema([f.with_type(pa.string()) if pa.types.is_dictionary(f.type) else f for f in table.schema])
+    return table.cast(plain).to_pandas(types_mapper={pa.bool_(): pd.BooleanDtype()}.get)
 
 
 def file_digest(path: Path) -> str:
-    """sha256 of a file, hex."""
+    """sha256 of a file, hex; of a folder (a ROS 2 bag), of its files' names and bytes in order."""
     digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            digest.update(str(file.relative_to(path)).encode() + b"\0")
+        with open(file, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
     return digest.hexdigest()
 
 
@@ -85,8 +158,12 @@ class Provenance:
     source: Path
     damage: str | None = None
 
-    def metadata(self) -> dict[bytes, bytes]:
-        source = {"name": self.source.name, "sha256": file_digest(self.source)} if self.source.exists() else {"name": str(self.source)}
+    def metadata(self, digest: str | None = None) -> dict[bytes, bytes]:
+        """The file metadata; digest: the source's sha256 if already known."""
+        if self.source.exists():
+            source = {"name": self.source.name, "sha256": digest or file_digest(self.source)}
+        else:
+            source = {"name": str(self.source)}
         meta = {
             "ifdt.layout": self.layout_yaml,
             "ifdt.settings": json.dumps(self.settings, sort_keys=True, default=str),
@@ -118,22 +195,112 @@ def check_output(path: str | Path) -> Path:
     return path
 
 
-def write_results(path: str | Path, frame: pd.DataFrame, provenance: Provenance) -> Path:
-    """Write the table to Parquet atomically: a temporary file beside the target, then a rename.
+class ResultSink:
+    """Row groups of a results file as they come (see :func:`result_file`)."""
 
-    An error or an interruption (Ctrl-C) on the way removes the temporary file; the target is
-    either the complete new file or untouched.
-    """
+    def __init__(self, temp: str, provenance: Provenance):
+        self.provenance = provenance
+        self._digest = file_digest(provenance.source) if provenance.source.exists() else None
+        self._temp = temp
+        self._schema = SCHEMA
+        self._writer: pq.ParquetWriter | None = None
+        self._pending: list[pa.RecordBatch] = []
+        self._rows = 0
+        self.closed = False
+
+    def write(self, batch: pa.RecordBatch) -> None:
+        """Add rows; they reach the file a row group of ROW_GROUP_ROWS at a time."""
+        self._pending.append(batch)
+        self._rows += batch.num_rows
+        if self._rows >= ROW_GROUP_ROWS:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self._writer is None:
+            schema = self._pending[0].schema if self._pending else self._schema
+            self._schema = schema.with_metadata(self.provenance.metadata(self._digest))
+            self._writer = pq.ParquetWriter(self._temp, self._schema, compression="zstd")
+        if self._pending:
+            table = pa.Table.from_batches(self._pending).replace_schema_metadata(self._schema.metadata)
+            self._writer.write_table(table, row_group_size=max(table.num_rows, 1))
+        self._pending, self._rows = [], 0
+
+    def close(self, damage: str | None = None) -> None:
+        """Write what is pending and the footer. damage: where reading the log stopped, found
+        after the first row group was written (the metadata is then written again)."""
+        self.provenance = replace(self.provenance, damage=damage or self.provenance.damage)
+        written = self._writer is not None
+        self._flush()
+        self._writer.close()
+        self.closed = True
+        final = self.provenance.metadata(self._digest)
+        if written and self._schema.metadata != final:
+            _rewrite_metadata(self._temp, final)
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            self._writer.close()
+        self.closed = True
+
+
+def _rewrite_metadata(temp: str, metadata: dict[bytes, bytes]) -> None:
+    """Copy a Parquet file row group by row group with new file metadata (rare: a damaged log)."""
+    source = pq.ParquetFile(temp)
+    copy = temp + ".meta"
+    schema = source.schema_arrow.with_metadata(metadata)
+    try:
+        with pq.ParquetWriter(copy, schema, compression="zstd") as writer:
+            for k in range(source.num_row_groups):
+                writer.write_table(source.read_row_group(k).replace_schema_metadata(metadata))
+        source.close()
+        Path(copy).replace(temp)
+    finally:
+        Path(copy).unlink(missing_ok=True)
+
+
+@contextmanager
+def result_file(path: str | Path, provenance: Provenance) -> Iterator[ResultSink]:
+    """A results file written as it comes: a temporary file beside the target, renamed onto it
+    when the block ends normally (close the sink first to record late damage), removed after an
+    error or an interruption (Ctrl-C); the target is either the complete new file or untouched."""
     path = check_output(path)
-    table = pa.Table.from_pandas(frame, preserve_index=False)
-    table = table.replace_schema_metadata({**(table.schema.metadata or {}), **provenance.metadata()})
     with replaced_atomically(path, "result") as temp:
-        pq.write_table(table, temp)
-    return path
+        sink = ResultSink(temp, provenance)
+        try:
+            yield sink
+        except BaseException:
+            sink.abort()
+            raise
+        if not sink.closed:
+            sink.close()
+
+
+def write_results(path: str | Path, table: pa.Table | pd.DataFrame, provenance: Provenance) -> Path:
+    """Write a whole results table atomically (see :func:`result_file`)."""
+    if isinstance(table, pd.DataFrame):
+        table = _conform(table)
+    with result_file(path, provenance) as sink:
+        for batch in table.to_batches():
+            sink.write(batch)
+        sink.close()
+    return Path(path)
+
+
+def _conform(frame: pd.DataFrame) -> pa.Table:
+    """A pandas results table in :data:`SCHEMA` (missing diagnostic columns null)."""
+    arrays = []
+    for f in SCHEMA:
+        if f.name not in frame:
+            arrays.append(pa.nulls(len(frame), f.type))
+        elif pa.types.is_dictionary(f.type):
+            arrays.append(_categories(frame[f.name].to_numpy(dtype=object)))
+        else:
+            arrays.append(pa.array(frame[f.name], f.type, from_pandas=True))
+    return pa.Table.from_arrays(arrays, schema=SCHEMA)
 
 
 def read_results(path: str | Path) -> tuple[pd.DataFrame, dict[str, str]]:
-    """A results file's table and its ifdt.* metadata."""
+    """A results file's table (pandas, see :func:`frame_of`) and its ifdt.* metadata."""
     path = Path(path)
     if not path.exists():
         raise OutputError("no such results file", source=str(path),
@@ -144,9 +311,8 @@ def read_results(path: str | Path) -> tuple[pd.DataFrame, dict[str, str]]:
         raise OutputError("not a Parquet results file", source=str(path),
                           fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.") from err
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items() if k.startswith(b"ifdt.")}
-    frame = table.to_pandas()
-    missing = [c for c in BASE_COLUMNS if c not in frame]
+    missing = [c for c in BASE_COLUMNS if c not in table.column_names]
     if missing:
         raise OutputError(f"not an ifdt results table (no column {missing[0]})", source=str(path),
                           fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.")
-    return frame, meta
+    return frame_of(table), meta

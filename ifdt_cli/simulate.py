@@ -30,7 +30,7 @@ import numpy as np
 from .errors import IfdtError
 from .grasp import null_space_basis
 from .layout import Layout, Pad
-from .readers.streams import Stream
+from .model import Stream
 
 RAMP_S = 0.5            # speed-up from rest [s]
 SHARE_FLOOR = 0.05      # share weight every pad keeps, so no share drops to exactly zero

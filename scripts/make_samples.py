@@ -1,7 +1,7 @@
 """Regenerate the bundled sample logs and their README: ``python scripts/make_samples.py [DIR]``.
 
 Every sample is a simulated trial (ifdt_cli.simulate) like the paper's experiments (section IV),
-written with ifdt_cli.writers. The output is deterministic: rerunning gives identical files.
+written with ifdt_cli.io. The output is deterministic: rerunning gives identical files.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ifdt_cli.layout import load_layout
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 
 ROOT = Path(__file__).resolve().parents[1]
 COMMAND = ".venv/bin/python scripts/make_samples.py   (or: make samples)"
@@ -104,7 +104,7 @@ def readme_text() -> str:
         lines.append(f"- `{s.file}`: `write_log('sample_logs/{s.file}', simulate_trial({layout}"
                      f"{_args(s.simulation)}), {layout}{_args(s.writer)})`")
     lines += ["", "with `from ifdt_cli.layout import load_layout`, `from ifdt_cli.simulate import "
-              "simulate_trial`, `from ifdt_cli.writers import write_log`. Other settings are the "
+              "simulate_trial`, `from ifdt_cli.io import write_log`. Other settings are the "
               "defaults of `simulate_trial` (circle_radius_m=0.1, grip_n=2.0, noise_n=0.02, "
               "clock_jitter=True).", ""]
     return "\n".join(lines)

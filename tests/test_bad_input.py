@@ -22,7 +22,7 @@ from ifdt_cli.cli import app
 from ifdt_cli.layout import layout_to_yaml, load_layout
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 from raw_logs import bare_mcap
 
 TRIPOD = load_layout("tripod-120")
@@ -417,12 +417,12 @@ def test_output_file_for_several_logs(tmp_path, logs):
 
 
 def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
-    import ifdt_cli.parallel
+    import ifdt_cli.pipeline
 
     def never(*args, **kwargs):  # pragma: no cover - reaching it is the failure
         raise AssertionError("decomposed although the result cannot be written")
 
-    monkeypatch.setattr(ifdt_cli.parallel, "_chunk_job", never)
+    monkeypatch.setattr(ifdt_cli.pipeline, "decompose", never)
     out = tmp_path / "nodir" / "x.parquet"
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"), out,
                      r"the output folder does not exist")

@@ -20,7 +20,6 @@ import pytest
 from typer.testing import CliRunner
 
 import ifdt_cli.methods.ifdt as ifdt_method
-import ifdt_cli.parallel as parallel
 import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
 import ifdt_cli.solvers.engine as engine
@@ -33,7 +32,7 @@ from ifdt_cli.readers import Stream
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.solvers.ipopt import LocalSolution
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 
 TRIPOD = load_layout("tripod-120")
 STATUS_LINE = re.compile(r"(\d+) samples: ((?:\d+ (?:ok|empty|failed|missing)(?:, )?)+)")
@@ -255,16 +254,16 @@ def no_temporaries(folder: Path) -> bool:
 
 def test_ctrl_c_during_the_decomposition_leaves_no_result(tmp_path, sim, monkeypatch):
     calls = []
-    real = parallel._chunk_job
+    real = pipeline.decompose
 
-    def interrupted(*args):
+    def interrupted(*args, **kwargs):
         calls.append(1)
         if len(calls) == 3:
             raise KeyboardInterrupt
-        return real(*args)
+        return real(*args, **kwargs)
 
     monkeypatch.setattr(pipeline, "CHUNK", 20)
-    monkeypatch.setattr(parallel, "_chunk_job", interrupted)
+    monkeypatch.setattr(pipeline, "decompose", interrupted)
     log = write_log(tmp_path / "log.csv", sim, TRIPOD)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
     assert result.exit_code == 130
@@ -278,13 +277,13 @@ def test_fault_while_writing_leaves_the_earlier_result_untouched(tmp_path, sim, 
     out = tmp_path / "log.ifdt.parquet"
     assert invoke("decompose", log, "--no-progress", "--jobs", "1", "--method", "vl").exit_code == 0
     before = out.read_bytes()
-    real = results.pq.write_table
+    real = results.ResultSink.close
 
-    def half(table, where, **kwargs):
-        real(table.slice(0, 10), where, **kwargs)   # a temporary file that is not the result...
+    def half(sink, *args, **kwargs):
+        real(sink, *args, **kwargs)                 # a temporary file that is not the result...
         raise fault                                 # ...and then the fault
 
-    monkeypatch.setattr(results.pq, "write_table", half)
+    monkeypatch.setattr(results.ResultSink, "close", half)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
     if isinstance(fault, KeyboardInterrupt):
         assert result.exit_code == 130 and "interrupted; no result was written" in result.stderr
@@ -300,21 +299,21 @@ import pathlib, sys, time
 flag = pathlib.Path(sys.argv[1])
 where = sys.argv[2]
 if where == "work":
-    import ifdt_cli.parallel as target
+    import ifdt_cli.pipeline as target
 
     def stall(*args, **kwargs):
         flag.write_text("working")
         time.sleep(120)
-    target._chunk_job = stall
+    target.decompose = stall
 else:
     import ifdt_cli.results as target
-    real = target.pq.write_table
+    real = target.ResultSink.close
 
-    def stall(table, path, **kwargs):
-        real(table, path, **kwargs)
-        flag.write_text(str(path))
+    def stall(sink, *args, **kwargs):
+        real(sink, *args, **kwargs)
+        flag.write_text("written")
         time.sleep(120)
-    target.pq.write_table = stall
+    target.ResultSink.close = stall
 from ifdt_cli.cli import main
 sys.argv = ["ifdt", *sys.argv[3:]]
 main()

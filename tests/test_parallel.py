@@ -11,11 +11,11 @@ import pytest
 
 from ifdt_cli.errors import InputError
 from ifdt_cli.layout import load_layout
-from ifdt_cli.parallel import Failure, expand_inputs, run_batch, run_on_dask
-from ifdt_cli.pipeline import decompose_trial, load_trial
+from ifdt_cli.parallel import Failure, expand_inputs, local_executor, run_batch, run_on_dask
+from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 
@@ -36,9 +36,10 @@ def frames(summaries):
     return {s.source.name: read_results(s.output)[0] for s in summaries}
 
 
-def batch(logs, folder: Path, **options):
+def batch(logs, folder: Path, jobs: int = 1):
     folder.mkdir()
-    return frames(run_batch(logs, output_dir=folder, **options))
+    with local_executor(jobs, len(logs)) as executor:
+        return frames(run_batch(logs, RunPlan(output_dir=folder), executor))
 
 
 def test_two_jobs_same_data_as_one(trials, tmp_path):
@@ -65,7 +66,9 @@ def test_chunk_boundaries_are_invisible(trials, solver):
 def test_a_bad_log_fails_alone(trials, tmp_path):
     bad = tmp_path / "broken.mcap"
     bad.write_bytes(b"not an mcap file at all")
-    summaries = run_batch([trials / "dyad.mcap", bad], output_dir=tmp_path, jobs=2)
+    with local_executor(2, 2) as executor:
+        assert executor is not None
+        summaries = run_batch([trials / "dyad.mcap", bad], RunPlan(output_dir=tmp_path), executor)
     assert not isinstance(summaries[0], Failure) and summaries[0].output.exists()
     assert isinstance(summaries[1], Failure) and "broken.mcap" in summaries[1].message
 
@@ -83,6 +86,6 @@ def test_dask_cluster_gives_the_local_result(trials, tmp_path):
     (tmp_path / "dask").mkdir()
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
                                   host="127.0.0.1", dashboard_address=None) as cluster:
-        remote = frames(run_on_dask(cluster.scheduler_address, logs, output_dir=tmp_path / "dask"))
+        remote = frames(run_on_dask(cluster.scheduler_address, logs, RunPlan(output_dir=tmp_path / "dask")))
     for name in local:
         pd.testing.assert_frame_equal(local[name].drop(columns="solve_us"), remote[name].drop(columns="solve_us"))

@@ -14,7 +14,7 @@ from ifdt_cli.errors import LayoutError
 from ifdt_cli.layout import load_layout, parse_layout
 from ifdt_cli.pipeline import decompose_trial, load_trial, resolve_layout
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 

@@ -14,7 +14,8 @@ from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
 from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_text, read_streams,
                               sidecar_layout_path)
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import ROS2_MSGDEFS, write_log
+from ifdt_cli.io import write_log
+from ifdt_cli.io.mcap import ROS2_MSGDEFS
 from raw_logs import bare_mcap
 
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"

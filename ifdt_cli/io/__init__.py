@@ -1,0 +1,105 @@
+"""Log formats: one module per format, each owning its reading, its writing and its constants.
+
+- :mod:`.mcap`: MCAP files, JSON or ROS 2 CDR messages, one topic per pad;
+- :mod:`.csv`: wide or long CSV files with a sidecar layout;
+- :mod:`.rosbag2`: ROS 2 bags (a folder with metadata.yaml, MCAP or sqlite3 storage, or a .db3).
+
+:func:`open_log` picks the format from the path, so callers never branch on it; every problem
+with the log itself is an :class:`~ifdt_cli.errors.InputError` naming the file, what is wrong
+(topic, line, column) and how to fix it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from ..errors import InputError, OutputError
+from ..layout import Layout
+from ..model import Stream
+from .base import BLOCK_READINGS, LogInfo, LogReader, LogStreams, StreamInfo, sidecar_layout_path
+from .csv import CsvLog, write_csv
+from .mcap import McapLog, write_mcap
+from .rosbag2 import Rosbag2Log, is_bag_folder, write_rosbag2
+
+__all__ = ["BLOCK_READINGS", "LogInfo", "LogReader", "LogStreams", "StreamInfo", "SUFFIXES",
+           "describe_log", "embedded_layout_text", "is_log", "open_log", "read_streams",
+           "sidecar_layout_path", "write_log"]
+
+READERS: dict[str, type[LogReader]] = {".mcap": McapLog, ".csv": CsvLog, ".db3": Rosbag2Log}
+SUFFIXES = tuple(READERS)
+KINDS = "an MCAP (.mcap) or CSV (.csv) log, a ROS 2 bag folder or a .db3 bag"
+
+
+def is_log(path: Path) -> bool:
+    """A file with a log suffix, or a bag folder."""
+    return (path.is_file() and path.suffix.lower() in READERS) or is_bag_folder(path)
+
+
+def open_log(path: str | Path) -> LogReader:
+    """The reader for a log file or bag folder."""
+    path = Path(path)
+    if is_bag_folder(path):
+        return Rosbag2Log(path)
+    if not path.is_file():
+        what = "is a folder, not a log file" if path.is_dir() else "no such file"
+        raise InputError(what, source=str(path), fix=f"give the path of {KINDS}.")
+    reader = READERS.get(path.suffix.lower())
+    if reader is None:
+        raise InputError(f"unknown log format {path.suffix or '(no suffix)'!r}", source=str(path),
+                         fix=f"give {KINDS}.")
+    return reader(path)
+
+
+def read_streams(path: str | Path, layout: Layout) -> LogStreams:
+    """One stream of raw readings per layout pad, on the log's own clock [ns], all at once."""
+    return open_log(path).read(layout)
+
+
+def embedded_layout_text(path: str | Path) -> str | None:
+    """The YAML text of the layout a log carries (MCAP metadata record ``ifdt.layout``, key
+    ``yaml``; a bag's custom data ``ifdt.layout``), None for a CSV or a log without one.
+
+    A file that is not what its suffix says raises InputError: saying "no layout" would mislead.
+    """
+    path = Path(path)
+    if not is_bag_folder(path) and path.suffix.lower() not in (".mcap", ".db3"):
+        return None
+    return open_log(path).layout_text()
+
+
+def describe_log(path: str | Path) -> LogInfo:
+    """Streams, counts, time span and rates of a log, for `ifdt info`."""
+    return open_log(path).describe()
+
+
+def write_log(path: str | Path, streams: Any, layout: Layout, *, encoding: str | None = None,
+              time_column: str = "t_ns", decimals: int | None = None,
+              settings: Mapping[str, Any] | None = None) -> Path:
+    """Write readings as a log; the suffix of ``path`` picks the format. Returns the path.
+
+    streams: one Stream per layout pad by pad id, or anything holding them as ``.streams``
+    (LogStreams, a simulated trial; its ``.settings`` are recorded unless settings is given).
+    ``.mcap``: encoding ``json`` (default), ``json-nested``, ``ros2``, ``ros2-vector3``.
+    ``.csv``: encoding ``wide`` (default) or ``long``; time_column ``t_ns`` [ns] or ``t`` [s];
+    decimals for forces [N] (None: each float exactly). No suffix: a ROS 2 bag folder, encoding
+    ``mcap`` (default) or ``sqlite3`` for its storage.
+    """
+    path = Path(path)
+    readings: Mapping[int, Stream] = getattr(streams, "streams", streams)
+    if settings is None:
+        settings = getattr(streams, "settings", None)
+    absent = [p.id for p in layout.pads if p.id not in readings]
+    if absent:
+        raise OutputError(f"no readings for pad {', '.join(map(str, absent))} of the layout",
+                          source=str(path), fix="give one stream per layout pad.")
+    suffix = path.suffix.lower()
+    if suffix == ".mcap":
+        return write_mcap(path, readings, layout, encoding or "json", dict(settings) if settings else None)
+    if suffix == ".csv":
+        return write_csv(path, readings, layout, encoding or "wide", time_column, decimals)
+    if suffix == "":
+        return write_rosbag2(path, readings, layout, storage=encoding or "mcap")
+    raise OutputError(f"cannot write a log with suffix {path.suffix!r}", source=str(path),
+                      fix="name the output .mcap or .csv, or give a folder name (no suffix) for a ROS 2 bag.")

@@ -1,0 +1,287 @@
+"""Message decoders: message bytes to force readings (fx, fy, fz) [N, as recorded].
+
+Shaped like the mcap package's ``DecoderFactory``: a factory answers
+``decoder_for(message_encoding, schema)`` with a :class:`ForceDecoder`, or None for "not
+mine". The readers try the factories in order and keep the winner per channel, so a new message
+type is one more factory in :func:`make_factories`.
+
+A decoder reads one message (:meth:`ForceDecoder.one`, the reference, whose errors say what is
+wrong) or a batch (:meth:`ForceDecoder.many`, fast). The batch paths accept a subset of what the
+reference accepts and give the same values; on anything else they hand the batch to the
+reference, so errors and odd-but-valid messages come out exactly as one by one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import struct
+from abc import ABC, abstractmethod
+from typing import Any, Callable
+
+import msgspec
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Schema
+
+Force = tuple[float, float, float]
+
+
+class MessageDecodeError(ValueError):
+    """One message that a decoder cannot turn into a force; the reader adds topic and index.
+
+    index: the message's position in the batch given to :meth:`ForceDecoder.many`.
+    """
+
+    def __init__(self, message: str, index: int = 0):
+        super().__init__(message)
+        self.index = index
+
+
+class ForceDecoder(ABC):
+    """Turns the messages of one channel into readings."""
+
+    @abstractmethod
+    def one(self, data: bytes) -> Force:
+        """One message to (fx, fy, fz) [N]; MessageDecodeError says what is wrong with it."""
+
+    def many(self, buffer: bytes, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Messages ``buffer[starts[k]:ends[k]]`` to readings (n, 3) [N]."""
+        return self.reference(buffer, starts, ends)
+
+    def reference(self, buffer: bytes, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """:meth:`many` one message at a time through :meth:`one`."""
+        out = np.empty((len(starts), 3))
+        for k, (s, e) in enumerate(zip(starts.tolist(), ends.tolist())):
+            try:
+                out[k] = self.one(buffer[s:e])
+            except MessageDecodeError as err:
+                err.index = k
+                raise
+        return out
+
+
+class SchemaDecodeError(ValueError):
+    """A schema that claims a supported type but cannot be parsed; the reader adds the topic."""
+
+
+class ForceDecoderFactory(ABC):
+    """Makes decoders for the message encodings and schemas it knows."""
+
+    #: what the factory accepts, for error messages listing the supported formats
+    supported: str = ""
+
+    @abstractmethod
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> ForceDecoder | None:
+        """A decoder for messages of this encoding and schema, or None if they are not ours."""
+
+
+class JsonForceDecoderFactory(ForceDecoderFactory):
+    """JSON messages ``{"fx", "fy", "fz"}`` or ``{"force": {"x", "y", "z"}}`` (any schema)."""
+
+    supported = 'json: {"fx", "fy", "fz"} or {"force": {"x", "y", "z"}}'
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> ForceDecoder | None:
+        return JsonForceDecoder() if message_encoding == "json" else None
+
+
+class _Flat(msgspec.Struct, forbid_unknown_fields=True):
+    fx: float
+    fy: float
+    fz: float
+
+
+class _Vector(msgspec.Struct, forbid_unknown_fields=True):
+    x: float
+    y: float
+    z: float
+
+
+class _Nested(msgspec.Struct, forbid_unknown_fields=True):
+    force: _Vector
+
+
+#: the two message shapes as msgspec reads them, and how to take the force out of each; only
+#: exactly these keys, so that whatever the fast path accepts the reference reads the same way
+_SHAPES = (
+    (msgspec.json.Decoder(_Flat), lambda m: (m.fx, m.fy, m.fz)),
+    (msgspec.json.Decoder(_Nested), lambda m: (m.force.x, m.force.y, m.force.z)),
+)
+
+
+class JsonForceDecoder(ForceDecoder):
+    """JSON through msgspec (measured fastest here: ~1.9 M messages/s against ~1.5 M for orjson
+    and ~0.25 M for the standard library), one shape per batch; the standard library is the
+    reference."""
+
+    def __init__(self) -> None:
+        self._shape = 0   # the shape the last batch had: a channel keeps one
+
+    def one(self, data: bytes) -> Force:
+        return decode_json_force(data)
+
+    def many(self, buffer: bytes, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        messages = [buffer[s:e] for s, e in zip(starts.tolist(), ends.tolist())]
+        for k in (self._shape, 1 - self._shape):
+            decode, pick = _SHAPES[k]
+            try:
+                values = np.array([pick(decode.decode(m)) for m in messages], dtype=np.float64)
+            except (msgspec.DecodeError, OverflowError):
+                continue
+            self._shape = k
+            return values.reshape(-1, 3)
+        return self.reference(buffer, starts, ends)
+
+
+def decode_json_force(data: bytes) -> Force:
+    """One JSON message to (fx, fy, fz) [N], through the standard library (the reference)."""
+    try:
+        msg = json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise MessageDecodeError(f"is not valid JSON ({err})") from err
+    except RecursionError as err:
+        raise MessageDecodeError("is JSON nested too deeply to be a force message") from err
+    if not isinstance(msg, dict):
+        raise MessageDecodeError(f"is a JSON {type(msg).__name__}, not an object")
+    if "force" in msg:
+        force = msg["force"]
+        if not isinstance(force, dict):
+            raise MessageDecodeError('has a field "force" that is not an object with x, y, z')
+        return _numbers(force, ("x", "y", "z"), "force.")
+    return _numbers(msg, ("fx", "fy", "fz"), "")
+
+
+def _numbers(obj: dict, keys: tuple[str, str, str], prefix: str) -> Force:
+    missing = [prefix + k for k in keys if k not in obj]
+    if missing:
+        raise MessageDecodeError(
+            f"lacks field {', '.join(missing)} (expected fx, fy, fz or force.x, force.y, force.z)")
+    values = []
+    for k in keys:
+        v = obj[k]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise MessageDecodeError(f"has field {prefix}{k} = {v!r}, not a number")
+        try:
+            values.append(float(v))
+        except OverflowError:  # an integer beyond the float range: infinite, like JSON's 1e999
+            values.append(math.inf if v > 0 else -math.inf)
+    return values[0], values[1], values[2]
+
+
+try:  # the vendored ROS IDL parser has its own exception root for malformed definitions
+    from mcap_ros2._vendor.rosidl_adapter.parser import InvalidSpecification
+except ImportError:  # pragma: no cover - a future mcap_ros2 may move it
+    InvalidSpecification = ValueError
+
+#: what parsing a ros2msg definition raises when the text is malformed
+SCHEMA_ERRORS = (InvalidSpecification, McapError, ValueError, KeyError, IndexError, TypeError,
+                 AttributeError)
+#: what the pure-Python CDR parser raises on bytes that do not fit the schema
+CDR_ERRORS = (struct.error, IndexError, AttributeError, TypeError, ValueError, UnicodeDecodeError)
+
+#: ROS 2 message types we read, and where in each the force is
+ROS2_FORCE_FIELDS: dict[str, Callable[[Any], Any]] = {
+    "geometry_msgs/msg/WrenchStamped": lambda m: m.wrench.force,
+    "geometry_msgs/msg/Vector3Stamped": lambda m: m.vector,
+}
+
+
+class Ros2ForceDecoderFactory(ForceDecoderFactory):
+    """ROS 2 ``cdr`` messages with a ``ros2msg`` schema of a type in :data:`ROS2_FORCE_FIELDS`."""
+
+    supported = "cdr (ROS 2): " + ", ".join(ROS2_FORCE_FIELDS)
+
+    def __init__(self) -> None:
+        from mcap_ros2.decoder import DecoderFactory   # its IDL parser is slow to import
+
+        self._ros2 = DecoderFactory()
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None) -> ForceDecoder | None:
+        if message_encoding != "cdr" or schema is None or schema.encoding != "ros2msg":
+            return None
+        type_name = _ros2_type_name(schema.name)
+        if type_name not in ROS2_FORCE_FIELDS:
+            return None
+        try:
+            # the parser prints its complaints before raising: keep them out of our output
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                decode = self._ros2.decoder_for(message_encoding, schema)
+        except SCHEMA_ERRORS as err:
+            raise SchemaDecodeError(str(err)) from err
+        if decode is None:
+            return None
+        return Ros2ForceDecoder(schema.name, type_name, decode)
+
+
+#: bytes after the force vector's x in each fast-decoded type (the torque of a wrench)
+_CDR_TAIL = {"geometry_msgs/msg/WrenchStamped": 48, "geometry_msgs/msg/Vector3Stamped": 24}
+_CDR_LE = (0, 1)   # encapsulation header: plain CDR, little endian
+
+
+class Ros2ForceDecoder(ForceDecoder):
+    """ROS 2 CDR: a vectorised decoder of the fixed layout of WrenchStamped and Vector3Stamped
+    (the force right after the header's frame_id string), mcap_ros2 as the reference."""
+
+    def __init__(self, schema_name: str, type_name: str, decode: Callable[[bytes], Any]):
+        self._schema_name = schema_name
+        self._pick = ROS2_FORCE_FIELDS[type_name]
+        self._tail = _CDR_TAIL[type_name]
+        self._decode = decode
+
+    def one(self, data: bytes) -> Force:
+        try:
+            v = self._pick(self._decode(data))
+            return float(v.x), float(v.y), float(v.z)
+        except CDR_ERRORS as err:
+            raise MessageDecodeError(f"is not a valid {self._schema_name} ({err})") from err
+
+    def many(self, buffer: bytes, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        values = decode_stamped_vectors(buffer, starts, ends, self._tail)
+        return self.reference(buffer, starts, ends) if values is None else values
+
+
+def decode_stamped_vectors(buffer: bytes, starts: np.ndarray, ends: np.ndarray,
+                           tail: int) -> np.ndarray | None:
+    """The 3 float64 after a std_msgs/Header in little-endian CDR messages, (n, 3) [N].
+
+    Layout after the 4-byte encapsulation header (offsets relative to it, as CDR aligns):
+    stamp.sec int32 at 0, stamp.nanosec uint32 at 4, frame_id as uint32 length L (with its NUL)
+    at 8 and L bytes at 12, then the vector at the next multiple of 8. None when some message
+    does not fit that layout (another encapsulation, a length beyond the message): the caller
+    then decodes one by one.
+    """
+    n = len(starts)
+    if n == 0:
+        return np.empty((0, 3))
+    raw = np.frombuffer(buffer, dtype=np.uint8)
+    starts = np.asarray(starts, dtype=np.int64)
+    sizes = np.asarray(ends, dtype=np.int64) - starts
+    if np.any(sizes < 16):
+        return None
+    head = raw[starts[:, None] + np.arange(2)]
+    if np.any(head[:, 0] != _CDR_LE[0]) or np.any(head[:, 1] != _CDR_LE[1]):
+        return None
+    length = raw[starts[:, None] + 12 + np.arange(4)].astype(np.int64) @ (1 << (8 * np.arange(4)))
+    vector_at = 4 + (12 + length + 7) // 8 * 8
+    if np.any(length < 1) or np.any(vector_at + tail > sizes):
+        return None
+    at = (starts + vector_at)[:, None] + np.arange(24)
+    return raw[at].copy().view("<f8").reshape(n, 3).astype(np.float64)
+
+
+def _ros2_type_name(name: str) -> str:
+    """'geometry_msgs/WrenchStamped' and 'geometry_msgs/msg/WrenchStamped' name one type."""
+    parts = name.split("/")
+    return f"{parts[0]}/msg/{parts[1]}" if len(parts) == 2 else name
+
+
+def make_factories() -> tuple[ForceDecoderFactory, ...]:
+    """Fresh factories for one file (the ROS 2 one caches parsed schemas by the file's schema id)."""
+    return (JsonForceDecoderFactory(), Ros2ForceDecoderFactory())
+
+
+def supported_formats() -> str:
+    """The message formats the factories accept, as one phrase."""
+    return "; ".join(f.supported for f in make_factories())
