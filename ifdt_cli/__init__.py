@@ -20,7 +20,7 @@ try:
 except PackageNotFoundError:  # run from a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["IfdtError", "Layout", "load_layout", "decompose", "load_trial", "__version__"]
+__all__ = ["IfdtError", "Layout", "__version__", "decompose", "load_layout", "load_trial"]
 
 
 def __getattr__(name: str):

@@ -111,6 +111,11 @@ class StreamAligner:
 
     def _add(self, p: int, stream: Stream) -> None:
         old_t, old_v = self._buffers[p]
+        if self._next_ns is not None and old_t.size and int(stream.t_ns.min()) < old_t[-1]:
+            raise IfdtError(f"pad {p} has a reading at {int(stream.t_ns.min())} ns after one at "
+                            f"{int(old_t[-1])} ns, in a part of the log that comes later: its readings "
+                            "are not in time order", source=self.source,
+                            fix="sort the log by time (the rows of a CSV; an MCAP with `mcap sort`).")
         t, v = _sorted_unique(Stream.concatenate([Stream(old_t, old_v), stream]))
         self._counts[p] += t.size - old_t.size
         self._firsts.setdefault(p, int(t[0]))
@@ -150,11 +155,12 @@ class StreamAligner:
         return Aligned(t_ns=t, readings=readings)
 
     def _frontier(self, done: bool) -> float:
-        """The latest sample time no later reading can change [ns]: a reading at a buffer's last
-        timestamp may still be replaced (the last of equal timestamps wins), so strictly before."""
+        """The latest sample time no later reading can change [ns]: later readings come at or
+        after a buffer's last one, which may still be replaced (of equal timestamps the last
+        wins), so only samples up to the one before it are final."""
         if done:
             return np.inf
-        return min(float(self._buffers[p][0][-1]) - 1 if self._buffers[p][0].size else -np.inf
+        return min(float(self._buffers[p][0][-2]) if self._buffers[p][0].size > 1 else -np.inf
                    for p in self.pad_ids)
 
     def _clock(self, done: bool) -> np.ndarray:

@@ -25,11 +25,24 @@ import pandas as pd
 
 from .align import Aligned, StreamAligner
 from .errors import InputError, LayoutError, MethodError, OutputError
-from .io import BLOCK_READINGS, LogReader, embedded_layout_text, open_log, sidecar_layout_path
+from .io import (
+    BLOCK_READINGS,
+    LogReader,
+    embedded_layout_text,
+    open_log,
+    sidecar_layout_path,
+)
 from .layout import Layout, layout_to_yaml, load_layout, parse_layout, preset_names
 from .methods import decompose, get_method
 from .model import Decomposition, Stream, Trial, count_statuses
-from .results import Provenance, check_output, frame_of, result_batch, result_file, write_results
+from .results import (
+    Provenance,
+    check_output,
+    frame_of,
+    result_batch,
+    result_file,
+    write_results,
+)
 
 #: samples per call to a method: the unit of progress reports, and where warm starts restart
 CHUNK = 2000

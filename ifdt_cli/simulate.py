@@ -88,12 +88,12 @@ def simulate_trial(layout: Layout, duration_s: float = 5.0, rate_hz: float = 100
     grip_phase = rng.uniform(0.0, 2.0 * np.pi)
     model = _Model(layout, mass_kg, circle_radius_m, period_s, grip_n, grip_phase)
 
-    n = max(1, int(round(duration_s * rate_hz)))
+    n = max(1, round(duration_s * rate_hz))
     t_ns = np.rint(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
     truth = model.evaluate(t_ns * 1e-9)
     truth = {"t_ns": t_ns, "t_s": t_ns * 1e-9, **truth}
 
-    t_end_ns = int(round(duration_s * 1e9))
+    t_end_ns = round(duration_s * 1e9)
     rates = rate_hz * (1.0 + rng.uniform(-RATE_SPREAD, RATE_SPREAD, n_pads))
     starts = rng.uniform(0.0, START_SPREAD_S, n_pads)
     streams = {}

@@ -21,7 +21,13 @@ import tempfile
 from pathlib import Path
 
 from ifdt_cli.errors import IfdtError
-from ifdt_cli.pipeline import decompose_trial, load_trial, results_frame, run_decompose
+from ifdt_cli.pipeline import (
+    RunPlan,
+    decompose_trial,
+    load_trial,
+    process_log,
+    results_frame,
+)
 from ifdt_cli.plots import plot_compare, plot_results
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,7 +51,7 @@ def first_existing(folder: Path, names: tuple[str, ...]) -> Path | None:
 def make_decompose_figure(log: Path, output: Path) -> Path:
     """Decompose a log with IFDT into a temporary results file and plot it."""
     with tempfile.TemporaryDirectory() as folder:
-        summary = run_decompose(log, method="ifdt", output=Path(folder) / f"{log.stem}.ifdt.parquet")
+        summary = process_log(log, RunPlan(method="ifdt"), Path(folder) / f"{log.stem}.ifdt.parquet")
         print(f"{log}: {summary.status_line()}")
         return plot_results(summary.output, output)
 

@@ -18,14 +18,33 @@ from typing import Any
 from ..errors import InputError, OutputError
 from ..layout import Layout
 from ..model import Stream
-from .base import BLOCK_READINGS, LogInfo, LogReader, LogStreams, StreamInfo, sidecar_layout_path
+from .base import (
+    BLOCK_READINGS,
+    LogInfo,
+    LogReader,
+    LogStreams,
+    StreamInfo,
+    sidecar_layout_path,
+)
 from .csv import CsvLog, write_csv
 from .mcap import McapLog, write_mcap
 from .rosbag2 import Rosbag2Log, is_bag_folder, write_rosbag2
 
-__all__ = ["BLOCK_READINGS", "LogInfo", "LogReader", "LogStreams", "StreamInfo", "SUFFIXES",
-           "describe_log", "embedded_layout_text", "is_log", "open_log", "read_streams",
-           "sidecar_layout_path", "write_log"]
+__all__ = [
+    "BLOCK_READINGS",
+    "SUFFIXES",
+    "LogInfo",
+    "LogReader",
+    "LogStreams",
+    "StreamInfo",
+    "describe_log",
+    "embedded_layout_text",
+    "is_log",
+    "open_log",
+    "read_streams",
+    "sidecar_layout_path",
+    "write_log",
+]
 
 READERS: dict[str, type[LogReader]] = {".mcap": McapLog, ".csv": CsvLog, ".db3": Rosbag2Log}
 SUFFIXES = tuple(READERS)

@@ -110,9 +110,9 @@ def written_atomically(path: Path, binary: bool) -> Iterator[IO]:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"cannot create the folder ({err.strerror or err})", source=str(path), fix=fix) from err
-    with replaced_atomically(path, "log", fix=fix) as temp:
-        with open(temp, "wb") if binary else open(temp, "w", encoding="utf-8", newline="") as f:
-            yield f
+    with (replaced_atomically(path, "log", fix=fix) as temp,
+          open(temp, "wb") if binary else open(temp, "w", encoding="utf-8", newline="") as f):
+        yield f
 
 
 
@@ -190,8 +190,7 @@ class LogInfo:
 
     def lines(self) -> list[str]:
         """A plain-text table, one line per stream."""
-        out = [f"{self.source.name}: {self.format}, {len(self.streams)} streams, "
-               f"duration {self.duration_s:.3f} s"]
+        out = [f"{self.source.name}: {self.format}, {len(self.streams)} streams, duration {self.duration_s:.3f} s"]
         width = max([len(s.name) for s in self.streams] + [6])
         kind_width = max([len(s.kind) for s in self.streams] + [4])
         out.append(f"  {'stream':<{width}}  {'kind':<{kind_width}}  {'count':>7}  "

@@ -30,8 +30,15 @@ import pyarrow.csv as pacsv
 from ..errors import InputError, OutputError
 from ..layout import Layout, layout_to_yaml
 from ..model import Stream
-from .base import (BLOCK_READINGS, LogInfo, LogReader, StreamInfo, messages_in_write_order,
-                   sidecar_layout_path, written_atomically)
+from .base import (
+    BLOCK_READINGS,
+    LogInfo,
+    LogReader,
+    StreamInfo,
+    messages_in_write_order,
+    sidecar_layout_path,
+    written_atomically,
+)
 
 TIME_COLUMNS = ("t_ns", "t")
 LONG_VALUE_COLUMNS = ("fx", "fy", "fz")
@@ -112,24 +119,25 @@ class CsvLog(LogReader):
         header = rows.header()
         return header, rows.header_line == 1 and rows.header_clean
 
-    def _converted(self, ask: _Ask, convert: Callable[[_Block], T]) -> Iterator[T]:
-        """``convert`` of every block of data rows: pyarrow's blocks while ``convert`` accepts
-        them (raises no _HandOver), then the csv module's from the first row not yet delivered."""
-        header, clean = self._header()
+    def _converted(self, ask: _Ask, convert: Callable[[_Block], T], rows: int = BLOCK_READINGS) -> Iterator[T]:
+        """``convert`` of every block of at most ``rows`` data rows: pyarrow's blocks while
+        ``convert`` accepts them (raises no _HandOver), then the csv module's from the first row
+        not yet delivered."""
+        _, clean = self._header()
         done = 0
         if clean:
             try:
-                for block in _arrow_blocks(self.path, ask):
+                for block in _arrow_blocks(self.path, ask, rows):
                     out = convert(block)
                     done += len(block)
                     yield out
                 return
             except _HandOver:
                 pass
-        rows = _TextRows(self)
-        for block in rows.blocks(ask, skip=done):
+        text = _TextRows(self)
+        for block in text.blocks(ask, skip=done, rows_per_block=rows):
             yield convert(block)
-        self.damage = rows.damage
+        self.damage = text.damage
 
     def _time_column(self, header: list[str]) -> str:
         for name in TIME_COLUMNS:
@@ -147,9 +155,9 @@ class CsvLog(LogReader):
     def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
         """One stream per layout pad from a wide or long CSV (see the module docstring)."""
         header, _ = self._header()
-        yield from (self._long if "pad" in header else self._wide)(header, layout)
+        yield from (self._long if "pad" in header else self._wide)(header, layout, readings)
 
-    def _wide(self, header: list[str], layout: Layout) -> Iterator[dict[int, Stream]]:
+    def _wide(self, header: list[str], layout: Layout, rows: int) -> Iterator[dict[int, Stream]]:
         time_name = self._time_column(header)
         missing = [c for p in layout.pads for c in p.columns if c not in header]
         if missing:
@@ -184,7 +192,7 @@ class CsvLog(LogReader):
                 counts[pid] += len(stream)
             return out
 
-        yield from self._converted(ask, convert)
+        yield from self._converted(ask, convert, rows)
         if order.rows == 0:
             raise self._no_rows()
         for pad in layout.pads:
@@ -194,7 +202,7 @@ class CsvLog(LogReader):
                                  fix="check that this pad's sensor was recording, or remove the pad "
                                  "from the layout.")
 
-    def _long(self, header: list[str], layout: Layout) -> Iterator[dict[int, Stream]]:
+    def _long(self, header: list[str], layout: Layout, rows: int) -> Iterator[dict[int, Stream]]:
         time_name = self._time_column(header)
         needed = ["pad", "fx", "fy", "fz"]  # fz is the normal (squeeze) in the pad frame
         missing = [c for c in needed if c not in header]
@@ -222,7 +230,7 @@ class CsvLog(LogReader):
             rows[0] += len(block)
             return {p: Stream(block.time_ns[pads == p], values[pads == p]) for p in layout.pad_ids}
 
-        yield from self._converted(_Ask(time_name, required=columns, integers=("pad",)), convert)
+        yield from self._converted(_Ask(time_name, required=columns, integers=("pad",)), convert, rows)
         if rows[0] == 0:
             raise self._no_rows()
         absent = [p for p in layout.pad_ids if p not in seen]
@@ -320,8 +328,9 @@ def _column_groups(columns: list[str]) -> dict[str, list[str]]:
 
 # --- the fast path: pyarrow -------------------------------------------------------------------
 
-def _arrow_blocks(path: Path, ask: _Ask) -> Iterator[_Block]:
-    """Blocks of a clean CSV through pyarrow; _HandOver at the first block that is not."""
+def _arrow_blocks(path: Path, ask: _Ask, rows: int) -> Iterator[_Block]:
+    """Blocks of at most ``rows`` rows of a clean CSV through pyarrow; _HandOver at the first
+    block that is not clean."""
     types: dict[str, pa.DataType] = {ask.time: pa.int64() if ask.time == "t_ns" else pa.string()}
     types.update({c: pa.float64() for c in ask.numbers + ask.required})
     types.update({c: pa.int64() for c in ask.integers})
@@ -341,7 +350,8 @@ def _arrow_blocks(path: Path, ask: _Ask) -> Iterator[_Block]:
                 return
             except (pa.ArrowInvalid, pa.ArrowTypeError, UnicodeError):
                 raise _HandOver from None
-            yield _typed_batch(batch, ask)
+            for start in range(0, batch.num_rows, rows):
+                yield _typed_batch(batch.slice(start, rows), ask)
 
 
 def _typed_batch(batch: pa.RecordBatch, ask: _Ask) -> _Block:

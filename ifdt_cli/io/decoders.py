@@ -19,7 +19,8 @@ import json
 import math
 import struct
 from abc import ABC, abstractmethod
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import msgspec
 import numpy as np
@@ -194,7 +195,7 @@ class Ros2ForceDecoderFactory(ForceDecoderFactory):
     supported = "cdr (ROS 2): " + ", ".join(ROS2_FORCE_FIELDS)
 
     def __init__(self) -> None:
-        from mcap_ros2.decoder import DecoderFactory   # its IDL parser is slow to import
+        from mcap_ros2.decoder import DecoderFactory  # its IDL parser is slow to import
 
         self._ros2 = DecoderFactory()
 

@@ -27,17 +27,39 @@ import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, ChunkIndex, Header, McapRecord, Message, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    Header,
+    McapRecord,
+    Message,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader, get_chunk_data_stream
 
 from .. import __version__
 from ..errors import InputError, LayoutError, OutputError
 from ..layout import Layout, layout_to_yaml, parse_layout
 from ..model import Stream
-from .base import (BLOCK_READINGS, LogInfo, LogReader, StreamInfo, messages_in_time_order,
-                   messages_in_write_order, written_atomically)
-from .decoders import (ForceDecoder, ForceDecoderFactory, MessageDecodeError, SchemaDecodeError,
-                       make_factories, supported_formats)
+from .base import (
+    BLOCK_READINGS,
+    LogInfo,
+    LogReader,
+    StreamInfo,
+    messages_in_time_order,
+    messages_in_write_order,
+    written_atomically,
+)
+from .decoders import (
+    ForceDecoder,
+    ForceDecoderFactory,
+    MessageDecodeError,
+    SchemaDecodeError,
+    make_factories,
+    supported_formats,
+)
 
 MAGIC = b"\x89MCAP0\r\n"
 LAYOUT_RECORD = "ifdt.layout"

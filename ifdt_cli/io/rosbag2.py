@@ -21,9 +21,21 @@ import numpy as np
 from ..errors import InputError, OutputError
 from ..layout import Layout, layout_to_yaml
 from ..model import Stream
-from .base import (BLOCK_READINGS, LogInfo, LogReader, StreamInfo, messages_in_time_order,
-                   messages_in_write_order, sidecar_layout_path)
-from .decoders import ROS2_FORCE_FIELDS, ForceDecoder, MessageDecodeError, decode_stamped_vectors
+from .base import (
+    BLOCK_READINGS,
+    LogInfo,
+    LogReader,
+    StreamInfo,
+    messages_in_time_order,
+    messages_in_write_order,
+    sidecar_layout_path,
+)
+from .decoders import (
+    ROS2_FORCE_FIELDS,
+    ForceDecoder,
+    MessageDecodeError,
+    decode_stamped_vectors,
+)
 
 LAYOUT_KEY = "ifdt.layout"
 METADATA_FILE = "metadata.yaml"
