@@ -20,7 +20,13 @@ from ifdt_cli.errors import IfdtError
 from ifdt_cli.io import describe_log, read_streams, write_log
 from ifdt_cli.layout import load_layout
 from ifdt_cli.parallel import expand_inputs
-from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial, process_log, run_compare
+from ifdt_cli.pipeline import (
+    RunPlan,
+    decompose_trial,
+    load_trial,
+    process_log,
+    run_compare,
+)
 from ifdt_cli.results import SCHEMA, read_results
 from ifdt_cli.simulate import simulate_trial
 

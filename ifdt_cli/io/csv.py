@@ -213,7 +213,7 @@ class CsvLog(LogReader):
         columns = tuple(c for c in LONG_VALUE_COLUMNS if c in header)
         known = np.array(layout.pad_ids, dtype=np.int64)
         seen: set[int] = set()
-        rows = [0]
+        delivered = [0]
 
         def convert(block: _Block) -> dict[int, Stream]:
             pads = block.values["pad"]
@@ -227,11 +227,11 @@ class CsvLog(LogReader):
             for j, name in enumerate(columns):
                 values[:, j] = block.values[name]
             seen.update(np.unique(pads).tolist())
-            rows[0] += len(block)
+            delivered[0] += len(block)
             return {p: Stream(block.time_ns[pads == p], values[pads == p]) for p in layout.pad_ids}
 
         yield from self._converted(_Ask(time_name, required=columns, integers=("pad",)), convert, rows)
-        if rows[0] == 0:
+        if delivered[0] == 0:
             raise self._no_rows()
         absent = [p for p in layout.pad_ids if p not in seen]
         if absent:
