@@ -213,8 +213,12 @@ class StreamAligner:
 def _sorted_unique(stream: Stream) -> tuple[np.ndarray, np.ndarray]:
     """Timestamps ascending, one reading per timestamp (the last one recorded)."""
     t, v = stream.t_ns, stream.values
-    order = np.argsort(t, kind="stable")
-    t, v = t[order], v[order]
+    steps = np.diff(t)
+    if np.all(steps > 0):           # the usual case: already in order, no repeats
+        return t, v
+    if np.any(steps < 0):
+        order = np.argsort(t, kind="stable")
+        t, v = t[order], v[order]
     last = np.ones(t.size, dtype=bool)
     last[:-1] = t[1:] != t[:-1]
     return t[last], v[last]

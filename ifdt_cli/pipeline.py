@@ -18,10 +18,9 @@ import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from .align import Aligned, StreamAligner
 from .errors import InputError, LayoutError, MethodError, OutputError
@@ -43,6 +42,9 @@ from .results import (
     result_file,
     write_results,
 )
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: samples per call to a method: the unit of progress reports, and where warm starts restart
 CHUNK = 2000
@@ -71,15 +73,16 @@ class RunPlan:
         return default_output(Path(log), folder=self.output_dir)
 
 
-def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None) -> tuple[Layout, str]:
+def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
+                   reader: LogReader | None = None) -> tuple[Layout, str]:
     """The layout to use for a log and where it came from: the given one, else the log's
-    embedded layout, else its sidecar `<stem>.layout.yaml`."""
+    embedded layout, else its sidecar `<stem>.layout.yaml`. reader: the log already opened."""
     log = Path(log)
     if isinstance(layout, Layout):
         return layout, "given"
     if layout is not None:
         return load_layout(layout), f"--layout {layout}"
-    text = embedded_layout_text(log)
+    text = reader.layout_text() if reader is not None else embedded_layout_text(log)
     if text is not None:
         return parse_layout(text, source=f"{log} (metadata ifdt.layout)"), "embedded in the log"
     sidecar = sidecar_layout_path(log)
@@ -132,12 +135,13 @@ def open_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_
     log = Path(log)
     if not log.exists():
         raise InputError("no such file", source=str(log), fix="check the path of the log.")
-    resolved, origin = resolve_layout(log, layout)
+    reader = open_log(log) if layout is None else None   # opened here to read the layout it carries
+    resolved, origin = resolve_layout(log, layout, reader)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
                          fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
     return TrialStream(source=log, layout=resolved, layout_origin=origin, rate_hz=rate_hz,
-                       reader=open_log(log), block_readings=block_readings)
+                       reader=reader or open_log(log), block_readings=block_readings)
 
 
 def load_trial(log: str | Path, layout: str | Path | Layout | None = None,

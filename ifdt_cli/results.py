@@ -12,12 +12,13 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -25,6 +26,9 @@ from . import __version__
 from .atomic import probe_writable, replaced_atomically
 from .errors import OutputError
 from .model import STATUSES, Decomposition
+
+if TYPE_CHECKING:   # pandas only where a table is handed to or from pandas: decomposing needs none
+    import pandas as pd
 
 AXES = ("x", "y", "z")
 BASE_COLUMNS = (
@@ -64,6 +68,11 @@ SCHEMA = pa.schema([_field(c, TYPES.get(c, pa.float64()), UNITS.get(c)) for c in
                    + [_field(c, kind, unit) for c, (kind, unit) in DIAGNOSTICS.items()])
 #: rows per Parquet row group (a few ten MB in memory while writing)
 ROW_GROUP_ROWS = 1 << 18
+#: how the columns are stored: zstd; dictionary pages only for the columns of few values (for
+#: the forces, noisy floats, they cost time and make the file larger)
+WRITE_OPTIONS = {"compression": "zstd",
+                 "use_dictionary": [f.name for f in SCHEMA if pa.types.is_dictionary(f.type)]
+                 + ["contact", "iterations", "r_x", "r_y", "r_z"]}
 
 
 def _pad3(values: np.ndarray) -> np.ndarray:
@@ -73,11 +82,21 @@ def _pad3(values: np.ndarray) -> np.ndarray:
     return np.concatenate([values, np.zeros(values.shape[:-1] + (3 - values.shape[-1],))], axis=-1)
 
 
-def _categories(values: np.ndarray, categories: list[str] | None = None) -> pa.DictionaryArray:
-    """Strings (None for null) as a dictionary array; fixed ``categories`` keep the codes stable."""
-    codes, uniques = pd.factorize(pd.Series(values, dtype=object)) if categories is None else \
-        (pd.Categorical(pd.Series(values, dtype=object).astype(str), categories=categories).codes, categories)
-    indices = pa.array(np.asarray(codes, dtype=np.int32), mask=np.asarray(codes) < 0)
+def _categories(values: np.ndarray, repeat: int = 1, categories: list[str] | None = None) -> pa.DictionaryArray:
+    """Strings (None for null), each repeated ``repeat`` times, as a dictionary array; fixed
+    ``categories`` keep the codes the same in every file. Coded before repeating: per sample,
+    not per row."""
+    if categories is None:
+        seen: dict[str, int] = {}
+        codes = np.array([-1 if v is None else seen.setdefault(str(v), len(seen)) for v in values], dtype=np.int64)
+        uniques = list(seen)
+    else:
+        codes = np.full(len(values), -1, dtype=np.int64)
+        for k, name in enumerate(categories):
+            codes[values == name] = k
+        uniques = categories
+    codes = np.repeat(np.asarray(codes, dtype=np.int32), repeat)
+    indices = pa.array(codes, mask=codes < 0) if np.any(codes < 0) else pa.array(codes)
     return pa.DictionaryArray.from_arrays(indices, pa.array(list(uniques), pa.string()))
 
 
@@ -106,14 +125,14 @@ def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[i
         flat = values.reshape(s * n, 3)
         for k, axis in enumerate(AXES):
             columns[f"{prefix}_{axis}"] = pa.array(np.ascontiguousarray(flat[:, k], dtype=np.float64))
-    columns["status"] = _categories(np.repeat(np.asarray(d.status, dtype=object), n), list(STATUSES))
+    columns["status"] = _categories(np.asarray(d.status, dtype=object), n, list(STATUSES))
     for name in ("objective", "bound_violation", "iterations", "solve_us"):
         columns[name] = pa.array(np.repeat(getattr(d, name), n), TYPES.get(name, pa.float64()))
     for name, (kind, _) in DIAGNOSTICS.items():
         if name not in d.diagnostics:
             columns[name] = pa.nulls(s * n, kind)
         elif kind == CATEGORY:
-            columns[name] = _categories(np.repeat(d.diagnostics[name], n))
+            columns[name] = _categories(d.diagnostics[name], n)
         else:
             columns[name] = pa.array(np.repeat(np.asarray(d.diagnostics[name]).astype(kind.to_pandas_dtype()), n), kind)
     extra = [k for k in d.diagnostics if k not in DIAGNOSTICS]   # a method registered by a user
@@ -132,6 +151,8 @@ def to_frame(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
 
 def frame_of(table: pa.Table) -> pd.DataFrame:
     """A results table in pandas: strings as str, bool columns nullable (pd.BooleanDtype)."""
+    import pandas as pd
+
     plain = pa.schema([f.with_type(pa.string()) if pa.types.is_dictionary(f.type) else f for f in table.schema])
     return table.cast(plain).to_pandas(types_mapper={pa.bool_(): pd.BooleanDtype()}.get)
 
@@ -196,17 +217,28 @@ def check_output(path: str | Path) -> Path:
 
 
 class ResultSink:
-    """Row groups of a results file as they come (see :func:`result_file`)."""
+    """Row groups of a results file as they come (see :func:`result_file`).
+
+    A row group is encoded and compressed on a background thread (pyarrow lets go of the GIL
+    there) while the next one is read and decomposed; at most one is in flight.
+    """
 
     def __init__(self, temp: str, provenance: Provenance):
         self.provenance = provenance
-        self._digest = file_digest(provenance.source) if provenance.source.exists() else None
         self._temp = temp
         self._schema = SCHEMA
         self._writer: pq.ParquetWriter | None = None
         self._pending: list[pa.RecordBatch] = []
         self._rows = 0
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ifdt-parquet")
+        # the source's sha256 (hashlib, like pyarrow, lets go of the GIL) while the log is read
+        self._digest_job = self._thread.submit(file_digest, provenance.source) if provenance.source.exists() else None
+        self._in_flight: Future | None = None
         self.closed = False
+
+    @property
+    def _digest(self) -> str | None:
+        return self._digest_job.result() if self._digest_job is not None else None
 
     def write(self, batch: pa.RecordBatch) -> None:
         """Add rows; they reach the file a row group of ROW_GROUP_ROWS at a time."""
@@ -219,28 +251,45 @@ class ResultSink:
         if self._writer is None:
             schema = self._pending[0].schema if self._pending else self._schema
             self._schema = schema.with_metadata(self.provenance.metadata(self._digest))
-            self._writer = pq.ParquetWriter(self._temp, self._schema, compression="zstd")
+            self._writer = pq.ParquetWriter(self._temp, self._schema, **WRITE_OPTIONS)
         if self._pending:
             table = pa.Table.from_batches(self._pending).replace_schema_metadata(self._schema.metadata)
-            self._writer.write_table(table, row_group_size=max(table.num_rows, 1))
+            self._wait()
+            self._in_flight = self._thread.submit(self._writer.write_table, table,
+                                                  row_group_size=max(table.num_rows, 1))
         self._pending, self._rows = [], 0
+
+    def _wait(self) -> None:
+        """The row group in flight written (its error, e.g. a full disk, raised here)."""
+        if self._in_flight is not None:
+            future, self._in_flight = self._in_flight, None
+            future.result()
 
     def close(self, damage: str | None = None) -> None:
         """Write what is pending and the footer. damage: where reading the log stopped, found
         after the first row group was written (the metadata is then written again)."""
         self.provenance = replace(self.provenance, damage=damage or self.provenance.damage)
         written = self._writer is not None
-        self._flush()
-        self._writer.close()
-        self.closed = True
+        try:
+            self._flush()
+            self._wait()
+        finally:
+            self._thread.shutdown()
+            self._writer.close()
+            self.closed = True
         final = self.provenance.metadata(self._digest)
         if written and self._schema.metadata != final:
             _rewrite_metadata(self._temp, final)
 
     def abort(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-        self.closed = True
+        try:
+            if self._in_flight is not None:
+                self._in_flight.exception()     # let it finish: the file is closed after it
+            self._thread.shutdown()
+        finally:
+            if self._writer is not None:
+                self._writer.close()
+            self.closed = True
 
 
 def _rewrite_metadata(temp: str, metadata: dict[bytes, bytes]) -> None:
@@ -249,7 +298,7 @@ def _rewrite_metadata(temp: str, metadata: dict[bytes, bytes]) -> None:
     copy = temp + ".meta"
     schema = source.schema_arrow.with_metadata(metadata)
     try:
-        with pq.ParquetWriter(copy, schema, compression="zstd") as writer:
+        with pq.ParquetWriter(copy, schema, **WRITE_OPTIONS) as writer:
             for k in range(source.num_row_groups):
                 writer.write_table(source.read_row_group(k).replace_schema_metadata(metadata))
         source.close()
@@ -277,7 +326,7 @@ def result_file(path: str | Path, provenance: Provenance) -> Iterator[ResultSink
 
 def write_results(path: str | Path, table: pa.Table | pd.DataFrame, provenance: Provenance) -> Path:
     """Write a whole results table atomically (see :func:`result_file`)."""
-    if isinstance(table, pd.DataFrame):
+    if not isinstance(table, pa.Table):
         table = _conform(table)
     with result_file(path, provenance) as sink:
         for batch in table.to_batches():

@@ -20,6 +20,7 @@ import math
 import struct
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from operator import attrgetter
 from typing import Any
 
 import msgspec
@@ -107,8 +108,8 @@ class _Nested(msgspec.Struct, forbid_unknown_fields=True):
 #: the two message shapes as msgspec reads them, and how to take the force out of each; only
 #: exactly these keys, so that whatever the fast path accepts the reference reads the same way
 _SHAPES = (
-    (msgspec.json.Decoder(_Flat), lambda m: (m.fx, m.fy, m.fz)),
-    (msgspec.json.Decoder(_Nested), lambda m: (m.force.x, m.force.y, m.force.z)),
+    (msgspec.json.Decoder(_Flat), attrgetter("fx", "fy", "fz")),
+    (msgspec.json.Decoder(_Nested), attrgetter("force.x", "force.y", "force.z")),
 )
 
 
@@ -128,7 +129,7 @@ class JsonForceDecoder(ForceDecoder):
         for k in (self._shape, 1 - self._shape):
             decode, pick = _SHAPES[k]
             try:
-                values = np.array([pick(decode.decode(m)) for m in messages], dtype=np.float64)
+                values = np.array(list(map(pick, map(decode.decode, messages))), dtype=np.float64)
             except (msgspec.DecodeError, OverflowError):
                 continue
             self._shape = k

@@ -281,28 +281,36 @@ def _read_chunk(f: IO[bytes], index: ChunkIndex) -> bytes:
     return stream.read(length)
 
 
-def _message_records(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Channel ids, log times [ns] and data start/end offsets of the message records in a
-    chunk's records, in record order."""
-    offsets, lengths = [], []
-    position, end = 0, len(data)
+def _message_offsets(data: bytes, shift: int, offsets: list[int]) -> int:
+    """Append the offsets (plus ``shift``) of the message records among a chunk's records;
+    the number of messages found. The only loop over records in Python: everything else about
+    them is read with numpy, a group of chunks at a time."""
     unpack = struct.Struct("<BQ").unpack_from
+    position, end, found = 0, len(data), 0
     while position < end:
         opcode, length = unpack(data, position)
         if opcode == OPCODE_MESSAGE:
-            offsets.append(position)
-            lengths.append(length)
+            offsets.append(shift + position)
+            found += 1
         position += 9 + length
     if position != end:
         raise McapError(f"chunk records overrun the chunk by {position - end} bytes")
-    at = np.array(offsets, dtype=np.int64)
-    size = np.array(lengths, dtype=np.int64)
-    if np.any(size < MESSAGE_HEAD - 9):
-        raise McapError("a message record is shorter than its fixed fields")
+    return found
+
+
+def _u64(raw: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Little-endian uint64 at byte offsets ``at`` of ``raw``, as int64."""
+    return raw[at[:, None] + np.arange(8)].copy().view("<u8").reshape(-1).astype(np.int64)
+
+
+def _message_fields(data: bytes, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Channel ids, log times [ns] and data start/end offsets of the message records at ``at``."""
     raw = np.frombuffer(data, dtype=np.uint8)
+    length = _u64(raw, at + 1)
+    if np.any(length < MESSAGE_HEAD - 9):
+        raise McapError("a message record is shorter than its fixed fields")
     channel = raw[at[:, None] + 9 + np.arange(2)].astype(np.int64) @ np.array([1, 256])
-    log_time = raw[at[:, None] + 15 + np.arange(8)].copy().view("<u8").reshape(-1).astype(np.int64)
-    return channel, log_time, at + MESSAGE_HEAD, at + 9 + size
+    return channel, _u64(raw, at + 15), at + MESSAGE_HEAD, at + 9 + length
 
 
 def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
@@ -329,9 +337,17 @@ class McapLog(LogReader):
 
     format = "MCAP"
 
+    def __init__(self, path: Path):
+        super().__init__(path)
+        self._known: _Catalog | None = None
+
     def _catalog(self, f: IO[bytes]) -> _Catalog:
-        size = self.path.stat().st_size
-        return _indexed_catalog(f, size) or _walked_catalog(f, size)
+        """What the file holds, found once per reader (the summary of a long log has thousands
+        of chunk indexes)."""
+        if self._known is None:
+            size = self.path.stat().st_size
+            self._known = _indexed_catalog(f, size) or _walked_catalog(f, size)
+        return self._known
 
     def layout_text(self) -> str | None:
         with _open(self.path) as f:
@@ -407,7 +423,7 @@ class McapLog(LogReader):
                                      source=str(self.path),
                                      fix="check that the sensor of this pad was recording, or remove "
                                      "the pad from the layout.")
-            batches = (self._indexed_batches(f, catalog, pads) if catalog.chunks is not None
+            batches = (self._indexed_batches(f, catalog, pads, readings) if catalog.chunks is not None
                        else self._walked_batches(f, pads))
             yield from messages_in_time_order(batches, layout.pad_ids, readings)
 
@@ -429,19 +445,22 @@ class McapLog(LogReader):
                          fix="record the pad forces in one of the supported formats: "
                          f"{supported_formats()}.")
 
-    def _indexed_batches(self, f: IO[bytes], catalog: _Catalog,
-                         pads: dict[int, _PadChannel]) -> Iterator[tuple[dict[int, Stream], int | None]]:
-        """Per chunk (log-time order): the readings of the layout's channels and the time before
-        which every reading has been delivered (the next chunk's start)."""
+    def _indexed_batches(self, f: IO[bytes], catalog: _Catalog, pads: dict[int, _PadChannel],
+                         readings: int) -> Iterator[tuple[dict[int, Stream], int | None]]:
+        """Groups of chunks (log-time order) of about ``readings`` messages: the readings of the
+        layout's channels, decoded a group at a time, and the time before which every reading
+        has been delivered (the next chunk's start)."""
         chunks = catalog.chunks or []
-        read = 0
         wanted = set(pads)
+        group: list[bytes] = []
+        offsets: list[int] = []
+        size = read = 0
         for k, index in enumerate(chunks):
             if index.message_index_offsets and not wanted & set(index.message_index_offsets):
                 continue   # the chunk holds none of the layout's topics
             try:
                 data = _read_chunk(f, index)
-                channel, log_time, starts, ends = _message_records(data)
+                read += _message_offsets(data, size, offsets)
             except PARSE_ERRORS as err:
                 self.damage = _damage("damaged", read, index.chunk_start_offset,
                                       self.path.stat().st_size, f"{type(err).__name__}: {err}")
@@ -449,15 +468,27 @@ class McapLog(LogReader):
                     raise InputError(f"no message could be read ({self.damage})", source=str(self.path),
                                      fix="the file holds no readable data; record the trial again "
                                      "or recover it with `mcap recover`.") from err
-                return
-            read += int(channel.size)
-            block = {}
-            for cid in np.unique(channel).tolist():
-                if cid in pads:
-                    mine = channel == cid
-                    block[cid] = pads[cid].decode(self.path, data, log_time[mine], starts[mine], ends[mine])
-            until = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
-            yield _by_pad(block, pads), until
+                # the messages of a chunk that fails are not counted: keep those before it
+                offsets = [o for o in offsets if o < size]
+                break
+            group.append(data)
+            size += len(data)
+            if len(offsets) >= readings:
+                until = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
+                yield self._decode_group(b"".join(group), offsets, pads), until
+                group, offsets, size = [], [], 0
+        if offsets:
+            yield self._decode_group(b"".join(group), offsets, pads), None
+
+    def _decode_group(self, data: bytes, offsets: list[int], pads: dict[int, _PadChannel]) -> dict[int, Stream]:
+        """The readings of a group of chunks, each channel's messages decoded in one batch."""
+        channel, log_time, starts, ends = _message_fields(data, np.array(offsets, dtype=np.int64))
+        block = {}
+        for cid in np.unique(channel).tolist():
+            if cid in pads:
+                mine = channel == cid
+                block[cid] = pads[cid].decode(self.path, data, log_time[mine], starts[mine], ends[mine])
+        return _by_pad(block, pads)
 
     def _walked_batches(self, f: IO[bytes],
                         pads: dict[int, _PadChannel]) -> Iterator[tuple[dict[int, Stream], int | None]]:
