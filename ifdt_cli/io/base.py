@@ -99,7 +99,9 @@ def messages_in_write_order(streams: Mapping[int, Stream],
     times = np.concatenate([streams[p.id].t_ns for p in layout.pads])
     values = np.concatenate([streams[p.id].values for p in layout.pads])
     order = np.lexsort((pad_index, times))
-    yield from zip(pad_index[order].tolist(), times[order].tolist(), map(tuple, values[order].tolist()))
+    for start in range(0, order.size, BLOCK_READINGS):   # as Python numbers a block at a time
+        piece = order[start:start + BLOCK_READINGS]
+        yield from zip(pad_index[piece].tolist(), times[piece].tolist(), map(tuple, values[piece].tolist()))
 
 
 @contextmanager
