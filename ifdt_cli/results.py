@@ -1,4 +1,4 @@
-"""The tidy results table and its Parquet file (the schema is described in docs/).
+"""The tidy results table and its Parquet file (the columns are described in README.md).
 
 One row per (sample, method, contact). Forces in newtons and positions in metres, object frame;
 z columns are 0 for a planar (dims: 2) layout. Every results file, of any method or of a
@@ -67,7 +67,7 @@ def _field(name: str, kind: pa.DataType, unit: str | None) -> pa.Field:
 SCHEMA = pa.schema([_field(c, TYPES.get(c, pa.float64()), UNITS.get(c)) for c in BASE_COLUMNS]
                    + [_field(c, kind, unit) for c, (kind, unit) in DIAGNOSTICS.items()])
 #: rows per Parquet row group (a few ten MB in memory while writing)
-ROW_GROUP_ROWS = 1 << 18
+ROW_GROUP_ROWS = 1 << 17
 #: how the columns are stored: zstd; dictionary pages only for the columns of few values (for
 #: the forces, noisy floats, they cost time and make the file larger)
 WRITE_OPTIONS = {"compression": "zstd",

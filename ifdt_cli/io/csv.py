@@ -43,8 +43,8 @@ from .base import (
 TIME_COLUMNS = ("t_ns", "t")
 LONG_VALUE_COLUMNS = ("fx", "fy", "fz")
 ENCODINGS = ("wide", "long")
-#: bytes pyarrow parses at a time (a block is then some ten thousand rows)
-ARROW_BLOCK_BYTES = 4 << 20
+#: bytes pyarrow parses at a time (some ten thousand rows; larger blocks cost memory, not time)
+ARROW_BLOCK_BYTES = 1 << 20
 #: a time in seconds pyarrow's output converts exactly: sign, whole seconds, up to 9 decimals
 SECONDS_PATTERN = r"^(?P<sign>-?)(?P<whole>\d{1,10})(?:\.(?P<frac>\d{0,9}))?$"
 NUMBER_FIX = ("write forces as plain numbers in newtons (a wide CSV may leave all cells of a pad "

@@ -328,8 +328,26 @@ def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
                 continue
             times = np.frombuffer(body[: len(body) // 16 * 16], dtype="<u8")[0::2]
             if times.size:
-                catalog.firsts[channel] = min(catalog.firsts.get(channel, int(times.min())), int(times.min()))
-                catalog.lasts[channel] = max(catalog.lasts.get(channel, int(times.max())), int(times.max()))
+                _widen(catalog, channel, times)
+    if any(n and c not in catalog.firsts for c, n in catalog.counts.items()):
+        # a writer may leave out the message indexes: then the chunks tell
+        for index in catalog.chunks or []:
+            offsets: list[int] = []
+            try:
+                data = _read_chunk(f, index)
+                _message_offsets(data, 0, offsets)
+                channel, log_time, _, _ = _message_fields(data, np.array(offsets, dtype=np.int64))
+            except PARSE_ERRORS:
+                break   # a damaged chunk: what came before it is what info can say
+            for c in np.unique(channel).tolist():
+                _widen(catalog, c, log_time[channel == c])
+
+
+def _widen(catalog: _Catalog, channel: int, times: np.ndarray) -> None:
+    """Let a channel's first and last log_time cover ``times``."""
+    first, last = int(times.min()), int(times.max())
+    catalog.firsts[channel] = min(catalog.firsts.get(channel, first), first)
+    catalog.lasts[channel] = max(catalog.lasts.get(channel, last), last)
 
 
 class McapLog(LogReader):
