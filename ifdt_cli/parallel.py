@@ -12,7 +12,7 @@ import glob
 import multiprocessing
 import os
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -58,21 +58,24 @@ class Failure:
     error: BaseException | None = field(default=None, repr=False, compare=False)
 
 
-def process_or_fail(log: Path, plan: RunPlan, output: Path, progress: Progress | None = None) -> RunSummary | Failure:
+def process_or_fail(log: Path, plan: RunPlan, output: Path, progress: Progress | None = None,
+                    on_total: Callable[[int], None] | None = None) -> RunSummary | Failure:
     """:func:`process_log`, an IfdtError returned as a Failure (a task's result, picklable)."""
     try:
-        return process_log(log, plan, output, progress)
+        return process_log(log, plan, output, progress, on_total)
     except IfdtError as err:
         return Failure(source=Path(log), message=str(err), error=err)
 
 
 def run_batch(logs: list[Path], plan: RunPlan, executor: Executor | None = None, *,
-              outputs: list[Path] | None = None, progress: Progress | None = None) -> list[RunSummary | Failure]:
+              outputs: list[Path] | None = None, progress: Progress | None = None,
+              on_total: Callable[[int], None] | None = None) -> list[RunSummary | Failure]:
     """Decompose many logs; one summary (or Failure) per log, in order.
 
     executor: where the logs run, one task per log; None runs them here one after the other
-    (progress then per chunk, else per log). outputs: explicit result paths, one per log
-    (default: ``plan.output_for(log)``). Every output is checked before any work starts.
+    (progress then per chunk, and on_total(n) told the samples expected so far, where the logs'
+    indexes tell; with an executor progress comes per log). outputs: explicit result paths, one
+    per log (default: ``plan.output_for(log)``). Every output is checked before any work starts.
     """
     targets = [Path(outputs[k]) if outputs else plan.output_for(log) for k, log in enumerate(logs)]
     checked: list[Failure | None] = []
@@ -83,7 +86,14 @@ def run_batch(logs: list[Path], plan: RunPlan, executor: Executor | None = None,
         except IfdtError as err:
             checked.append(Failure(source=Path(log), message=str(err), error=err))
     if executor is None:
-        return [failed or process_or_fail(Path(log), plan, target, progress)
+        expected = [0]
+
+        def add_total(n: int) -> None:
+            expected[0] += n
+            if on_total is not None:
+                on_total(expected[0])
+
+        return [failed or process_or_fail(Path(log), plan, target, progress, add_total)
                 for log, target, failed in zip(logs, targets, checked)]
     futures: list[Future | Failure] = []
     for log, target, failed in zip(logs, targets, checked):

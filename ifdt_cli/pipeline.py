@@ -75,8 +75,8 @@ class RunPlan:
 
 def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
                    reader: LogReader | None = None) -> tuple[Layout, str]:
-    """The layout to use for a log and where it came from: the given one, else the log's
-    embedded layout, else its sidecar `<stem>.layout.yaml`. reader: the log already opened."""
+    """The layout to use for a log and where it came from, in the order of docs/design.md,
+    section 3: the given one, the log's embedded layout, its sidecar. reader: the log opened."""
     log = Path(log)
     if isinstance(layout, Layout):
         return layout, "given"
@@ -112,6 +112,12 @@ class TrialStream:
     @property
     def damage(self) -> str | None:
         return self.reader.damage
+
+    def expected_samples(self) -> int | None:
+        """The samples the trial will have, where the log's index tells (the first pad's
+        readings on its own clock); None otherwise."""
+        counts = self.reader.counts(self.layout) if self.rate_hz is None else None
+        return counts[self.layout.pad_ids[0]] if counts else None
 
     def chunks(self) -> Iterator[tuple[np.ndarray, np.ndarray]]:
         pads = {p.id: p for p in self.layout.pads}
@@ -281,15 +287,18 @@ class _Tally:
 
 
 def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None,
-                progress: Progress | None = None) -> RunSummary:
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> RunSummary:
     """Decompose one log with the plan's method and write its results file (streaming).
 
     output: the results file, default ``plan.output_for(log)``. progress(n) is told of every
-    n samples decomposed. Raises IfdtError on bad input, options or output.
+    n samples decomposed; on_total(n) of the samples to come where the log's index tells.
+    Raises IfdtError on bad input, options or output.
     """
     start = time.perf_counter()
     trial = open_trial(log, plan.layout, plan.rate_hz, plan.block_readings)
     target = check_output(Path(output) if output is not None else plan.output_for(trial.source))
+    if on_total is not None and (expected := trial.expected_samples()) is not None:
+        on_total(expected)
     options = method_options(plan.method, trial.layout, plan.options, strict=True)
     settings = {"method": get_method(plan.method).name, "options": recorded_options(plan.method, options)}
     meta = provenance(trial.source, trial.layout, trial.layout_origin, plan.rate_hz, settings)
@@ -347,10 +356,12 @@ class CompareRun:
 def run_compare(log: str | Path, layout: str | Path | None = None, methods: list[str] | None = None,
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
-                progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> CompareRun:
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None,
+                output: str | Path | None = None) -> CompareRun:
     """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
 
-    In memory (the comparison table and the figure need every sample of every method)."""
+    output: the results file instead (its folder must exist); the figure goes beside it. In
+    memory: the comparison table and the figure need every sample of every method."""
     from .compare import summarise
 
     methods = methods or ["vl", "yn", "ifdt"]
@@ -360,13 +371,14 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         check_options("ifdt", {"solver": options["solver"]})
     trial = load_trial(log, layout, rate_hz)
     folder = Path(output_dir) if output_dir is not None else trial.source.parent
-    if not folder.exists():        # as decompose does for several logs
+    if output is None and not folder.exists():        # as decompose does for several logs
         try:
             folder.mkdir(parents=True)
         except OSError as err:
             raise OutputError(f"cannot create the output folder ({err.strerror})", source=str(folder),
                               fix="give a new or existing folder with -o.") from err
-    out = check_output(default_output(trial.source, ".compare.parquet", folder))
+    out = check_output(Path(output) if output is not None
+                       else default_output(trial.source, ".compare.parquet", folder))
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
@@ -376,12 +388,9 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                                          trial.damage))
     picture = None
     if figure:
-        import json
-
         from .plots import plot_compare
 
-        frame.attrs["ifdt.source"] = json.dumps({"name": trial.source.name})   # the figure's title
-
-        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout)
+        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout,
+                               title=trial.source.name)
     return CompareRun(source=trial.source, summaries=[summarise(r, trial.layout.pad_ids) for r in results],
                       output=out, figure=picture, damage=trial.damage)

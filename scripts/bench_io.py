@@ -28,12 +28,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import pandas as pd
-from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
+import pandas as pd  # noqa: E402 - after the sys.path line
+from mcap.reader import make_reader  # noqa: E402 - after the sys.path line
+from mcap.stream_reader import StreamReader  # noqa: E402 - after the sys.path line
 
-from ifdt_cli.io import open_log
-from ifdt_cli.layout import load_layout
+from ifdt_cli.io import open_log  # noqa: E402 - after the sys.path line
+from ifdt_cli.layout import load_layout  # noqa: E402 - after the sys.path line
 
 DYAD = "dyad-120-60-120-60"
 TRIPOD = "tripod-120"

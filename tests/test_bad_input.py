@@ -16,23 +16,16 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
-from typer.testing import CliRunner
 
-from ifdt_cli.cli import app
-from ifdt_cli.layout import layout_to_yaml, load_layout
+from ifdt_cli.layout import layout_to_yaml
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.io import write_log
+from conftest import DYAD, TRIPOD, invoke
 from raw_logs import bare_mcap
 
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 CSV_HEADER = "t_ns," + ",".join(f"pad{i}_f{a}" for i in (1, 2, 3) for a in "xyz")
 ROW = ",".join(["1.0"] * 9)
-
-
-def invoke(*args):
-    return CliRunner().invoke(app, [str(a) for a in args])
 
 
 def assert_bad_input(result, source, *what: str) -> str:
@@ -417,12 +410,12 @@ def test_output_file_for_several_logs(tmp_path, logs):
 
 
 def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
-    import ifdt_cli.pipeline
+    from ifdt_cli.methods import METHODS
 
     def never(*args, **kwargs):  # pragma: no cover - reaching it is the failure
         raise AssertionError("decomposed although the result cannot be written")
 
-    monkeypatch.setattr(ifdt_cli.pipeline, "decompose", never)
+    monkeypatch.setattr(METHODS["ifdt"], "solve", never)
     out = tmp_path / "nodir" / "x.parquet"
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"), out,
                      r"the output folder does not exist")

@@ -1,5 +1,5 @@
 """Readers and writers: every log format round-trips, and every bad input is an InputError
-that names what is wrong (DESIGN section 4)."""
+that names what is wrong (docs/design.md, section 4)."""
 
 from __future__ import annotations
 
@@ -16,11 +16,8 @@ from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.io import write_log
 from ifdt_cli.io.mcap import ROS2_MSGDEFS
+from conftest import DYAD, SAMPLES, TRIPOD
 from raw_logs import bare_mcap
-
-SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 
 
 @pytest.fixture(scope="module")

@@ -43,6 +43,10 @@ class LogReader(ABC):
         """Streams, counts, time span and rates, for `ifdt info` (without decoding where the
         format allows)."""
 
+    def counts(self, layout: Layout) -> dict[int, int] | None:
+        """Readings per layout pad where the log's index tells them without reading (None if not)."""
+        return None
+
     @abstractmethod
     def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
         """The readings of every layout pad, by pad id, in blocks of about ``readings`` readings;

@@ -367,6 +367,12 @@ class McapLog(LogReader):
             self._known = _indexed_catalog(f, size) or _walked_catalog(f, size)
         return self._known
 
+    def counts(self, layout: Layout) -> dict[int, int] | None:
+        with _open(self.path) as f:
+            catalog = self._catalog(f)
+        by_topic = catalog.by_topic()
+        return {p.id: sum(catalog.counts.get(c.id, 0) for c in by_topic.get(p.topic, [])) for p in layout.pads}
+
     def layout_text(self) -> str | None:
         with _open(self.path) as f:
             record = self._catalog(f).metadata.get(LAYOUT_RECORD)

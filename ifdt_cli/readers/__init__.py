@@ -1,5 +1,5 @@
-"""Reading logs: the reading half of :mod:`ifdt_cli.io`, for code that only reads (it imports no
-solver and no writer of its own)."""
+"""Reading logs: the reading half of :mod:`ifdt_cli.io` (docs/design.md, section 4), for code
+that only reads (it imports no solver)."""
 
 from ..io import (
                   SUFFIXES,
