@@ -26,6 +26,8 @@ PERIOD_WINDOW = 4096
 #: a resampled clock may hold at most this many times the readings of the busiest pad: beyond
 #: it a --rate is a typo (kHz for Hz) that adds no information and would take forever
 MAX_UPSAMPLING = 100
+
+
 @dataclass(frozen=True)
 class Aligned:
     """Readings of N pads on S common samples.
@@ -41,7 +43,6 @@ class Aligned:
     def missing(self) -> np.ndarray:
         """(S,) bool: some pad has no (finite) reading at the sample."""
         return ~np.all(np.isfinite(self.readings), axis=(1, 2))
-
 
     @staticmethod
     def concatenate(parts: list[Aligned]) -> Aligned:
@@ -170,11 +171,8 @@ class StreamAligner:
             lo = 0 if self._next_ns is None else np.searchsorted(first_t, self._next_ns)
             hi = np.searchsorted(first_t, frontier, side="right") if np.isfinite(frontier) else first_t.size
             return first_t[lo:hi].copy()
-        if len(self._firsts) < len(self.pad_ids):
-            if not done:
-                return np.empty(0, np.int64)
-            if not first_t.size:
-                return np.empty(0, np.int64)
+        if (len(self._firsts) < len(self.pad_ids) and not done) or not self._firsts:
+            return np.empty(0, np.int64)      # the span all pads cover is not known yet
         step = 1e9 / self.rate_hz
         start = max(self._firsts.values())
         ends = [self._buffers[p][0][-1] for p in self.pad_ids if self._buffers[p][0].size]

@@ -93,7 +93,8 @@ class Rosbag2Log(LogReader):
                              "ROS 2 (rosbag2) or rosbags.") from err
         return reader
 
-    def _storage(self, reader) -> str:
+    def _storage(self) -> str:
+        """The storage of the bag: mcap or sqlite3."""
         files = [p.suffix for p in self.path.iterdir()] if self.path.is_dir() else [self.path.suffix]
         return "mcap" if ".mcap" in files else "sqlite3"
 
@@ -121,7 +122,7 @@ class Rosbag2Log(LogReader):
                                      first_ns=spans.get(topic, [None, None])[0],
                                      last_ns=spans.get(topic, [None, None])[1])
                           for topic, info in sorted(reader.topics.items()))
-            notes = [f"storage {self._storage(reader)}, {reader.message_count} messages"]
+            notes = [f"storage {self._storage()}, {reader.message_count} messages"]
         finally:
             reader.close()
         if self.layout_text() is not None:
@@ -129,7 +130,7 @@ class Rosbag2Log(LogReader):
         sidecar = sidecar_layout_path(self.path)
         if sidecar.exists():
             notes.append(f"sidecar layout: {sidecar.name}")
-        return LogInfo(source=self.path, format=f"{self.format} ({self._storage(reader)})", streams=infos,
+        return LogInfo(source=self.path, format=f"{self.format} ({self._storage()})", streams=infos,
                        notes=tuple(notes))
 
     def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
