@@ -128,9 +128,11 @@ def test_dyad_decompose_and_tripod_compare_read_as_one_dataset(tmp_path, dyad, t
     tripod_log = write_log(tmp_path / "in" / "tripod.csv",
                            simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=3), TRIPOD)
     process_log(dyad_log, RunPlan(method="vl", output_dir=tmp_path))
+    # yn has no solution on the dyad: its string columns are null in every row, and still typed
+    run_compare(dyad_log, methods=["vl", "yn"], output_dir=tmp_path, figure=False)
     run_compare(tripod_log, methods=["vl", "yn", "ifdt"], output_dir=tmp_path, figure=False)
     files = sorted(tmp_path.glob("*.parquet"))
-    assert [f.name for f in files] == ["dyad.ifdt.parquet", "tripod.compare.parquet"]
+    assert [f.name for f in files] == ["dyad.compare.parquet", "dyad.ifdt.parquet", "tripod.compare.parquet"]
     for f in files:
         schema = pq.read_schema(f)
         assert schema.remove_metadata().equals(SCHEMA.remove_metadata(), check_metadata=False)
