@@ -50,30 +50,45 @@ def simulate(folder: Path, name: str, layout: str, minutes: float, encoding: str
     if not path.exists():
         extra = ["--encoding", encoding] if encoding else []
         subprocess.run(ifdt("simulate", "--layout", layout, "--duration", str(minutes * 60), "--rate",
-                            str(RATE_HZ), "-o", str(path), *extra), check=True, stdout=subprocess.DEVNULL)
+                            str(RATE_HZ), "-o", str(path), *extra), check=True, capture_output=True)
     return path
 
 
 def run_child(command: list[str]) -> tuple[float, float]:
     """Wall time [s] and peak RSS [MB] of a child process."""
-    start = time.perf_counter()
-    child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) != 0:
-        raise SystemExit(f"failed: {' '.join(command)}\n{child.stderr.read().decode()}")
+    with tempfile.TemporaryFile() as errors:
+        start = time.perf_counter()
+        child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=errors)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - start
+        if os.waitstatus_to_exitcode(status) != 0:
+            errors.seek(0)
+            raise SystemExit(f"failed: {' '.join(command)}\n{errors.read().decode()}")
     return wall, usage.ru_maxrss / 1024     # ru_maxrss is in KiB on Linux
 
 
 def decompose(log: Path, folder: Path) -> tuple[float, float]:
-    return run_child(ifdt("decompose", str(log), "--method", "vl", "--jobs", "1", "--no-progress",
-                          "-o", str(folder / f"{log.stem}.bench.parquet")))
+    """Wall time [s] and peak RSS [MB] of `ifdt decompose --method vl --jobs 1` (best of REPEAT)."""
+    command = ifdt("decompose", str(log), "--method", "vl", "--jobs", "1", "--no-progress",
+                   "-o", str(folder / f"{log.stem}.bench.parquet"))
+    return best(partial(run_child, command))
+
+
+#: each timing is the best of this many runs (the machine may be shared)
+REPEAT = 2
+
+
+def best(work):
+    """The fastest of REPEAT runs of ``work`` (which returns a tuple starting with seconds)."""
+    return min((work() for _ in range(REPEAT)), key=lambda r: r[0])
 
 
 def timed(work) -> tuple[float, int]:
-    start = time.perf_counter()
-    count = work()
-    return time.perf_counter() - start, count
+    def once() -> tuple[float, int]:
+        start = time.perf_counter()
+        count = work()
+        return time.perf_counter() - start, count
+    return best(once)
 
 
 def our_reader(log: Path, layout: str) -> int:
@@ -145,7 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter logs")
     parser.add_argument("--keep", type=Path, help="write (and reuse) the logs in this folder")
+    parser.add_argument("--repeat", type=int, default=REPEAT, help="runs per timing, the best is kept")
     args = parser.parse_args(argv)
+    global REPEAT
+    REPEAT = max(1, args.repeat)
     with tempfile.TemporaryDirectory() as temp:
         folder = args.keep or Path(temp)
         folder.mkdir(parents=True, exist_ok=True)
