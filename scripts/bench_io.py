@@ -96,6 +96,12 @@ def our_reader(log: Path, layout: str) -> int:
     return sum(len(s) for block in open_log(log).blocks(load_layout(layout)) for s in block.values())
 
 
+def message_count(log: Path) -> int:
+    """The messages of an MCAP, from its summary."""
+    with log.open("rb") as f:
+        return make_reader(f).get_summary().statistics.message_count
+
+
 def mcap_messages(log: Path) -> int:
     """The mcap library's indexed reader, messages not decoded."""
     with log.open("rb") as f:
@@ -125,7 +131,7 @@ def throughput(folder: Path, quick: bool) -> list[tuple[str, str, float, float]]
     rows = []
     for encoding, label in (("json", "MCAP JSON"), ("ros2", "MCAP CDR")):
         log = simulate(folder, f"dyad-{mcap_minutes}min-{encoding}.mcap", DYAD, mcap_minutes, encoding)
-        messages = mcap_messages(log)
+        messages = message_count(log)
         wall, _ = decompose(log, folder)
         rows.append((f"{label}: ifdt decompose (whole process)", "messages/s", messages / wall, wall))
         seconds, count = timed(partial(our_reader, log, DYAD))
@@ -152,7 +158,7 @@ def memory(folder: Path, quick: bool) -> list[tuple[float, int, float, float]]:
     for minutes in ((0.5, 1, 2) if quick else (1, 10, 60)):
         log = simulate(folder, f"dyad-{minutes:g}min-json.mcap", DYAD, minutes, "json")
         wall, rss = decompose(log, folder)
-        out.append((minutes, mcap_messages(log), wall, rss))
+        out.append((minutes, message_count(log), wall, rss))
     return out
 
 
