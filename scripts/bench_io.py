@@ -163,12 +163,12 @@ def memory(folder: Path, quick: bool) -> list[tuple[float, int, float, float]]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global REPEAT
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter logs")
     parser.add_argument("--keep", type=Path, help="write (and reuse) the logs in this folder")
     parser.add_argument("--repeat", type=int, default=REPEAT, help="runs per timing, the best is kept")
     args = parser.parse_args(argv)
-    global REPEAT
     REPEAT = max(1, args.repeat)
     with tempfile.TemporaryDirectory() as temp:
         folder = args.keep or Path(temp)
