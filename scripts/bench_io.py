@@ -17,7 +17,6 @@ Usage: python scripts/bench_io.py [--quick] [--keep DIR]
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
@@ -54,17 +53,28 @@ def simulate(folder: Path, name: str, layout: str, minutes: float, encoding: str
     return path
 
 
+#: runs a command and prints its wall time [s] and peak RSS [KiB]. Started as a fresh small
+#: process, because Linux carries the high-water mark of the memory a child was forked with
+#: (this bench holds a whole CSV in pandas) into the child's ru_maxrss across exec
+LAUNCHER = """
+import os, subprocess, sys, time
+start = time.perf_counter()
+child = subprocess.Popen(sys.argv[1:], stdout=subprocess.DEVNULL, stderr=sys.stderr)
+_, status, usage = os.wait4(child.pid, 0)
+print(time.perf_counter() - start, usage.ru_maxrss, os.waitstatus_to_exitcode(status))
+"""
+
+
 def run_child(command: list[str]) -> tuple[float, float]:
     """Wall time [s] and peak RSS [MB] of a child process."""
     with tempfile.TemporaryFile() as errors:
-        start = time.perf_counter()
-        child = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=errors)
-        _, status, usage = os.wait4(child.pid, 0)
-        wall = time.perf_counter() - start
-        if os.waitstatus_to_exitcode(status) != 0:
+        out = subprocess.run([sys.executable, "-c", LAUNCHER, *command], stdout=subprocess.PIPE,
+                             stderr=errors, text=True, check=True)
+        wall, rss_kib, code = out.stdout.split()
+        if int(code) != 0:
             errors.seek(0)
             raise SystemExit(f"failed: {' '.join(command)}\n{errors.read().decode()}")
-    return wall, usage.ru_maxrss / 1024     # ru_maxrss is in KiB on Linux
+    return float(wall), int(rss_kib) / 1024
 
 
 def decompose(log: Path, folder: Path) -> tuple[float, float]:
