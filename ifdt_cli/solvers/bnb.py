@@ -28,17 +28,22 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cho_solve, _cholesky, _solve_sample, _solve_square
+from .kernel import _cholesky, _solve_sample, _solve_square
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR, TAU_START
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
 NODE_PATH_GAP = 1e-8
 #: Newton steps per node at most
 NODE_STEPS = 60
+#: a node is closed once its bound is within this share of the certificate's gap above the best
+#: point: the largest closed bound then still certifies
+PRUNE_SHARE = 0.5
 #: two slab directions closer than this (|cos|) are the same one
 SAME_DIRECTION = 0.95
 #: a slab narrower than this fraction of the search radius is not cut again along its direction
 THIN = 1e-3
+#: the middle piece of a slab cut around the best point spans this share of the slab's width
+TRISECT = 1.0 / 64.0
 #: local maxima carried from one sample to the next
 POOL = 4
 
@@ -209,9 +214,43 @@ def _tangent_step(blocks, forces, live, point, value, active, g, v, trial, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _concave_along(blocks, forces, z, active, mu):
+    """Second-order condition at a KKT point z: the Lagrangian's Hessian 2 (I - sum mu_i G_i) is
+    negative semidefinite on the tangent space of the active constraints."""
+    n, d, m = blocks.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _contact_terms(blocks, forces, z, g, v)
+    # projector onto the tangent space: I - V^T (V V^T)^{-1} V over the active rows
+    projector = np.eye(m)
+    for i in range(n):
+        if not active[i]:
+            continue
+        # Gram-Schmidt: remove the already projected-out directions from v_i, then project it out
+        row = projector @ v[i]
+        size = 0.0
+        for p in range(m):
+            size += row[p] ** 2
+        if size > 1e-24:
+            for p in range(m):
+                for q in range(m):
+                    projector[p, q] -= row[p] * row[q] / size
+    hessian = np.eye(m)
+    for i in range(n):
+        if active[i]:
+            for a in range(d):
+                for p in range(m):
+                    for q in range(m):
+                        hessian[p, q] -= mu[i] * blocks[i, a, p] * blocks[i, a, q]
+    reduced = projector @ hessian @ projector
+    return np.linalg.eigvalsh(reduced)[m - 1] <= 1e-9
+
+
+@njit(cache=True, error_model="numpy")
 def _ascend(blocks, forces, live, z, steps=40):
     """Polish a feasible point to a nearby local maximum (a KKT point); z is replaced by the best
-    feasible point seen, never a worse one. Returns its squared length.
+    feasible point seen, never a worse one. Returns its squared length and whether it is a KKT
+    point (Newton converged on its active set, multipliers non-negative, every constraint met).
 
     Each round takes the constraints active to a tolerance and tries Newton on their KKT system
     (quadratic convergence once that set is right); where Newton does not land on a better
@@ -221,7 +260,8 @@ def _ascend(blocks, forces, live, z, steps=40):
     best = np.empty(m)
     value = _ray(blocks, forces, z, best)
     if value == 0.0:
-        return 0.0
+        return 0.0, False
+    kkt = False
     point = best.copy()
     trial = np.empty(m)
     moved = np.empty(m)
@@ -240,18 +280,26 @@ def _ascend(blocks, forces, live, z, steps=40):
                 trial[p] = point[p]
             if _kkt_newton(blocks, forces, live, trial, active, mu, 12) <= 1e-10:
                 reached = _ray(blocks, forces, trial, moved)
+                length = 0.0
+                for p in range(m):
+                    length += trial[p] ** 2
                 if reached >= value * (1.0 - 1e-14):
-                    positive = True
+                    # a local maximum: feasible as it stands (the ray did not shorten it),
+                    # multipliers non-negative, and no ascent direction along the active surfaces
+                    positive = reached >= length * (1.0 - 1e-9)
                     for i in range(n):
                         if active[i] and mu[i] < 0.0:
                             positive = False
+                    if positive:
+                        positive = _concave_along(blocks, forces, moved, active, mu)
                     if reached > value:
                         value = reached
                         for p in range(m):
                             best[p] = moved[p]
                             point[p] = moved[p]
                     if positive:
-                        break          # a KKT point: feasible, multipliers non-negative
+                        kkt = True     # feasible, multipliers non-negative: a KKT point
+                        break
         # the active set by tolerance was wrong: move along the boundary and try again
         for i in range(n):
             active[i] = live[i] and g[i] >= -1e-9 * value
@@ -264,7 +312,7 @@ def _ascend(blocks, forces, live, z, steps=40):
             point[p] = moved[p]
     for p in range(m):
         z[p] = best[p]
-    return value
+    return value, kkt
 
 
 @njit(cache=True, error_model="numpy")
@@ -402,16 +450,17 @@ def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab,
 
 
 @njit(cache=True, error_model="numpy")
-def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size):
+def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root_y, nodes, gap, pool, pool_size):
     """Tighten one normalised sample's bound and improve its point.
 
     blocks (N, d, m), forces (N, d), best (m,) a feasible point (updated in place), root_bound a
-    proven bound. Local maxima found go into pool (POOL, m).
+    proven bound with root_mu (N,) its multipliers and root_y (m,) its maximiser. Local maxima
+    found go into pool (POOL, m).
     Returns (best value, proven bound <= root_bound, nodes spent, pool size).
     """
     n, d, m = blocks.shape
     slabs = 2 * m
-    capacity = nodes + 3
+    capacity = nodes + 4
     kmax = n + slabs
     node_dir = np.zeros((capacity, slabs, m))
     node_lo = np.zeros((capacity, slabs))
@@ -438,34 +487,42 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     mu = np.zeros(kmax)
     y = np.empty(m)
 
-    # the root again, with the log det barrier: the batched relaxation's multipliers sit on the
-    # edge of M - I > 0, where its maximiser and least-curved direction are not reliable
+    # the root: the batched relaxation's multipliers and maximiser, or solved again if those broke down
     count = _load_node(blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin,
                        const, live)
-    bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces, candidate)
-    spent = 1
-    if not np.isfinite(bound):
-        return best_value, root_bound, spent, pool_size
-    root_bound = min(root_bound, bound)
-    if value > best_value:
-        value = _ascend(blocks, forces, live_contacts, candidate)
+    spent = 0
+    usable = np.all(np.isfinite(root_mu)) and np.all(np.isfinite(root_y))
+    for k in range(n):
+        mu[k] = root_mu[k] if usable else 0.0
+    for p in range(m):
+        y[p] = root_y[p] if usable else 0.0
+    if not usable:
+        bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces,
+                                   candidate)
+        spent = 1
+        if not np.isfinite(bound):
+            return best_value, root_bound, spent, pool_size
+        root_bound = min(root_bound, bound)
         if value > best_value:
-            best_value = value
-            for p in range(m):
-                best[p] = candidate[p]
-            pool_size = _remember(pool, pool_size, candidate, value)
+            value, _ = _ascend(blocks, forces, live_contacts, candidate)
+            if value > best_value:
+                best_value = value
+                for p in range(m):
+                    best[p] = candidate[p]
+                pool_size = _remember(pool, pool_size, candidate, value)
     for p in range(m):
         node_y[0, p] = y[p]
     _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
     size = _heap_push(keys, items, 0, root_bound, 0)
     used = 1
     pruned = -np.inf
-    while size > 0 and spent < nodes and used + 2 <= capacity:
+    cuts = np.empty(2)
+    while size > 0 and spent < nodes and used + 3 <= capacity:
         top = keys[0]
         if top - best_value <= gap * max(top, 1e-12):
             break
         top, parent, size = _heap_pop(keys, items, size)
-        if top <= best_value * (1.0 + 0.1 * gap):
+        if top <= best_value * (1.0 + PRUNE_SHARE * gap):
             pruned = max(pruned, top)
             continue
         direction = node_split[parent]
@@ -485,7 +542,23 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
             for j in range(1, slabs):
                 if node_hi[parent, j] - node_lo[parent, j] > node_hi[parent, existing] - node_lo[parent, existing]:
                     existing = j
-        for side in range(2):
+        # where to cut: an existing slab around the best point if it lies inside (a narrow middle
+        # piece that closes at once and two outer pieces without it), else in halves; a new slab at
+        # the maximiser
+        if existing >= 0:
+            lower, upper = node_lo[parent, existing], node_hi[parent, existing]
+            inside = 0.0
+            for p in range(m):
+                inside += node_dir[parent, existing, p] * best[p]
+            margin = TRISECT * (upper - lower)
+            if best_value > 0.0 and lower + 2.0 * margin < inside < upper - 2.0 * margin:
+                cuts[0], cuts[1], pieces = inside - margin, inside + margin, 3
+            else:
+                cuts[0], pieces = 0.5 * (lower + upper), 2
+        else:
+            lower, upper = -radius, radius
+            cuts[0], pieces = min(max(at, -0.9 * radius), 0.9 * radius), 2
+        for side in range(pieces):
             child = used
             used += 1
             k_slabs = node_n[parent]
@@ -494,35 +567,32 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
                 node_hi[child, j] = node_hi[parent, j]
                 for p in range(m):
                     node_dir[child, j, p] = node_dir[parent, j, p]
+            low_end = lower if side == 0 else cuts[side - 1]
+            high_end = upper if side == pieces - 1 else cuts[side]
             if existing >= 0:
-                lower, upper = node_lo[parent, existing], node_hi[parent, existing]
-                cut = 0.5 * (lower + upper)
-                if side == 0:
-                    node_hi[child, existing] = cut
-                else:
-                    node_lo[child, existing] = cut
+                node_lo[child, existing] = low_end
+                node_hi[child, existing] = high_end
             else:
-                cut = min(max(at, -0.9 * radius), 0.9 * radius)
                 norm = 0.0
                 for p in range(m):
                     norm += direction[p] ** 2
                 norm = np.sqrt(norm)
                 for p in range(m):
                     node_dir[child, k_slabs, p] = direction[p] / norm
-                node_lo[child, k_slabs] = -radius if side == 0 else cut
-                node_hi[child, k_slabs] = cut if side == 0 else radius
+                node_lo[child, k_slabs] = low_end
+                node_hi[child, k_slabs] = high_end
                 k_slabs += 1
             node_n[child] = k_slabs
             count = _load_node(blocks, forces, live_contacts, node_dir[child], node_lo[child], node_hi[child],
                                k_slabs, factor, rank, lin, const, live)
-            prune_below = best_value * (1.0 + 0.1 * gap)
+            prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
             bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
                                        candidate)
             spent += 1
             for p in range(m):
                 node_y[child, p] = y[p]
             if value > best_value * (1.0 + 1e-12):
-                value = _ascend(blocks, forces, live_contacts, candidate)
+                value, _ = _ascend(blocks, forces, live_contacts, candidate)
                 if value > best_value:
                     best_value = value
                     for p in range(m):
@@ -599,13 +669,13 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, nodes, gap):
+def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, root_mu, root_y, nodes, gap):
     """Certify the open samples of one group, in order.
 
     blocks (N, d, m); forces (S, N, d) normalised; open_index (K,) the samples to work on;
     follows (K,) True where an open sample directly follows the previous open one (its local
-    maxima are carried over); root_bound (S,) and root_candidate (S, m) from the batched
-    relaxation. Returns z (K, m), bound (K,), nodes (K,).
+    maxima are carried over); root_bound (S,), root_candidate (S, m), root_mu (S, N) and
+    root_y (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -632,7 +702,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
             best_value += best[p] * best[p]
         fresh_size = 0
         if best_value > 0.0:
-            best_value = _ascend(blocks, f, live, best)
+            best_value, _ = _ascend(blocks, f, live, best)
             fresh_size = _remember(fresh, fresh_size, best, best_value)
         # starts: the previous sample's local maxima, else a spread of directions
         if follows[k] and pool_size > 0:
@@ -641,7 +711,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
             starts = _start_points(blocks, f, n + 2 * m)
         for j in range(starts.shape[0]):
             _ray(blocks, f, starts[j], point)
-            value = _ascend(blocks, f, live, point)
+            value, _ = _ascend(blocks, f, live, point)
             if value > 0.0:
                 fresh_size = _remember(fresh, fresh_size, point, value)
             if value > best_value:
@@ -651,7 +721,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
         bound = root_bound[s]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, root_mu[s], root_y[s],
                                                                     nodes, gap, fresh, fresh_size)
         pool_size = fresh_size
         for j in range(fresh_size):
@@ -664,12 +734,15 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
 
 
 def warm_up() -> None:
-    """Compile (or load from the cache) the relaxation kernel and this module now, so that no
-    timing includes it: a tiny two-contact planar sample whose root is left open on purpose."""
+    """Compile (or load from the cache) every IFDT kernel now (the relaxation, this module and
+    basins.py), so that no timing includes it: a tiny two-contact planar sample."""
     from . import kernel
 
     kernel.warm_up()
     blocks = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
     certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
-                 np.zeros((1, 1)), 4, 1e-6)
+                 np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)
+    from .basins import track_basins
+
+    track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))
