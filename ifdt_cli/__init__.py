@@ -10,12 +10,17 @@ Library entry points (the CLI is a thin layer over these):
 [[0.0, 2.0], [0.0, -1.0], [0.0, -1.0]]
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import PackageNotFoundError, version
 
-from .errors import IfdtError  # noqa: E402
-from .layout import Layout, load_layout  # noqa: E402
+from .errors import IfdtError
+from .layout import Layout, load_layout
 
-__all__ = ["IfdtError", "Layout", "load_layout", "decompose", "load_trial", "__version__"]
+try:
+    __version__ = version("ifdt-cli")
+except PackageNotFoundError:  # run from a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = ["IfdtError", "Layout", "__version__", "decompose", "load_layout", "load_trial"]
 
 
 def __getattr__(name: str):

@@ -72,14 +72,15 @@ def _main(ctx: typer.Context,
 def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target, rate: float | None,
               options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter) -> list:
     """Decompose the logs; a RunSummary or a Failure per log, in order."""
-    from .parallel import default_jobs, run_batch, run_on_dask
+    from .parallel import default_jobs, local_executor, run_batch, run_on_dask
+    from .pipeline import RunPlan
 
+    plan = RunPlan(method=method, layout=layout, options=options, rate_hz=rate, output_dir=target.folder)
     outputs = [target.file] if target.file is not None else None
     if dask_scheduler:
-        return run_on_dask(dask_scheduler, paths, layout, method, target.folder, rate, options,
-                           outputs=outputs, progress=reporter)
-    return run_batch(paths, layout, method, target.folder, rate, options, jobs or default_jobs(),
-                     progress=reporter, outputs=outputs, on_total=reporter.set_total)
+        return run_on_dask(dask_scheduler, paths, plan, outputs=outputs, progress=reporter)
+    with local_executor(jobs or default_jobs(), len(paths)) as executor:
+        return run_batch(paths, plan, executor, outputs=outputs, progress=reporter, on_total=reporter.set_total)
 
 
 def _record(summary):
@@ -420,7 +421,7 @@ def simulate(
     """
     from .layout import load_layout
     from .simulate import simulate_trial
-    from .writers import write_log
+    from .io import write_log
 
     lay = load_layout(layout)
     for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period),

@@ -13,7 +13,7 @@ from rich import box
 from rich.table import Table
 from rich.text import Text
 
-from .methods.base import STATUSES
+from .model import STATUSES
 from .progress import Timing
 
 

@@ -20,7 +20,7 @@ from mcap.reader import make_reader
 from ifdt_cli.layout import layout_to_yaml
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 from conftest import DYAD, TRIPOD, invoke
 from raw_logs import bare_mcap
 

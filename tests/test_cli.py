@@ -19,7 +19,8 @@ from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.methods import METHODS
 from ifdt_cli.results import read_results
 from ifdt_cli.solvers.engine import SOLVERS
-from ifdt_cli.writers import CSV_ENCODINGS, MCAP_ENCODINGS
+from ifdt_cli.io.csv import ENCODINGS as CSV_ENCODINGS
+from ifdt_cli.io.mcap import ENCODINGS as MCAP_ENCODINGS
 
 from conftest import SAMPLES, invoke
 

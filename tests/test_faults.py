@@ -30,7 +30,7 @@ from ifdt_cli.readers import Stream
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.solvers.ipopt import LocalSolution
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 
 from conftest import TRIPOD, invoke
 
@@ -283,13 +283,13 @@ def test_fault_while_writing_leaves_the_earlier_result_untouched(tmp_path, sim, 
     out = tmp_path / "log.ifdt.parquet"
     assert invoke("decompose", log, "--no-progress", "--jobs", "1", "--method", "vl").exit_code == 0
     before = out.read_bytes()
-    real = results.pq.write_table
+    real = results.ResultSink.close
 
-    def half(table, where, **kwargs):
-        real(table.slice(0, 10), where, **kwargs)   # a temporary file that is not the result...
+    def half(sink, *args, **kwargs):
+        real(sink, *args, **kwargs)                 # a temporary file that is not the result...
         raise fault                                 # ...and then the fault
 
-    monkeypatch.setattr(results.pq, "write_table", half)
+    monkeypatch.setattr(results.ResultSink, "close", half)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
     if isinstance(fault, KeyboardInterrupt):
         assert result.exit_code == 130 and "interrupted; no result was written" in result.stderr
@@ -313,13 +313,13 @@ if where == "work":
     METHODS["ifdt"].solve = stall
 else:
     import ifdt_cli.results as target
-    real = target.pq.write_table
+    real = target.ResultSink.close
 
-    def stall(table, path, **kwargs):
-        real(table, path, **kwargs)
-        flag.write_text(str(path))
+    def stall(sink, *args, **kwargs):
+        real(sink, *args, **kwargs)
+        flag.write_text("written")
         time.sleep(120)
-    target.pq.write_table = stall
+    target.ResultSink.close = stall
 from ifdt_cli.cli import main
 sys.argv = ["ifdt", *sys.argv[3:]]
 main()

@@ -16,10 +16,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from conftest import DYAD, TRIPOD, invoke
-from ifdt_cli.readers.streams import Stream
+from ifdt_cli.model import Stream
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.summary import COLUMNS, partners_from_layout, summarise
-from ifdt_cli.writers import write_log
+from ifdt_cli.io import write_log
 from test_bad_input import assert_bad_input
 
 PARTNERS = {"one": [1, 2], "two": [3, 4]}
