@@ -92,6 +92,7 @@ def _record(summary):
         return LogRecord(path=str(summary.source), samples=summary.samples, error=summary.message)
     return LogRecord(path=str(summary.source), output=str(summary.output), method=summary.method,
                      samples=summary.samples, statuses=dict(summary.statuses), certified=summary.certified,
+                     largest_gap=summary.largest_gap,
                      wall_s=round(summary.seconds, 6), method_s=round(summary.solve_seconds, 6), damage=summary.damage)
 
 

@@ -247,15 +247,14 @@ class RunSummary:
     seconds: float
     solve_seconds: float
     certified: int | None = None
+    largest_gap: float | None = None   # over the ok samples a certifying method left uncertified
     damage: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def status_line(self) -> str:
-        counts = ", ".join(f"{n} {s}" for s, n in self.statuses.items()) or "no samples"
-        line = f"{self.samples} samples: {counts}"
-        if self.certified is not None:
-            line += f"; {self.certified} certified globally optimal"
-        return line
+        from .report import status_text
+
+        return status_text(self.samples, self.statuses, self.certified, self.largest_gap)
 
 
 def default_output(log: Path, suffix: str = ".ifdt.parquet", folder: Path | None = None) -> Path:
@@ -270,6 +269,7 @@ class _Tally:
         self.samples = 0
         self.statuses: dict[str, int] = {}
         self.certified: int | None = None
+        self.largest_gap: float | None = None
         self.solve_us = 0.0
 
     def add(self, d: Decomposition) -> None:
@@ -277,7 +277,12 @@ class _Tally:
         for status, n in count_statuses(d.status).items():
             self.statuses[status] = self.statuses.get(status, 0) + n
         if "certified" in d.diagnostics:
-            self.certified = (self.certified or 0) + int(np.sum(d.diagnostics["certified"]))
+            certified = np.asarray(d.diagnostics["certified"], dtype=bool)
+            self.certified = (self.certified or 0) + int(np.sum(certified))
+            left = (d.status == "ok") & ~certified
+            if np.any(left) and "gap" in d.diagnostics:
+                gap = float(np.nanmax(np.asarray(d.diagnostics["gap"], dtype=float)[left]))
+                self.largest_gap = gap if self.largest_gap is None else max(self.largest_gap, gap)
         self.solve_us += float(np.sum(d.solve_us))
 
     def ordered(self) -> dict[str, int]:
@@ -339,7 +344,8 @@ def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None
         sink.close(trial.damage)
     return RunSummary(source=trial.source, output=target, method=plan.method, samples=tally.samples,
                       statuses=tally.ordered(), seconds=time.perf_counter() - start,
-                      solve_seconds=tally.solve_us / 1e6, certified=tally.certified, damage=trial.damage)
+                      solve_seconds=tally.solve_us / 1e6, certified=tally.certified, largest_gap=tally.largest_gap,
+                      damage=trial.damage)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import os
 import sys
 import threading
 import time
@@ -133,34 +132,27 @@ class RunClock:
         return Timing(wall=time.perf_counter() - self._wall, cpu=_cpu_seconds() - self._cpu)
 
 
-#: a kernel loaded from numba's cache is ready well within this [s]; longer means it compiles
-COMPILE_NOTICE_AFTER_S = 1.0
+def compiling_notice(prepare: Callable[[], None], say: Callable[[str], None]) -> None:
+    """Run ``prepare`` (compile or load the solver's kernels); if numba compiles anything on the
+    way (a cold cache: the first run, or an upgrade), say so as it starts, and how long it took.
 
-
-def compiling_notice(prepare: Callable[[], None], say: Callable[[str], None],
-                     after_s: float = COMPILE_NOTICE_AFTER_S) -> None:
-    """Run ``prepare`` (compile or load the solver's kernel); if it takes longer than ``after_s``,
-    say that it is compiling while it does, and how long it took once done.
-
-    Whether the cache is cold is only known from the outside by how long loading takes, so the
-    notice waits that long instead of guessing from cache files. NUMBA_DISABLE_JIT skips it.
+    Loading from numba's cache raises no compile event, so a warm start prints nothing.
     """
-    if os.environ.get("NUMBA_DISABLE_JIT") == "1":
-        return
+    from numba.core import event
+
     started = time.perf_counter()
     shown = threading.Event()
 
-    def announce() -> None:
-        shown.set()
-        say("compiling the solver (first run only) ...")
+    class _FirstCompile(event.Listener):
+        def on_start(self, _event: event.Event) -> None:
+            if not shown.is_set():
+                shown.set()
+                say("compiling the solver (first run only) ...")
 
-    timer = threading.Timer(after_s, announce)
-    timer.daemon = True
-    timer.start()
-    try:
+        def on_end(self, _event: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _FirstCompile()):
         prepare()
-    finally:
-        timer.cancel()
-        timer.join()   # a notice already on its way is printed before the line below
     if shown.is_set():
         say(f"compiled the solver in {time.perf_counter() - started:.0f} s")

@@ -28,6 +28,7 @@ class LogRecord:
     samples: int = 0
     statuses: dict[str, int] = field(default_factory=dict)
     certified: int | None = None
+    largest_gap: float | None = None
     wall_s: float | None = None
     method_s: float | None = None
     damage: str | None = None
@@ -38,17 +39,29 @@ class LogRecord:
         return self.error is not None
 
     def status_line(self) -> str:
-        """'<path>: 1200 samples: 1190 ok, 10 missing; 1188 certified globally optimal'."""
-        counts = ", ".join(f"{n} {s}" for s, n in self.statuses.items() if n) or "no samples"
-        line = f"{self.path}: {self.samples} samples: {counts}"
-        if self.certified is not None:
-            line += f"; {self.certified} certified globally optimal"
-        return line
+        """'<path>: 1200 samples: 1190 ok, 10 missing; 1188 certified globally optimal, 2 not
+        (largest gap 3.1e-05)'."""
+        return f"{self.path}: {status_text(self.samples, self.statuses, self.certified, self.largest_gap)}"
 
     def timing_line(self) -> str:
         per_sample = (self.method_s or 0.0) / max(self.samples, 1) * 1e6
         return (f"wrote {self.output} ({self.wall_s:.2f} s; method {self.method_s:.2f} s summed over "
                 f"processes, {per_sample:.0f} us per sample)")
+
+
+def status_text(samples: int, statuses: dict[str, int], certified: int | None = None,
+                largest_gap: float | None = None) -> str:
+    """'1200 samples: 1190 ok, 10 missing; 1188 certified globally optimal, 2 not (largest gap
+    3.1e-05)': the counts per status, and for a certifying method how many ok samples its
+    certificate did not close and the largest gap among them."""
+    counts = ", ".join(f"{n} {s}" for s, n in statuses.items() if n) or "no samples"
+    line = f"{samples} samples: {counts}"
+    if certified is not None:
+        line += f"; {certified} certified globally optimal"
+        open_ = statuses.get("ok", 0) - certified
+        if open_ > 0:
+            line += f", {open_} not" + (f" (largest gap {largest_gap:.1e})" if largest_gap is not None else "")
+    return line
 
 
 def all_statuses(counts: dict[str, int]) -> dict[str, int]:

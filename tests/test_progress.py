@@ -58,12 +58,18 @@ def test_run_clock_separates_wall_and_cpu_time():
     assert timing.line() == f"wall {timing.wall:.2f} s, CPU {timing.cpu:.2f} s"
 
 
-def test_compiling_notice_only_when_slow():
+def test_compiling_notice_only_when_numba_compiles():
+    from numba import njit
+
     said: list[str] = []
-    compiling_notice(lambda: None, said.append, after_s=0.5)
+    compiling_notice(lambda: None, said.append)
     assert said == []
-    compiling_notice(lambda: time.sleep(0.3), said.append, after_s=0.05)
+    compiled = njit(lambda x: x + 1)        # a new function: numba compiles it on the first call
+    compiling_notice(lambda: compiled(1), said.append)
     assert said[0] == "compiling the solver (first run only) ..." and said[1].startswith("compiled the solver in")
+    said.clear()
+    compiling_notice(lambda: compiled(2), said.append)    # compiled already: nothing to say
+    assert said == []
 
 
 def test_output_rule(tmp_path):
