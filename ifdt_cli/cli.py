@@ -15,8 +15,8 @@ from typing import Annotated, Any
 import typer
 
 from . import __version__
-from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, session,
-                       show_traceback)
+from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, report_error,
+                       report_warning, session, show_traceback)
 from .errors import IfdtError
 
 app = typer.Typer(
@@ -165,7 +165,7 @@ def decompose(
         raise IfdtError(records[0].error)
     for record in records:
         if record.failed:
-            typer.echo(f"ifdt: error: {record.error}", err=True)
+            report_error(record.error)
     figures = _draw_results(records) if plot else {}
     timing = clock.stop()
     if not quiet:
@@ -200,7 +200,7 @@ def _print_decompose(state: Session, records, fmt: Format, timing, figures: dict
         if record.output in figures:
             state.note(f"wrote {figures[record.output]}")
         if record.damage:
-            state.note(f"warning: {record.damage}")
+            report_warning(record.damage)
     state.note(f"{len(records)} log{'s' if len(records) > 1 else ''}: {timing.line()}")
 
 
@@ -256,7 +256,7 @@ def compare(
     if run.figure:
         state.note(f"wrote {run.figure}")
     if run.damage:
-        state.note(f"warning: {run.damage}")
+        report_warning(run.damage)
     state.note(clock.stop().line())
 
 
@@ -334,20 +334,22 @@ def info(ctx: typer.Context,
     """
     from .layout import layout_to_yaml
     from .pipeline import resolve_layout
+    from .printable import escape, printable
     from .readers import describe_log
 
+    # names and the layout text come from the file: escaped, so that they cannot drive the terminal
     description = describe_log(log)
-    typer.echo("\n".join(description.lines()))
+    typer.echo("\n".join(map(escape, description.lines())))
     try:
         lay, origin = resolve_layout(log, layout)
     except IfdtError as err:
-        typer.echo(f"layout: none ({err})")
+        typer.echo(f"layout: none ({printable(str(err))})")
         return
-    typer.echo(f"layout: {lay.name} ({origin}), {len(lay.pads)} pads, dims {lay.dims}")
-    typer.echo("  " + layout_to_yaml(lay).strip().replace("\n", "\n  "))
+    typer.echo(escape(f"layout: {lay.name} ({origin}), {len(lay.pads)} pads, dims {lay.dims}"))
+    typer.echo("\n".join("  " + escape(line) for line in layout_to_yaml(lay).strip().split("\n")))
     unused = description.unused_by(lay)
     if unused:
-        typer.echo(f"not read with this layout: {', '.join(unused)}")
+        typer.echo(escape(f"not read with this layout: {', '.join(unused)}"))
 
 
 @app.command()

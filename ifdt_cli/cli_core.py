@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -17,7 +18,8 @@ import typer
 from rich.console import Console
 from typer.core import TyperGroup
 
-from .errors import IfdtError, OutputError
+from .errors import IfdtError, IfdtWarning, OutputError
+from .printable import printable
 
 #: exit codes: 2 for anything the user can fix (bad input, usage, environment), 130 for Ctrl-C
 EXIT_USER_ERROR = 2
@@ -133,6 +135,7 @@ class App(TyperGroup):
     shows with its traceback."""
 
     def invoke(self, ctx: typer.Context) -> Any:
+        show_warnings_as_lines()
         try:
             return super().invoke(ctx)
         except IfdtError as err:
@@ -150,8 +153,32 @@ class App(TyperGroup):
 
 
 def report_error(message: str) -> None:
-    """One error paragraph on stderr."""
-    typer.echo(f"ifdt: error: {message}", err=True)
+    """One error paragraph on stderr (cut to a readable length, control characters escaped:
+    messages quote what files hold)."""
+    typer.echo(f"ifdt: error: {printable(message)}", err=True)
+
+
+def report_warning(message: str) -> None:
+    """One warning line on stderr, made printable like an error."""
+    typer.echo(f"warning: {printable(message)}", err=True)
+
+
+def show_warnings_as_lines() -> None:
+    """Print IfdtWarnings (from the library, e.g. a layout that cannot recover a torque) with
+    :func:`report_warning`; any other warning keeps Python's format. Installed per invocation,
+    because a caller (pytest, an embedding program) may have swapped the hook since."""
+    shown = warnings.showwarning
+    if getattr(shown, "ifdt_lines", False):
+        return
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, IfdtWarning):
+            report_warning(str(message))
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    show.ifdt_lines = True
+    warnings.showwarning = show
 
 
 def show_traceback(ctx: typer.Context, error: BaseException | None) -> None:

@@ -1,10 +1,18 @@
 """One error root for everything a user can cause.
 
 The CLI catches :class:`IfdtError` only, prints its message and exits 2; any other exception is
-a bug and is allowed to show.
+a bug and is allowed to show. Warnings (:class:`IfdtWarning`) keep the run going.
 """
 
 from __future__ import annotations
+
+import warnings
+
+
+def compose(message: str, source: str | None = None, fix: str | None = None) -> str:
+    """The one shape of every error and warning: '<source>: <message>. Fix: <fix>'."""
+    text = f"{source}: {message}" if source else message
+    return f"{text.rstrip('.')}. Fix: {fix}" if fix else text
 
 
 class IfdtError(Exception):
@@ -13,10 +21,17 @@ class IfdtError(Exception):
     def __init__(self, message: str, *, source: str | None = None, fix: str | None = None):
         self.source = source
         self.fix = fix
-        text = f"{source}: {message}" if source else message
-        if fix:
-            text = f"{text.rstrip('.')}. Fix: {fix}"
-        super().__init__(text)
+        super().__init__(compose(message, source, fix))
+
+
+class IfdtWarning(UserWarning):
+    """Something the user should know that does not stop the run (the CLI prints one
+    'warning: ...' line on stderr; library callers get a Python warning)."""
+
+
+def warn(message: str, *, source: str | None = None, fix: str | None = None) -> None:
+    """Issue an IfdtWarning (shown once per process and text, like any Python warning)."""
+    warnings.warn(compose(message, source, fix), IfdtWarning, stacklevel=2)
 
 
 class LayoutError(IfdtError):

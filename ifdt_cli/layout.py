@@ -17,8 +17,11 @@ import numpy as np
 import yaml
 
 from .errors import LayoutError
+from .layout_checks import check_pads, parse_partners
+from .yamlsafe import MAX_CHARS, UnsafeYAMLError, load_yaml
 
-TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n")
+TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n",
+              "partners")
 OBJECT_FIELDS = ("shape", "radius_m")
 PAD_FIELDS = (
     "id", "angle_deg", "height_m", "position_m", "normal", "frame", "topic", "columns",
@@ -29,6 +32,15 @@ FRAMES = ("pad", "object")
 #: (mm for m), and the grasp matrix would lose all precision (its squares overflow near 1e154)
 MAX_DISTANCE_M = 1e3
 SHAPES = ("cylinder", "custom")
+#: most pads a layout may have: IFDT's certificate works on 3N x 3N matrices per sample and its
+#: branch and bound grows with N, so beyond this the methods run out of time and memory
+MAX_PADS = 64
+#: pad ids are stored as 64-bit integers in the results
+PAD_ID_RANGE = (-(2**63), 2**63 - 1)
+#: largest deviation of a given normal's length from 1 (rounded unit vectors such as
+#: [0.7071, 0.7071, 0] pass; a normal of length 2 or 0.5 is a mistake to be told about)
+NORMAL_LENGTH_TOL = 1e-3
+AXES = "xyz"
 
 
 @dataclass(frozen=True)
@@ -69,6 +81,8 @@ class Layout:
     shape: str = "cylinder"
     source: str = "<memory>"
     yaml_text: str = field(default="", repr=False, compare=False)
+    #: partner name -> the ids of the pads that partner holds, in the order of the layout file
+    partners: dict[str, tuple[int, ...]] = field(default_factory=dict, hash=False)
 
     @property
     def pad_ids(self) -> list[int]:
@@ -121,21 +135,36 @@ def load_layout(spec: str | Path) -> Layout:
             fix=f"{hint}Give a YAML file or one of the presets: {', '.join(preset_names())} "
             "(`ifdt layouts` lists them).",
         )
+    return parse_layout(_read_text(path), source=str(path))
+
+
+def _read_text(path: Path) -> str:
+    """The file's text, read only as far as a layout can reach (a huge file is not read whole),
+    and only from a regular file (a FIFO would block)."""
     try:
-        content = path.read_text()
+        if not path.is_file():
+            raise LayoutError("cannot read the layout (not a regular file)", source=str(path),
+                              fix="give a YAML file.")
+        with path.open("rb") as stream:
+            data = stream.read(4 * MAX_CHARS + 1)   # UTF-8: at most 4 bytes per character
+        if len(data) > 4 * MAX_CHARS:
+            raise LayoutError(f"the layout file is larger than {4 * MAX_CHARS:,} bytes", source=str(path),
+                              fix="give the YAML of a layout (a few KB); this is not one.")
+        return data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as err:
         raise LayoutError(f"cannot read the layout ({err})", source=str(path),
                           fix="give a readable UTF-8 YAML file.") from err
-    return parse_layout(content, source=str(path))
 
 
 def parse_layout(text: str, source: str = "<layout>") -> Layout:
     """Parse and validate layout YAML text; errors name the source and the field."""
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        if isinstance(err, UnsafeYAMLError):
+            raise LayoutError(f"the layout {err.problem}{where}", source=source, fix=err.fix) from err
         raise LayoutError(f"the layout is not valid YAML{where}", source=source,
                           fix="correct the YAML syntax (indentation, colons, brackets).") from err
     if not isinstance(data, dict):
@@ -150,11 +179,14 @@ def layout_to_yaml(layout: Layout) -> str:
         return layout.yaml_text
     pads = [
         {"id": p.id, "position_m": list(p.position), "normal": list(p.normal), "frame": p.frame,
-         "topic": p.topic, "columns": list(p.columns), "gain": list(p.gain), "offset": list(p.offset)}
+         "topic": p.topic, "columns": list(p.columns), "gain": list(p.gain), "offset": list(p.offset),
+         **({"saturation_n": p.saturation_n} if p.saturation_n is not None else {})}
         for p in layout.pads
     ]
     data = {"name": layout.name, "dims": layout.dims,
             "friction_coefficient": layout.friction_coefficient, "pads": pads}
+    if layout.partners:
+        data["partners"] = {name: list(ids) for name, ids in layout.partners.items()}
     return yaml.safe_dump(data, sort_keys=False)
 
 
@@ -213,21 +245,25 @@ def _build_layout(data: dict, source: str, text: str) -> Layout:
         count = len(raw_pads) if isinstance(raw_pads, list) else 0
         raise LayoutError(f"field 'pads' must list at least 2 pads, found {count}", source=source,
                           fix="add one entry per force pad under 'pads:'.")
+    if len(raw_pads) > MAX_PADS:
+        raise LayoutError(f"field 'pads' lists {len(raw_pads):,} pads, more than the {MAX_PADS} the methods "
+                          "can decompose", source=source,
+                          fix=f"use at most {MAX_PADS} pads (split the object's pads into groups if need be).")
     pads = tuple(_build_pad(entry, k, radius, dims, default_sat, source) for k, entry in enumerate(raw_pads))
-    ids = [p.id for p in pads]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise LayoutError(f"duplicate pad id {dup[0]} in 'pads'", source=source,
-                          fix="give every pad its own id.")
-    positions = np.array([p.position for p in pads])[:, :dims]
-    for a in range(len(pads)):
-        for b in range(a + 1, len(pads)):
-            if np.linalg.norm(positions[a] - positions[b]) < 1e-9:
-                raise LayoutError(f"pads {pads[a].id} and {pads[b].id} are at the same position",
-                                  source=source, fix="give each pad its own angle_deg/height_m or position_m.")
-    name = str(data.get("name", Path(source).stem))
-    return Layout(name=name, pads=pads, dims=dims, friction_coefficient=mu, radius_m=radius,
-                  shape=shape, source=source, yaml_text=text)
+    check_pads(pads, dims, source)
+    partners = parse_partners(data.get("partners"), [p.id for p in pads], source)
+    return Layout(name=_text(data, "name", Path(source).stem, source), pads=pads, dims=dims,
+                  friction_coefficient=mu, radius_m=radius, shape=shape, source=source, yaml_text=text,
+                  partners=partners)
+
+
+def _text(data: dict, key: str, default: str, source: str) -> str:
+    """A text field (a plain number is taken as its text, as YAML reads `name: 7`)."""
+    value = data.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise LayoutError(f"field '{key}' must be a text, got {value!r}", source=source,
+                          fix=f"write e.g. {key}: my-layout.")
+    return str(value)
 
 
 def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
@@ -240,6 +276,9 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
     if "id" not in entry or isinstance(entry["id"], bool) or not isinstance(entry["id"], int):
         raise LayoutError(f"{where}.id must be an integer", source=source, fix="number the pads 1, 2, 3, ...")
     pad_id = int(entry["id"])
+    if not PAD_ID_RANGE[0] <= pad_id <= PAD_ID_RANGE[1]:
+        raise LayoutError(f"{where}.id {pad_id} is beyond the range of a 64-bit integer (+-9.2e18)",
+                          source=source, fix="number the pads 1, 2, 3, ...")
     where = f"pads[{index}] (id {pad_id})"
     if "position_m" in entry:
         position = np.array(_vector(entry["position_m"], f"{where}.position_m", source, (2, 3)) + (0.0,))[:3]
@@ -266,13 +305,7 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
                           "of the object's origin", source=source,
                           fix="give positions (position_m, height_m, object.radius_m) in metres, "
                           "e.g. 0.025 for 25 mm.")
-    if np.max(np.abs(normal[:dims])) < 1e-12:
-        raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
-                          fix="give the inward surface normal as a non-zero vector.")
-    if dims == 2:
-        normal[2] = 0.0  # a planar layout uses only x and y (docs/design.md, section 3)
-    normal = normal / np.max(np.abs(normal))  # first to the order of 1: the norm cannot overflow
-    normal = normal / np.linalg.norm(normal)
+    normal = _unit_normal(normal, dims, where, source)
     frame = entry.get("frame", "pad")
     if frame not in FRAMES:
         raise LayoutError(f"{where}.frame must be 'pad' or 'object', got {frame!r}", source=source,
@@ -290,9 +323,7 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
         raise LayoutError(f"{where}.columns has 2 names, but in the pad frame the third (fz) is the "
                           "normal force, the squeeze", source=source,
                           fix="list fx, fy and fz, or set frame: object for forces already in the object frame.")
-    gain_raw = entry.get("gain", 1.0)
-    gain = ((_number(gain_raw, f"{where}.gain", source),) * 3 if not isinstance(gain_raw, list)
-            else _vector(gain_raw, f"{where}.gain", source))
+    gain = _gain(entry.get("gain", 1.0), f"{where}.gain", source)
     offset = _vector(entry.get("offset", [0.0, 0.0, 0.0]), f"{where}.offset", source)
     sat = entry.get("saturation_n", default_sat)
     if sat is not None:
@@ -300,6 +331,39 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
     return Pad(id=pad_id, position=tuple(map(float, position)), normal=tuple(map(float, normal)),
                rotation=tuple(tuple(map(float, row)) for row in rotation), frame=frame, topic=topic,
                columns=tuple(columns), gain=tuple(gain), offset=tuple(offset), saturation_n=sat)
+
+
+def _unit_normal(normal: np.ndarray, dims: int, where: str, source: str) -> np.ndarray:
+    """The given inward normal, which must have length 1 within NORMAL_LENGTH_TOL (in x and y
+    only for dims: 2, where z is ignored); rescaled to length 1 exactly. A normal of another
+    length is refused, not normalised: it is a mistake, and its direction may be one too."""
+    normal = np.array(normal, dtype=float)
+    if dims == 2:
+        normal[2] = 0.0  # a planar layout uses only x and y (docs/design.md, section 3)
+    scale = np.max(np.abs(normal))
+    if scale < 1e-12:
+        raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
+                          fix="give the inward surface normal as a non-zero vector.")
+    length = scale * np.linalg.norm(normal / scale)  # scaled first: the norm cannot overflow
+    if abs(length - 1.0) > NORMAL_LENGTH_TOL:
+        unit = ", ".join(f"{x:.4g}" for x in (normal / length)[:dims])
+        part = " (of x and y; dims: 2)" if dims == 2 else ""
+        raise LayoutError(f"{where}.normal has length {length:.4g}{part}, not 1", source=source,
+                          fix=f"give the inward unit normal, e.g. normal: [{unit}] (the same direction).")
+    return normal / length
+
+
+def _gain(value: Any, name: str, source: str) -> tuple[float, float, float]:
+    """Calibration gain per axis (one number for all three, or a list of three); each > 0:
+    a gain of 0 would silence the axis and a negative one flip it, both without a trace."""
+    gains = _vector(value, name, source) if isinstance(value, list) else (_number(value, name, source),) * 3
+    for axis, gain in zip(AXES, gains):
+        if gain <= 0:
+            label = f"{name}[{AXES.index(axis)}] ({axis})" if isinstance(value, list) else name
+            raise LayoutError(f"field '{label}' must be positive, got {gain:g}", source=source,
+                              fix="give the sensor's calibration factor (> 0) for every axis; a sensor "
+                                  "mounted the other way round is described by its normal or frame: object.")
+    return gains
 
 
 def _pad_rotation(normal: np.ndarray) -> np.ndarray:
