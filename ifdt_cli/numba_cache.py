@@ -6,7 +6,7 @@ is writable -- a read-only install run by a service or container user, an HPC no
 read-only home -- decorating a kernel fails with "cannot cache function ...: no locator
 available". :func:`ensure_cache_dir` runs before numba is imported (``ifdt_cli.solvers`` calls
 it first) and, in that case only, points ``NUMBA_CACHE_DIR`` at a private folder in the temporary
-directory, saying so in one line.
+directory, saying so in one line when it makes that folder (later runs reuse it silently).
 """
 
 from __future__ import annotations
@@ -31,12 +31,13 @@ def ensure_cache_dir() -> Path | None:
     if os.environ.get("NUMBA_CACHE_DIR") or _writable(KERNEL_PACKAGE / "__pycache__") \
             or _writable(_user_cache_dir()):
         return None
-    folder = _private_temp_dir()
+    folder, new = _private_temp_dir()
     os.environ["NUMBA_CACHE_DIR"] = str(folder)   # inherited by worker processes
     if "numba" in sys.modules:   # imported before us: numba reads its settings at import
         sys.modules["numba"].config.CACHE_DIR = str(folder)
-    warn(f"the install folder and {_user_cache_dir()} are not writable: the compiled kernels are cached "
-         f"in {folder} (set NUMBA_CACHE_DIR to choose another folder)")
+    if new:
+        warn(f"the install folder and {_user_cache_dir()} are not writable: the compiled kernels are "
+             f"cached in {folder} (set NUMBA_CACHE_DIR to choose another folder)")
     return folder
 
 
@@ -59,10 +60,11 @@ def _user_cache_dir() -> Path:
     return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "numba"
 
 
-def _private_temp_dir() -> Path:
-    """A folder in the temporary directory that only this user can write: the same one on
-    every run (so the cache is kept) when it is ours and closed to others, else a new one --
-    numba loads pickled code from its cache, so a folder another user can write is never used."""
+def _private_temp_dir() -> tuple[Path, bool]:
+    """A folder in the temporary directory that only this user can write, and whether it was
+    made now: the same one on every run (so the cache is kept) when it is ours and closed to
+    others, else a new one -- numba loads pickled code from its cache, so a folder another user
+    can write is never used."""
     try:
         base = Path(tempfile.gettempdir())
     except FileNotFoundError as err:   # no writable temporary directory anywhere
@@ -72,12 +74,13 @@ def _private_temp_dir() -> Path:
     user = os.getuid() if hasattr(os, "getuid") else getpass.getuser()
     folder = base / f"ifdt-numba-{user}"
     try:
+        new = not folder.exists()
         folder.mkdir(mode=0o700, exist_ok=True)
         info = folder.lstat()
         ours = stat.S_ISDIR(info.st_mode) and not info.st_mode & 0o022 \
             and (not hasattr(os, "getuid") or info.st_uid == os.getuid())
         if ours and _writable(folder):
-            return folder
+            return folder, new
     except OSError:
         pass
-    return Path(tempfile.mkdtemp(prefix="ifdt-numba-"))
+    return Path(tempfile.mkdtemp(prefix="ifdt-numba-")), True

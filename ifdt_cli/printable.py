@@ -15,12 +15,14 @@ from dataclasses import dataclass
 MAX_ITEMS = 10
 #: characters of one value (a run without spaces) shown before it is cut with "…"
 MAX_VALUE = 100
-#: characters of a whole message; beyond it the middle is cut, the fix at the end is kept
+#: characters of a whole message (its fix, what to do, is kept whole up to a third of that)
 MAX_MESSAGE = 1500
 #: a message longer than twice this is read only in a window at each end (its middle is counted)
 WINDOW = 20_000
 
 SEPARATOR = ", "
+#: where an IfdtError's message ends and its fix begins (errors.compose)
+FIX = " Fix: "
 #: C0 and C1 controls, DEL, lone surrogates (undecodable bytes of a file name) and the invisible
 #: format characters that reorder or hide text (bidirectional overrides, zero-width marks)
 _CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u061c\u200b-\u200f\u2028-\u202e\u2060-\u2069\ufeff"
@@ -37,8 +39,21 @@ def escape(text: str) -> str:
 
 
 def printable(text: str) -> str:
-    """One line fit for a terminal: long lists and values cut, control characters escaped."""
-    return escape(_cap(_cut_values(_collapse_lists(text))))
+    """One line fit for a terminal: long lists and values cut, control characters escaped.
+    The fix is shortened on its own, so that a long message never pushes it out of view."""
+    body, sep, fix = text.rpartition(FIX)
+    if not sep:
+        body, fix = text, ""
+    fix = _cut(_shorten(fix), MAX_MESSAGE // 3)
+    return escape(_cut(_shorten(body), MAX_MESSAGE - len(sep) - len(fix)) + sep + fix)
+
+
+def _shorten(text: str) -> str:
+    return _cut_values(_collapse_lists(text))
+
+
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def _escape_char(match: re.Match) -> str:
@@ -61,6 +76,8 @@ def _pieces(text: str) -> list[str | _Hidden]:
         return list(text.split(SEPARATOR))
     head_end = text.rfind(SEPARATOR, 0, WINDOW)
     tail_start = text.find(SEPARATOR, len(text) - WINDOW)
+    if tail_start < 0:          # the last item is longer than the window
+        tail_start = text.rfind(SEPARATOR)
     if head_end < 0 or tail_start <= head_end:
         return [text[:WINDOW], _Hidden(1), text[-WINDOW:]]
     middle = text.count(SEPARATOR, head_end + len(SEPARATOR), tail_start) + 1
@@ -109,12 +126,3 @@ def _collapse_lists(text: str) -> str:
 
 def _cut_values(text: str) -> str:
     return _LONG_VALUE.sub(lambda m: m.group()[:MAX_VALUE] + "…", text)
-
-
-def _cap(text: str) -> str:
-    """At most MAX_MESSAGE characters: the middle is cut, the fix (what to do) is kept."""
-    if len(text) <= MAX_MESSAGE:
-        return text
-    fix = text.rfind(" Fix: ")
-    keep_end = len(text) - fix if 0 < fix and len(text) - fix < MAX_MESSAGE // 2 else MAX_MESSAGE // 4
-    return text[: MAX_MESSAGE - keep_end - 1] + "…" + text[-keep_end:]

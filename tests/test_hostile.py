@@ -1,0 +1,285 @@
+"""Hostile files (issue 14): each ends in exit 2 and one short, printable error line, in seconds
+and with little memory, or -- for a read-only install -- in a correct result.
+
+Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP), YAML nested or
+sized to exhaust the parser, numbers beyond every range, layouts of thousands of pads, terminal
+escape codes in topic and layout names, error lines that would grow with the input, and an
+install whose site-packages and home folder cannot be written.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import pytest
+
+from ifdt_cli import numba_cache
+from ifdt_cli.errors import IfdtWarning
+from ifdt_cli.printable import MAX_MESSAGE
+from conftest import SAMPLES, invoke
+from raw_logs import bare_mcap
+from test_bad_input import GOOD_JSON, assert_bad_input
+
+#: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs")
+ALIAS_BOMB = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
+#: a terminal title change and a screen clear
+ESCAPES = "\x1b]0;PWNED\x07\x1b[2J"
+
+
+def invoke_fast(*args: object, seconds: float = 10.0):
+    """`ifdt ARGS`, checked to return within the time (the hostile file did not stall it)."""
+    start = time.monotonic()
+    result = invoke(*args)
+    assert time.monotonic() - start < seconds, f"took {time.monotonic() - start:.1f} s"
+    return result
+
+
+def decompose_with(layout: Path, seconds: float = 10.0):
+    """`ifdt decompose` of a small tripod MCAP beside the layout file, with it (method vl: no
+    solver to warm up, the layout is read the same way for every method)."""
+    log = tripod_mcap(layout.parent / "t.mcap")
+    return invoke_fast("decompose", log, "--layout", layout, "-m", "vl", seconds=seconds)
+
+
+def tripod_mcap(path: Path, topics: dict[str, list[bytes]] | None = None, **kwargs) -> Path:
+    return bare_mcap(path, topics or {f"/pad{i}/force": [GOOD_JSON] * 3 for i in (1, 2, 3)}, **kwargs)
+
+
+def pads_yaml(count: int, first_id: int = 1) -> str:
+    return "object: {radius_m: 0.025}\npads:\n" + "".join(
+        f"  - {{id: {first_id + k}, angle_deg: {k * 360 / count}}}\n" for k in range(count))
+
+
+# --- YAML that would take the loader down ---------------------------------------------------
+
+def test_alias_bomb_in_a_layout_file(tmp_path):
+    layout = tmp_path / "bomb.yaml"
+    layout.write_text(ALIAS_BOMB)
+    err = assert_bad_input(decompose_with(layout), layout,
+                           r"the layout uses a YAML anchor or alias \(&name / \*name\) at line 1, column 4")
+    assert "write every value out in full" in err
+
+
+def test_alias_bomb_in_the_layout_record_of_an_mcap(tmp_path):
+    log = tripod_mcap(tmp_path / "m.mcap", metadata={"ifdt.layout": {"yaml": ALIAS_BOMB}})
+    assert_bad_input(invoke_fast("decompose", log, "-m", "vl"), f"{log} (metadata ifdt.layout)",
+                     r"uses a YAML anchor or alias")
+    info = invoke_fast("info", log)
+    assert info.exit_code == 0 and "uses a YAML anchor or alias" in info.stdout
+    assert len(info.stdout) < 5_000
+
+
+@pytest.mark.parametrize("text,what", [
+    ("pads: " + "[" * 100_000, r"(not valid YAML|nests lists or mappings more than 50 levels deep)"),
+    ("pads:\n  - {id: " + "9" * 5000 + ", angle_deg: 0}\n", r"holds a number with too many digits"),
+    ("pads:\n  - {id: 10" + "0" * 28 + ", angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer"),
+    ("name: x\nmade: 2024-13-45\n", r"holds a value that cannot be converted \(month must be in 1\.\.12\)"),
+], ids=["nested-100k-deep", "5000-digit-id", "id-1e29", "impossible-date"])
+def test_yaml_beyond_every_range(tmp_path, text, what):
+    layout = tmp_path / "deep.yaml"
+    layout.write_text("object: {radius_m: 0.025}\n" + text)
+    assert_bad_input(decompose_with(layout), layout, what)
+
+
+def test_huge_layout_file_is_not_read(tmp_path):
+    layout = tmp_path / "huge.yaml"
+    with layout.open("wb") as f:
+        f.truncate(8 << 30)          # 8 GiB, sparse: reading it whole would exhaust the memory
+    assert_bad_input(decompose_with(layout), layout, r"the layout file is larger than 4,194,304 bytes")
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="needs FIFOs")
+def test_layout_that_is_a_fifo_does_not_block(tmp_path):
+    layout = tmp_path / "pipe.yaml"
+    os.mkfifo(layout)
+    assert_bad_input(decompose_with(layout), layout, r"cannot read the layout \(not a regular file\)")
+
+
+@pytest.mark.parametrize("count", [65, 10_000])
+def test_layout_with_too_many_pads(tmp_path, count):
+    layout = tmp_path / "many.yaml"
+    layout.write_text(pads_yaml(count))
+    assert_bad_input(decompose_with(layout, seconds=20), layout,
+                     rf"field 'pads' lists {count:,} pads, more than the 64 the methods can decompose")
+
+
+def test_largest_layout_is_validated_quickly(tmp_path):
+    # 64 pads is the limit: accepted, and judged without a pairwise loop (well below a second)
+    from ifdt_cli.layout import parse_layout
+
+    start = time.monotonic()
+    layout = parse_layout(pads_yaml(64), source="64.yaml")
+    assert len(layout.pads) == 64 and time.monotonic() - start < 1.0
+
+
+# --- names that would drive the terminal, lines that would grow with the input -------------
+
+def test_escape_codes_in_a_topic_name_are_shown_escaped(tmp_path):
+    log = tripod_mcap(tmp_path / "esc.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON],
+                                              ESCAPES: [GOOD_JSON]})
+    err = assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log, r"no topic /pad3/force")
+    assert "\x1b" not in err and "\x07" not in err and r"\x1b]0;PWNED\x07\x1b[2J" in err
+    info = invoke("info", log, "--layout", "tripod-120")
+    assert info.exit_code == 0, info.output
+    assert "\x1b" not in info.output and r"\x1b]0;PWNED\x07" in info.stdout
+
+
+def test_escape_codes_in_a_layout_name_are_shown_escaped(tmp_path):
+    layout = tmp_path / "name.yaml"
+    layout.write_text(f'name: "{ESCAPES.encode("unicode_escape").decode()}\\u202e"\n' + pads_yaml(3))
+    info = invoke("info", tripod_mcap(tmp_path / "t.mcap"), "--layout", layout)
+    assert info.exit_code == 0, info.output
+    assert "\x1b" not in info.output and "\u202e" not in info.output
+    assert r"layout: \x1b]0;PWNED\x07\x1b[2J\u202e (--layout" in info.stdout
+
+
+def test_error_line_for_a_log_of_10000_topics_stays_short(tmp_path):
+    topics = {f"/sensor{k:05d}/force": [GOOD_JSON] for k in range(10_000)}
+    topics.update({"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON]})
+    log = bare_mcap(tmp_path / "wide.mcap", topics)
+    err = assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                           r"no topic /pad3/force \(pad 3\); its topics are: (/\w+/force, ){10}"
+                           r"\.\.\. and 9,992 more\. Fix: ")
+    assert len(err) < MAX_MESSAGE + 100
+
+
+def test_error_line_for_a_huge_csv_header_stays_short(tmp_path):
+    # 3,000 columns and a 100,000-character one (the CSV reader's own size limits are the
+    # readers' concern; here: what the message shows of them)
+    log = tmp_path / "wide.csv"
+    header = ["t_ns", *(f"column{k}" for k in range(3_000)), "x" * 100_000]
+    log.write_text(",".join(header) + "\n" + ",".join(["1"] * len(header)) + "\n")
+    err = assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                           r"missing columns pad1_fx, .*pad3_fz; the header is: t_ns, column0, column1, "
+                           r".*column9, \.\.\. and 2,991 more\. Fix: set each pad's `columns`")
+    assert len(err) < MAX_MESSAGE + 100 and "x" * 200 not in err
+
+
+# --- a read-only install --------------------------------------------------------------------
+
+@pytest.fixture
+def read_only_kernel_folders(tmp_path, monkeypatch):
+    """numba's own cache places unwritable (as in a read-only install), a private temp dir."""
+    places = {numba_cache.KERNEL_PACKAGE / "__pycache__", numba_cache._user_cache_dir()}
+    writable = numba_cache._writable
+    monkeypatch.setattr(numba_cache, "_writable", lambda folder: folder not in places and writable(folder))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "")      # so that the original state is restored after
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    numba = sys.modules.get("numba")
+    if numba is not None:                           # this process's numba is left as it was
+        monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)
+    return tmp_path
+
+
+def test_numba_cache_falls_back_to_a_private_temp_folder(read_only_kernel_folders, monkeypatch):
+    with pytest.warns(IfdtWarning, match=r"are not writable: the compiled kernels are cached in "):
+        folder = numba_cache.ensure_cache_dir()
+    assert folder.parent == read_only_kernel_folders and os.environ["NUMBA_CACHE_DIR"] == str(folder)
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+    # the next run reuses the folder, silently
+    monkeypatch.delenv("NUMBA_CACHE_DIR")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert numba_cache.ensure_cache_dir() == folder
+    # a folder set by the user is left alone
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "/somewhere/else")
+    assert numba_cache.ensure_cache_dir() is None and os.environ["NUMBA_CACHE_DIR"] == "/somewhere/else"
+
+
+@pytest.mark.skipif(not hasattr(os, "getuid"), reason="POSIX permissions")
+@pytest.mark.parametrize("plant", ["open-to-others", "symlink"])
+def test_numba_cache_never_uses_a_folder_others_can_write(read_only_kernel_folders, plant, monkeypatch):
+    expected = read_only_kernel_folders / f"ifdt-numba-{os.getuid()}"
+    if plant == "symlink":
+        elsewhere = read_only_kernel_folders / "elsewhere"
+        elsewhere.mkdir()
+        expected.symlink_to(elsewhere)
+    else:
+        expected.mkdir()
+        expected.chmod(0o777)
+    with pytest.warns(IfdtWarning):
+        folder = numba_cache.ensure_cache_dir()
+    assert folder != expected and folder.name.startswith("ifdt-numba-") and folder.parent == read_only_kernel_folders
+    assert stat.S_IMODE(folder.stat().st_mode) == 0o700
+
+
+def _site_packages() -> list[str]:
+    import site
+
+    return [p for p in site.getsitepackages() if Path(p).is_dir()]
+
+
+def _read_only_runner(probe: Path) -> list[str]:
+    """The command prefix under which a file without write permission cannot be written: none
+    for a user, and for root (who ignores permissions) root without the capabilities that
+    override them. Skips when neither can be had."""
+    prefix = []
+    if hasattr(os, "geteuid") and os.geteuid() == 0:
+        setpriv = shutil.which("setpriv")
+        if setpriv is None:
+            pytest.skip("running as root, and no setpriv to drop the permission override")
+        prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
+    touched = subprocess.run([*prefix, sys.executable, "-c", f"open({str(probe)!r}, 'w')"],
+                             capture_output=True)
+    if touched.returncode == 0:
+        pytest.skip("files without write permission can be written here")
+    return prefix
+
+
+def test_read_only_install_decomposes_the_dyad(tmp_path):
+    """A wheel installed into a fresh venv, the venv and HOME made read-only: `ifdt decompose`
+    works, with at most one line about the cache folder (issue 14, point 16)."""
+    source = tmp_path / "src"
+    repo = Path(__file__).resolve().parents[1]
+    shutil.copytree(repo / "ifdt_cli", source / "ifdt_cli", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(repo / name, source / name)
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(source), "-w",
+                            str(tmp_path / "dist")], capture_output=True, text=True, timeout=300)
+    wheels = list((tmp_path / "dist").glob("ifdt_cli-*.whl"))
+    if built.returncode != 0 or not wheels:
+        pytest.skip(f"the wheel cannot be built offline: {built.stderr.strip()[-300:]}")
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
+    python = venv / "bin" / "python"
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+                    "--no-index", str(wheels[0])], check=True, timeout=300)
+    # the dependencies come from this environment (a path in a .pth file; its own .pth files,
+    # such as an editable install of ifdt, are not read from there)
+    target = Path(subprocess.run([python, "-c", "import site; print(site.getsitepackages()[0])"],
+                                 capture_output=True, text=True, check=True).stdout.strip())
+    (target / "deps.pth").write_text("\n".join(_site_packages()) + "\n")
+    home, scratch, out = tmp_path / "home", tmp_path / "tmp", tmp_path / "out"
+    for folder in (home, scratch, out):
+        folder.mkdir()
+    try:
+        subprocess.run(["chmod", "-R", "a-w", str(venv), str(home)], check=True)
+        prefix = _read_only_runner(target / "probe")
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(home), "TMPDIR": str(scratch),
+               "LANG": "C.UTF-8"}
+        # run from the output folder: `python -c` puts the working folder (here: this tree) first
+        where = subprocess.run([*prefix, python, "-c", "import ifdt_cli; print(ifdt_cli.__file__)"],
+                               env=env, cwd=out, capture_output=True, text=True, check=True).stdout
+        assert where.startswith(str(venv)), where       # the installed wheel, not this tree
+        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", SAMPLES / "dyad.mcap", "-o",
+                              out / "x.parquet", "--no-progress"], env=env, cwd=out, capture_output=True,
+                             text=True, timeout=400)
+    finally:
+        subprocess.run(["chmod", "-R", "u+w", str(venv), str(home)], check=True)
+    assert run.returncode == 0, run.stderr
+    assert "Traceback" not in run.stderr and "544 samples: 544 ok" in run.stdout
+    assert (out / "x.parquet").stat().st_size > 0
+    notes = [line for line in run.stderr.splitlines() if line.startswith("warning:")]
+    assert len(notes) == 1 and f"cached in {scratch}" in notes[0], run.stderr
+    assert not list(venv.rglob("*.nbi")), "the read-only venv was written"
