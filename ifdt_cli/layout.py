@@ -17,7 +17,7 @@ import numpy as np
 import yaml
 
 from .errors import LayoutError
-from .layout_checks import check_pads, parse_partners
+from .layout_checks import check_pads, parse_partners, warn_if_collinear
 from .yamlsafe import MAX_CHARS, UnsafeYAMLError, load_yaml
 
 TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n",
@@ -252,6 +252,7 @@ def _build_layout(data: dict, source: str, text: str) -> Layout:
     pads = tuple(_build_pad(entry, k, radius, dims, default_sat, source) for k, entry in enumerate(raw_pads))
     check_pads(pads, dims, source)
     partners = parse_partners(data.get("partners"), [p.id for p in pads], source)
+    warn_if_collinear(pads, dims, source)   # last: a layout that is refused gets no warning
     return Layout(name=_text(data, "name", Path(source).stem, source), pads=pads, dims=dims,
                   friction_coefficient=mu, radius_m=radius, shape=shape, source=source, yaml_text=text,
                   partners=partners)

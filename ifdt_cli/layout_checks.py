@@ -28,12 +28,10 @@ COLLINEAR_RTOL = 1e-9
 
 
 def check_pads(pads: Sequence[Pad], dims: int, source: str) -> None:
-    """Refuse pads that share an id, a position, a topic or a CSV column; warn about a grasp
-    whose pads lie on one line (see :func:`warn_if_collinear`)."""
+    """Refuse pads that share an id, a position, a topic or a CSV column."""
     _unique_ids(pads, source)
     _distinct_positions(pads, dims, source)
     _unique_names(pads, source)
-    warn_if_collinear(pads, dims, source)
 
 
 def _unique_ids(pads: Sequence[Pad], source: str) -> None:
@@ -87,7 +85,7 @@ def _unique_names(pads: Sequence[Pad], source: str) -> None:
 
 
 def warn_if_collinear(pads: Sequence[Pad], dims: int, source: str) -> None:
-    """Warn (once) when the pads lie on one line in space: no force at such pads has a moment
+    """Warn (once per process) when the pads of an otherwise valid layout lie on one line in space: no force at such pads has a moment
     about that line, so the grasp matrix has rank 5 and the torque about the line cannot be
     recovered (the decomposition treats it as zero). Only that can happen: the force rows of
     the grasp matrix are full rank for any pads, and distinct pads in the plane always give

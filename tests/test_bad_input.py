@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 from mcap.reader import make_reader
 
-from ifdt_cli.layout import layout_to_yaml
+from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.writers import write_log
@@ -452,3 +453,116 @@ def test_damage_metadata_is_plain_text(tmp_path, logs):
     meta = pq.read_schema(tmp_path / "cut.ifdt.parquet").metadata
     assert meta[b"ifdt.damage"].decode().startswith("truncated MCAP: read ")
     assert json.loads(meta[b"ifdt.source"])["name"] == "cut.mcap"
+
+
+# --- layout fields checked for meaning, not only type (issue 14, points 4, 9, 11, 20) -----
+
+TRI = "object: {radius_m: 0.025}\npads:\n"
+
+
+def tri_pads(*extra: str) -> str:
+    """The tripod's three pads, each with its own extra fields ('' for none)."""
+    return TRI + "".join(f"  - {{id: {k + 1}, angle_deg: {90 + 120 * k}{', ' + e if e else ''}}}\n"
+                         for k, e in enumerate(extra))
+
+
+MEANING_CASES = [
+    ("gain-zero", tri_pads("gain: 0", "", ""), r"field 'pads\[0\] \(id 1\)\.gain' must be positive, got 0"),
+    ("gain-negative", tri_pads("", "gain: -1", ""), r"field 'pads\[1\] \(id 2\)\.gain' must be positive, got -1"),
+    ("gain-axis-zero", tri_pads("", "", "gain: [1, 1, 0]"),
+     r"field 'pads\[2\] \(id 3\)\.gain\[2\] \(z\)' must be positive, got 0"),
+    ("saturation-zero", "saturation_n: 0\n" + tri_pads("", "", ""), r"field 'saturation_n' must be positive"),
+    ("normal-not-unit", TRI + "  - {id: 1, position_m: [0.025, 0, 0], normal: [-2, 0, 0]}\n"
+                              "  - {id: 2, angle_deg: 120}\n  - {id: 3, angle_deg: 240}\n",
+     r"pads\[0\] \(id 1\)\.normal has length 2, not 1\. Fix: give the inward unit normal, e\.g\. normal: \[-1, 0, 0\]"),
+    ("normal-not-unit-planar", "dims: 2\n" + tri_pads("normal: [0, -0.6, 0.8]", "", ""),
+     r"pads\[0\] \(id 1\)\.normal has length 0\.6 \(of x and y; dims: 2\), not 1"),
+    ("id-beyond-int64", TRI + "  - {id: 100000000000000000000000000000, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer"),
+    ("too-many-pads", TRI + "".join(f"  - {{id: {k}, angle_deg: {k}}}\n" for k in range(1, 66)),
+     r"field 'pads' lists 65 pads, more than the 64 the methods can decompose\. Fix: use at most 64 pads"),
+    ("shared-topic", tri_pads("topic: /force", "topic: /force", ""),
+     r"pads\[1\] \(id 2\)\.topic /force is also the topic of pad 1"),
+    ("shared-column", tri_pads("", "columns: [pad1_fx, pad2_fy, pad2_fz]", ""),
+     r"pads\[1\] \(id 2\)\.columns names 'pad1_fx', which pad 1 reads already"),
+    ("one-column-thrice", tri_pads("columns: [f, f, f]", "", ""),
+     r"pads\[0\] \(id 1\)\.columns names 'f', which this pad reads already"),
+    ("time-column", tri_pads("columns: [t_ns, t_ns, t_ns]", "", ""),
+     r"pads\[0\] \(id 1\)\.columns names the time column 't_ns'"),
+    ("name-not-text", "name: [a, b]\n" + tri_pads("", "", ""), r"field 'name' must be a text"),
+]
+
+
+@pytest.mark.parametrize("name,text,what", MEANING_CASES, ids=[c[0] for c in MEANING_CASES])
+def test_layout_field_without_meaning(tmp_path, logs, name, text, what):
+    layout = write(tmp_path / "bad.layout.yaml", text)
+    for command in ("decompose", "compare"):
+        assert_bad_input(invoke(command, logs["csv"], "--layout", layout, "-m" if command == "decompose"
+                                else "--methods", "vl"), layout, what)
+    assert no_results(tmp_path) and no_results(logs["csv"].parent)
+
+
+def test_rounded_unit_normals_are_accepted(tmp_path, logs):
+    layout = write(tmp_path / "rounded.yaml", TRI + "  - {id: 1, position_m: [0, 0.025, 0], normal: [0, -1, 0]}\n"
+                   "  - {id: 2, angle_deg: 210, normal: [0.866, 0.5, 0]}\n"
+                   "  - {id: 3, angle_deg: 330, normal: [-0.866, 0.5, 0]}\n")
+    result = invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress", "-o", tmp_path / "r.parquet")
+    assert result.exit_code == 0, result.output
+    normals = load_layout(layout).inward_normals
+    assert np.allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-15)
+
+
+def test_collinear_pads_are_accepted_with_one_warning(tmp_path, logs):
+    # three pads one above the other: no force on them has a moment about their common line
+    text = TRI + "".join(f"  - {{id: {k}, angle_deg: 30, height_m: {0.01 * k}}}\n" for k in (1, 2, 3))
+    # refused for another field: the error alone, no warning before it
+    refused = write(tmp_path / "refused.yaml", text + "partners: {a: [9]}\n")
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", refused, "-m", "vl"), refused, r"names pad 9")
+    layout = write(tmp_path / "line.yaml", text)
+    result = invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress",
+                    "-o", tmp_path / "line.parquet")
+    assert result.exit_code == 0, result.output
+    warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1, result.stderr
+    assert re.search(rf"warning: {re.escape(str(layout))}: pads 1, 2, 3 lie on one line \(direction \[0, 0, 1\] "
+                     r"through \[0\.02165, 0\.0125, 0\.02\] m\): the torque about that line cannot be recovered "
+                     r".*Fix: add a pad off that line", warnings[0]), warnings[0]
+    assert (tmp_path / "line.parquet").exists()
+
+
+def test_layout_off_a_line_gives_no_warning(tmp_path, logs):
+    result = invoke("decompose", logs["csv"], "--layout", "tripod-120", "-m", "vl", "--no-progress",
+                    "-o", tmp_path / "tri.parquet")
+    assert result.exit_code == 0 and "warning:" not in result.stderr, result.output
+
+
+# --- partners (issue 13, point 3) ---------------------------------------------------------
+
+def test_dyad_preset_names_its_partners_and_keeps_them_in_its_yaml():
+    assert DYAD.partners == {"partner1": (1, 2), "partner2": (3, 4)}
+    assert TRIPOD.partners == {}
+    rebuilt = parse_layout(layout_to_yaml(replace(DYAD, yaml_text="")), source="rebuilt")
+    assert rebuilt.partners == DYAD.partners and list(rebuilt.partners) == ["partner1", "partner2"]
+
+
+def test_partners_keep_the_order_written():
+    layout = parse_layout(tri_pads("", "", "") + "partners: {zed: [3], alpha: [2, 1]}\n", source="p.yaml")
+    assert list(layout.partners.items()) == [("zed", (3,)), ("alpha", (2, 1))]
+
+
+PARTNER_CASES = [
+    ("unknown-pad", "{a: [1, 7]}", r"field 'partners\.a' names pad 7, which the layout does not have\. "
+                                   r"Fix: use ids of 'pads' \(1, 2, 3\)"),
+    ("pad-in-two", "{a: [1, 2], b: [2, 3]}", r"field 'partners\.b' names pad 2 also in partners\.a"),
+    ("pad-twice", "{a: [1, 1]}", r"field 'partners\.a' names pad 1 twice"),
+    ("empty-list", "{a: []}", r"field 'partners\.a' must be a non-empty list of pad ids"),
+    ("not-ids", "{a: [one]}", r"field 'partners\.a' must be a non-empty list of pad ids, got \['one'\]"),
+    ("number-name", "{1: [1, 2]}", r"partner name 1 in 'partners' is not a name\. Fix: write the name as text"),
+    ("not-a-mapping", "[1, 2]", r"field 'partners' must map partner names to lists of pad ids"),
+]
+
+
+@pytest.mark.parametrize("name,value,what", PARTNER_CASES, ids=[c[0] for c in PARTNER_CASES])
+def test_bad_partners(tmp_path, logs, name, value, what):
+    layout = write(tmp_path / "partners.yaml", tri_pads("", "", "") + f"partners: {value}\n")
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl"), layout, what)
