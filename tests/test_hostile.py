@@ -28,9 +28,12 @@ from conftest import SAMPLES, invoke
 from raw_logs import bare_mcap
 from test_bad_input import GOOD_JSON, assert_bad_input
 
-#: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs")
-ALIAS_BOMB = "a: &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
-    f"{b}: &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
+#: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs"), as the
+#: name of an otherwise valid layout, so that a loader that expands it is taken down by str(name)
+ALIAS_BOMB = ("name:\n  - &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"  - &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
+    + "object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
+    "  - {id: 3, angle_deg: 330}\n")
 #: a terminal title change and a screen clear
 ESCAPES = "\x1b]0;PWNED\x07\x1b[2J"
 
@@ -65,7 +68,7 @@ def test_alias_bomb_in_a_layout_file(tmp_path):
     layout = tmp_path / "bomb.yaml"
     layout.write_text(ALIAS_BOMB)
     err = assert_bad_input(decompose_with(layout), layout,
-                           r"the layout uses a YAML anchor or alias \(&name / \*name\) at line 1, column 4")
+                           r"the layout uses a YAML anchor or alias \(&name / \*name\) at line 2, column 5")
     assert "write every value out in full" in err
 
 
@@ -76,6 +79,21 @@ def test_alias_bomb_in_the_layout_record_of_an_mcap(tmp_path):
     info = invoke_fast("info", log)
     assert info.exit_code == 0 and "uses a YAML anchor or alias" in info.stdout
     assert len(info.stdout) < 5_000
+
+
+def test_alias_bomb_in_the_metadata_of_a_results_file(tmp_path):
+    import pyarrow.parquet as pq
+
+    log = tripod_mcap(tmp_path / "m.mcap")
+    result = tmp_path / "m.parquet"
+    assert invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "-o", result, "--no-progress").exit_code == 0
+    table = pq.read_table(result)
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"ifdt.layout": ALIAS_BOMB.encode()}),
+                   result)
+    # the figure is drawn from the position columns, without the layout's top view
+    plotted = invoke_fast("plot", result, "-o", tmp_path / "m.png", seconds=60)
+    assert plotted.exit_code == 0, plotted.output
+    assert (tmp_path / "m.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("text,what", [
