@@ -8,6 +8,7 @@ surface normal, y_pad = +z of the object, x_pad = y_pad x z_pad. Readings are ne
 from __future__ import annotations
 
 import difflib
+import math
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -200,13 +201,26 @@ def _check_fields(data: dict, allowed: tuple[str, ...], where: str, source: str)
 
 
 def _number(value: Any, name: str, source: str, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+    number = _finite(value)
+    if number is None:
         raise LayoutError(f"field '{name}' must be a number, got {value!r}", source=source,
                           fix=f"write '{name}' as a plain number.")
-    if positive and value <= 0:
+    if positive and number <= 0:
         raise LayoutError(f"field '{name}' must be positive, got {value!r}", source=source,
                           fix=f"give '{name}' a value > 0.")
-    return float(value)
+    return number
+
+
+def _finite(value: Any) -> float | None:
+    """A YAML number as a finite float; None for anything else (an integer beyond the float
+    range, 1e400, .inf and .nan included)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        number = float(value)
+    except OverflowError:
+        return None
+    return number if math.isfinite(number) else None
 
 
 def _vector(value: Any, name: str, source: str, length: tuple[int, ...] = (3,)) -> tuple[float, ...]:
@@ -358,9 +372,9 @@ def _gain(value: Any, name: str, source: str) -> tuple[float, float, float]:
     """Calibration gain per axis (one number for all three, or a list of three); each > 0:
     a gain of 0 would silence the axis and a negative one flip it, both without a trace."""
     gains = _vector(value, name, source) if isinstance(value, list) else (_number(value, name, source),) * 3
-    for axis, gain in zip(AXES, gains):
+    for index, gain in enumerate(gains):
         if gain <= 0:
-            label = f"{name}[{AXES.index(axis)}] ({axis})" if isinstance(value, list) else name
+            label = f"{name}[{index}] ({AXES[index]})" if isinstance(value, list) else name
             raise LayoutError(f"field '{label}' must be positive, got {gain:g}", source=source,
                               fix="give the sensor's calibration factor (> 0) for every axis; a sensor "
                                   "mounted the other way round is described by its normal or frame: object.")

@@ -490,6 +490,8 @@ MEANING_CASES = [
     ("time-column", tri_pads("columns: [t_ns, t_ns, t_ns]", "", ""),
      r"pads\[0\] \(id 1\)\.columns names the time column 't_ns'"),
     ("name-not-text", "name: [a, b]\n" + tri_pads("", "", ""), r"field 'name' must be a text"),
+    ("integer-beyond-float", tri_pads("height_m: 1" + "0" * 400, "", ""),
+     r"field 'pads\[0\] \(id 1\)\.height_m' must be a number, got 10{99}…\. Fix"),
 ]
 
 
