@@ -125,4 +125,9 @@ def _collapse_lists(text: str) -> str:
 
 
 def _cut_values(text: str) -> str:
-    return _LONG_VALUE.sub(lambda m: m.group()[:MAX_VALUE] + "…", text)
+    """Every value longer than MAX_VALUE cut with "…", keeping the punctuation that ends it."""
+    def cut(match: re.Match) -> str:
+        value = match.group()
+        kept = value.rstrip(".,;:)'\"")
+        return kept[:MAX_VALUE] + "…" + value[len(kept):]
+    return _LONG_VALUE.sub(cut, text)

@@ -183,6 +183,21 @@ def test_error_line_for_a_huge_csv_header_stays_short(tmp_path):
     assert len(err) < MAX_MESSAGE + 100 and "x" * 200 not in err
 
 
+def test_any_message_is_printed_short_and_inert():
+    from ifdt_cli.printable import printable
+
+    items = ", ".join(f"c{k}" for k in range(5_000_000))          # a 50 MB header
+    start = time.monotonic()
+    line = printable(f"x.csv: the header is: {items}. Fix: list them, or not")
+    assert time.monotonic() - start < 5
+    assert line == ("x.csv: the header is: c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, ... and 4,999,990 more. "
+                    "Fix: list them, or not")
+    assert printable("a\x1b[2Jb\u202ec\udcff\nd") == r"a\x1b[2Jb\u202ec\udcff\nd"
+    assert printable("line 3, column t: 'x' is bad. Fix: a, b") == "line 3, column t: 'x' is bad. Fix: a, b"
+    long = printable("value " + "v" * 10_000_000 + ". Fix: shorten it")
+    assert long == "value " + "v" * 100 + "…. Fix: shorten it"
+
+
 # --- a read-only install --------------------------------------------------------------------
 
 @pytest.fixture
