@@ -19,7 +19,7 @@ import yaml
 
 from .errors import LayoutError
 from .layout_checks import check_pads, parse_partners, warn_if_collinear
-from .yamlsafe import MAX_CHARS, UnsafeYAMLError, load_yaml
+from .yamlsafe import MAX_CHARS, UnsafeYAMLError, dump_yaml, load_yaml
 
 TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n",
               "partners")
@@ -188,7 +188,7 @@ def layout_to_yaml(layout: Layout) -> str:
             "friction_coefficient": layout.friction_coefficient, "pads": pads}
     if layout.partners:
         data["partners"] = {name: list(ids) for name, ids in layout.partners.items()}
-    return yaml.safe_dump(data, sort_keys=False)
+    return dump_yaml(data)
 
 
 def _check_fields(data: dict, allowed: tuple[str, ...], where: str, source: str) -> None:

@@ -76,3 +76,16 @@ def load_yaml(text: str) -> Any:
                                   "write numbers with at most a few dozen digits.") from err
         raise UnsafeYAMLError(f"holds a value that cannot be converted ({err})",
                               "quote the value if it is text, or correct it.") from err
+
+
+class _Dumper(yaml.SafeDumper):
+    """The safe dumper, writing a value that appears twice in full both times: its output must
+    load with :func:`load_yaml`, which refuses the anchors PyYAML would write instead."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def dump_yaml(data: Any) -> str:
+    """YAML text of plain data (mappings in their order) that :func:`load_yaml` reads back."""
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False)

@@ -109,6 +109,15 @@ def test_yaml_beyond_every_range(tmp_path, text, what):
     assert_bad_input(decompose_with(layout), layout, what)
 
 
+def test_yaml_written_by_ifdt_reads_back_without_aliases():
+    from ifdt_cli.yamlsafe import dump_yaml, load_yaml
+
+    shared = [0.0, 0.0, 1.0]          # PyYAML's own dumper would write &id001 / *id001 here
+    data = {"pads": [{"id": 1, "normal": shared}, {"id": 2, "normal": shared}]}
+    text = dump_yaml(data)
+    assert "&" not in text and "*" not in text and load_yaml(text) == data
+
+
 def test_huge_layout_file_is_not_read(tmp_path):
     layout = tmp_path / "huge.yaml"
     with layout.open("wb") as f:
