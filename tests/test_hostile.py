@@ -1,10 +1,10 @@
 """Hostile files (issue 14): each ends in exit 2 and one short, printable error line, in seconds
 and with little memory, or -- for a read-only install -- in a correct result.
 
-Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP), YAML nested or
-sized to exhaust the parser, numbers beyond every range, layouts of thousands of pads, terminal
-escape codes in topic and layout names, error lines that would grow with the input, and an
-install whose site-packages and home folder cannot be written.
+Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP, the metadata of a
+results file), YAML nested or sized to exhaust the parser, numbers beyond every range, layouts of
+thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
+with the input, and an install whose site-packages and home folder cannot be written.
 """
 
 from __future__ import annotations
@@ -57,9 +57,10 @@ def tripod_mcap(path: Path, topics: dict[str, list[bytes]] | None = None, **kwar
     return bare_mcap(path, topics or {f"/pad{i}/force": [GOOD_JSON] * 3 for i in (1, 2, 3)}, **kwargs)
 
 
-def pads_yaml(count: int, first_id: int = 1) -> str:
+def pads_yaml(count: int) -> str:
+    """A layout of `count` pads around a cylinder."""
     return "object: {radius_m: 0.025}\npads:\n" + "".join(
-        f"  - {{id: {first_id + k}, angle_deg: {k * 360 / count}}}\n" for k in range(count))
+        f"  - {{id: {k + 1}, angle_deg: {k * 360 / count}}}\n" for k in range(count))
 
 
 # --- YAML that would take the loader down ---------------------------------------------------
