@@ -30,9 +30,8 @@ from collections.abc import Mapping
 
 import numpy as np
 import pandas as pd
-import yaml
-
 from .errors import InputError
+from .layout import parse_layout
 
 #: the summary table's columns and their pandas types, in order (the same for every trial)
 COLUMNS: dict[str, str] = {
@@ -66,27 +65,11 @@ NEEDED = ["sample", "method", "contact", "status", *FM, *FC]
 def partners_from_layout(text: str | None, source: str) -> dict[str, tuple[int, ...]]:
     """The ``partners:`` mapping (partner name -> pad ids) of a layout's YAML text; {} without one.
 
-    source names the file in errors (InputError, exit 2)."""
+    The text is parsed and checked as every layout is (layout.parse_layout); source names the
+    file in errors (exit 2)."""
     if not text:
         return {}
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        raise InputError("its ifdt.layout metadata is not valid YAML", source=source,
-                         fix="write the results again with `ifdt decompose` or `ifdt compare`.") from err
-    raw = data.get("partners") if isinstance(data, dict) else None
-    if raw is None:
-        return {}
-    fix = "in the layout, give partners as a mapping of a name to a list of pad ids, e.g. {left: [1, 2]}."
-    if not isinstance(raw, dict) or not raw:
-        raise InputError("the layout's 'partners' is not a mapping of names to pad ids", source=source, fix=fix)
-    partners = {}
-    for name, pads in raw.items():
-        ids = pads if isinstance(pads, list) else [pads]
-        if not ids or not all(isinstance(p, int) and not isinstance(p, bool) for p in ids):
-            raise InputError(f"the layout's partner '{name}' has pad ids {pads!r}", source=source, fix=fix)
-        partners[str(name)] = tuple(ids)
-    return partners
+    return parse_layout(text, source=f"{source} (metadata ifdt.layout)").partners
 
 
 def summarise(frame: pd.DataFrame, partners: Mapping[str, tuple[int, ...]] | None = None, *,

@@ -14,6 +14,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
 from conftest import DYAD, TRIPOD, invoke
 from ifdt_cli.model import Stream
@@ -46,8 +47,10 @@ def results(tmp_path_factory) -> dict:
         assert result.exit_code == 0, result.output
     dyad = pq.read_table(folder / "dyad.ifdt.parquet")
     meta = dict(dyad.schema.metadata)
-    # the layout as it will be written once Layout has partners: the YAML with a partners block
-    meta[b"ifdt.layout"] += b"\npartners:\n  one: [1, 2]\n  two: [3, 4]\n"
+    # partners of our own naming in place of the preset's
+    layout = yaml.safe_load(meta[b"ifdt.layout"])
+    layout["partners"] = {"one": [1, 2], "two": [3, 4]}
+    meta[b"ifdt.layout"] = yaml.safe_dump(layout).encode()
     # switches at known samples (a short smooth trial may have none), in place of ifdt's own
     switch = pa.array((dyad.column("sample").to_numpy() % SWITCH_EVERY) == 3)
     if "switch" in dyad.column_names:
@@ -184,11 +187,18 @@ def test_compare_results_have_one_row_per_method_and_contact(tmp_path, results):
 
 
 def test_partners_from_the_layout_text():
+    import yaml
+
+    from ifdt_cli.layout import layout_to_yaml, load_layout
+
     assert partners_from_layout(None, "x") == {}
-    assert partners_from_layout("name: a\npads: []\n", "x") == {}
-    assert partners_from_layout("partners: {left: [1, 2], right: 3}\n", "x") == {"left": (1, 2), "right": (3,)}
-    with pytest.raises(Exception, match="x: the layout's partner 'left' has pad ids"):
-        partners_from_layout("partners: {left: [one]}\n", "x")
+    dyad = layout_to_yaml(load_layout("dyad-120-60-120-60"))
+    assert partners_from_layout(dyad, "x") == {"partner1": (1, 2), "partner2": (3, 4)}
+    assert partners_from_layout(layout_to_yaml(load_layout("tripod-120")), "x") == {}
+    bad = yaml.safe_load(dyad)
+    bad["partners"] = {"left": [1, 9]}
+    with pytest.raises(Exception, match=r"x \(metadata ifdt.layout\).*partner"):
+        partners_from_layout(yaml.safe_dump(bad), "x")
 
 
 def test_no_partners_without_rows_for_them():

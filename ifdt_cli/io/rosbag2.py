@@ -103,8 +103,10 @@ class Rosbag2Log(LogReader):
             return None
         import yaml
 
+        from ..yamlsafe import load_yaml
+
         try:
-            info = yaml.safe_load((self.path / METADATA_FILE).read_text())["rosbag2_bagfile_information"]
+            info = load_yaml((self.path / METADATA_FILE).read_text())["rosbag2_bagfile_information"]
         except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
             raise InputError(f"{METADATA_FILE} cannot be read ({err})", source=str(self.path),
                              fix="give a bag folder as ROS 2 or rosbags wrote it.") from err
