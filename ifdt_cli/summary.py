@@ -69,7 +69,7 @@ def partners_from_layout(text: str | None, source: str) -> dict[str, tuple[int, 
     file in errors (exit 2)."""
     if not text:
         return {}
-    return parse_layout(text, source=f"{source} (metadata ifdt.layout)").partners
+    return parse_layout(text, source=source).partners
 
 
 def summarise(frame: pd.DataFrame, partners: Mapping[str, tuple[int, ...]] | None = None, *,

@@ -197,7 +197,7 @@ def test_partners_from_the_layout_text():
     assert partners_from_layout(layout_to_yaml(load_layout("tripod-120")), "x") == {}
     bad = yaml.safe_load(dyad)
     bad["partners"] = {"left": [1, 9]}
-    with pytest.raises(Exception, match=r"x \(metadata ifdt.layout\).*partner"):
+    with pytest.raises(Exception, match=r"x: .*partners\.left"):
         partners_from_layout(yaml.safe_dump(bad), "x")
 
 
@@ -234,7 +234,7 @@ def test_bad_input_names_the_file_and_the_fix(tmp_path, results):
     meta = dict(table.schema.metadata)
     meta[b"ifdt.layout"] += b"\npartners: {one: [1, 9]}\n"
     pq.write_table(table.replace_schema_metadata(meta), wrong)
-    assert_bad_input(invoke("summary", wrong), wrong, "partner 'one' names pad 9")
+    assert_bad_input(invoke("summary", wrong), wrong, "partners.one' names pad 9")
 
 
 def test_csv_on_stdout_is_the_table(results):
