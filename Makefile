@@ -30,7 +30,11 @@ test: lint
 demo: install
 	$(BIN)/python scripts/demo.py
 
+# the solver bench measures the package as it was at BENCH_BASELINE beside this tree, in one run
+BENCH_BASELINE ?= 6b7dd42
 bench: install
+	$(BIN)/python scripts/bench_solver.py --baseline $(BENCH_BASELINE)
+	$(BIN)/python scripts/bench_io.py
 	$(BIN)/python scripts/bench.py
 
 samples: install

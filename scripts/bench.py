@@ -1,12 +1,9 @@
-"""`make bench`: speed of the IFDT solvers and of parallel jobs, measured in one run.
+"""`make bench`, solver internals and parallel jobs: the compiled relaxation kernel against its
+numpy reference, and `--jobs 1` against `--jobs 2` on the bundled logs (`make bench` runs
+scripts/bench_solver.py and scripts/bench_io.py first). Ratios are what to read: the machines
+are shared and noisy.
 
-Builds 20,000-sample 3-pad and 4-pad trials with the simulator (20 s at 1 kHz), decomposes them
-with every IFDT solver and prints one table: samples/s, median iterations, certified share, the
-largest objective difference to the best of all solvers (relative), and the real-time factor at
-1 kHz. Then the compiled relaxation kernel against its numpy reference, and `--jobs 1` against
-`--jobs 2` on the bundled logs. Ratios are what to read: the machines are shared and noisy.
-
-    python scripts/bench.py [--samples 20000] [--ipopt-samples 2000] [--quick]
+    python scripts/bench.py [--samples 20000] [--quick]
 """
 
 from __future__ import annotations
@@ -24,10 +21,9 @@ sys.path.insert(0, str(ROOT))
 
 from ifdt_cli.align import align_streams  # noqa: E402
 from ifdt_cli.layout import load_layout  # noqa: E402
-from ifdt_cli.methods import decompose  # noqa: E402
 from ifdt_cli.simulate import simulate_trial  # noqa: E402
 from ifdt_cli.solvers.problem import split_groups  # noqa: E402
-from ifdt_cli.solvers.relaxation import shor_bound, shor_bound_numpy  # noqa: E402
+from ifdt_cli.solvers.relaxation import MAX_ITER, shor_bound, shor_bound_numpy  # noqa: E402
 
 
 def trial_forces(layout_name: str, samples: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
@@ -42,31 +38,20 @@ def trial_forces(layout_name: str, samples: int, seed: int = 1) -> tuple[np.ndar
 
 
 def table(header: list[str], rows: list[list[str]]) -> str:
-    widths = [max(len(str(r[k])) for r in [header, *rows]) for k in range(len(header))]
-    return "\n".join("  ".join(str(c).rjust(w) if k else str(c).ljust(w) for k, (c, w) in enumerate(zip(r, widths)))
-                     for r in [header, *rows])
+    """A rich table as text: first column left-aligned, the rest right-aligned."""
+    import io
 
+    from rich.console import Console
+    from rich.table import Table
 
-def solver_table(samples: int, ipopt_samples: int) -> str:
-    rows = []
-    for layout_name in ("tripod-120", "dyad-120-60-120-60"):
-        forces, positions = trial_forces(layout_name, samples)
-        decompose(forces[:50], positions, "ifdt")          # compile the kernel outside the timing
-        runs = {}
-        for solver, count in (("batch", len(forces)), ("ipopt", min(ipopt_samples, len(forces)))):
-            start = time.perf_counter()
-            result = decompose(forces[:count], positions, "ifdt", solver=solver)
-            runs[solver] = (result, time.perf_counter() - start)
-        common = min(r.n_samples for r, _ in runs.values())
-        best = np.max([r.objective[:common] for r, _ in runs.values()], axis=0)
-        for solver, (result, seconds) in runs.items():
-            rate = result.n_samples / seconds
-            diff = np.max(np.abs(result.objective[:common] - best) / np.maximum(best, 1e-300))
-            rows.append([f"{len(positions)} pads", solver, result.n_samples, f"{rate:,.0f}",
-                         f"{np.median(result.iterations):.0f}",
-                         f"{np.mean(result.diagnostics['certified']):.2%}", f"{diff:.1e}", f"{rate / 1000:.1f}x"])
-    return table(["log", "solver", "samples", "samples/s", "median it", "certified", "max obj diff",
-                  "real-time @1kHz"], rows)
+    shown = Table(*header)
+    for k in range(1, len(header)):
+        shown.columns[k].justify = "right"
+    for row in rows:
+        shown.add_row(*(str(cell) for cell in row))
+    out = io.StringIO()
+    Console(file=out, width=120).print(shown)
+    return out.getvalue().rstrip()
 
 
 def kernel_table(samples: int) -> str:
@@ -75,9 +60,14 @@ def kernel_table(samples: int) -> str:
         forces, positions = trial_forces(layout_name, samples)
         group = split_groups(forces, positions)[0]
         shor_bound(group.blocks, group.forces[:10], polish=False)
+        shor_bound(group.blocks, group.forces[:10], polish=False, logdet=False)
         timings = {}
-        for name, run in (("numba, polish", lambda: shor_bound(group.blocks, group.forces)),
-                          ("numba, no polish", lambda: shor_bound(group.blocks, group.forces, polish=False)),
+        # the first row is what `ifdt` runs; the next two the numpy reference's own path compiled
+        for name, run in (("numba, log det, 30 steps", lambda: shor_bound(group.blocks, group.forces)),
+                          ("numba, same path, polish",
+                           lambda: shor_bound(group.blocks, group.forces, logdet=False, max_iter=MAX_ITER)),
+                          ("numba, same path", lambda: shor_bound(group.blocks, group.forces, polish=False,
+                                                                  logdet=False, max_iter=MAX_ITER)),
                           ("numpy reference", lambda: shor_bound_numpy(group.blocks, group.forces))):
             start = time.perf_counter()
             out = run()
@@ -90,7 +80,8 @@ def kernel_table(samples: int) -> str:
 
 
 def jobs_table() -> str:
-    from ifdt_cli.parallel import run_batch
+    from ifdt_cli.parallel import local_executor, run_batch
+    from ifdt_cli.pipeline import RunPlan
 
     logs = sorted((ROOT / "sample_logs").glob("*.mcap")) + sorted((ROOT / "sample_logs").glob("*.csv"))
     rows = []
@@ -98,8 +89,10 @@ def jobs_table() -> str:
         timings = {}
         for jobs in (1, 2):
             for solver in ("batch", "ipopt"):
+                plan = RunPlan(options={"solver": solver}, output_dir=Path(folder))
                 start = time.perf_counter()
-                summaries = run_batch(logs, output_dir=Path(folder), options={"solver": solver}, jobs=jobs)
+                with local_executor(jobs, len(logs)) as executor:
+                    summaries = run_batch(logs, plan, executor)
                 timings[jobs, solver] = (time.perf_counter() - start, sum(s.samples for s in summaries))
         for solver in ("batch", "ipopt"):
             base = timings[1, solver][0]
@@ -112,15 +105,12 @@ def jobs_table() -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--samples", type=int, default=20000)
-    parser.add_argument("--ipopt-samples", type=int, default=2000,
-                        help="samples given to the (slow) ipopt solver; the batch solver gets all")
     parser.add_argument("--quick", action="store_true", help="2,000 samples, for a smoke test")
     args = parser.parse_args()
     if args.quick:
-        args.samples = args.ipopt_samples = 2000
-    print(f"IFDT solvers on simulated 1 kHz trials ({args.samples:,} samples; ipopt on {args.ipopt_samples:,})")
-    print(solver_table(args.samples, args.ipopt_samples), flush=True)
-    print("\nShor relaxation, compiled kernel against its numpy reference (same Newton path)")
+        args.samples = 2000
+    print(f"Shor relaxation on simulated 1 kHz trials ({args.samples:,} samples), compiled kernel against "
+          "its numpy reference")
     print(kernel_table(args.samples), flush=True)
     print("\nParallel jobs on the bundled sample logs (ifdt, all logs in one call)")
     print(jobs_table())

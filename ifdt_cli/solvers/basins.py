@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .bnb import POOL, _ascend, _ray, _remember, _start_points
+from .bnb import POOL, _ascend, _ray, _remember, _start_points, live_contacts_of
 
 #: two local maxima closer than this fraction of the optimum's length are the same basin
 BASIN_TOL = 1e-3
@@ -93,13 +93,7 @@ def track_basins(blocks, forces, best, restart, exact):
     samples = forces.shape[0]
     runner_up = np.full(samples, np.nan)
     switch = np.zeros(samples, dtype=np.bool_)
-    live = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            for p in range(m):
-                s += blocks[i, a, p] ** 2
-        live[i] = s > 1e-14
+    live = live_contacts_of(blocks)
     pool = np.zeros((POOL, m))
     pool_size = 0
     fresh = np.zeros((POOL, m))

@@ -53,6 +53,20 @@ POOL = 4
 
 
 @njit(cache=True, error_model="numpy")
+def live_contacts_of(blocks):
+    """Contacts whose block A_i is not zero (a zero-force contact's is): those that constrain z."""
+    n, d, m = blocks.shape
+    live = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        s = 0.0
+        for a in range(d):
+            for p in range(m):
+                s += blocks[i, a, p] ** 2
+        live[i] = s > 1e-14
+    return live
+
+
+@njit(cache=True, error_model="numpy")
 def _ray(blocks, forces, z, out):
     """The boundary point along the ray through z (problem.ray_to_boundary for one point);
     returns its squared length."""
@@ -454,6 +468,19 @@ def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab,
 
 
 @njit(cache=True, error_model="numpy")
+def _improve(blocks, forces, live, candidate, best, best_value, pool, pool_size):
+    """Polish a node's boundary point; if it beats the best point, it becomes the best (copied
+    into best) and joins the pool of local maxima. Returns (best value, pool size)."""
+    value, _ = _ascend(blocks, forces, live, candidate)
+    if value > best_value:
+        best_value = value
+        for p in range(best.shape[0]):
+            best[p] = candidate[p]
+        pool_size = _remember(pool, pool_size, candidate, value)
+    return best_value, pool_size
+
+
+@njit(cache=True, error_model="numpy")
 def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root_y, nodes, gap, pool, pool_size):
     """Tighten one normalised sample's bound and improve its point.
 
@@ -479,13 +506,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     lin = np.zeros((kmax, m))
     const = np.zeros(kmax)
     live = np.zeros(kmax, dtype=np.bool_)
-    live_contacts = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            for p in range(m):
-                s += blocks[i, a, p] ** 2
-        live_contacts[i] = s > 1e-14
+    live_contacts = live_contacts_of(blocks)
     radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)   # |z| <= radius on the feasible set
     candidate = np.empty(m)
     mu = np.zeros(kmax)
@@ -508,12 +529,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             return best_value, root_bound, spent, pool_size
         root_bound = min(root_bound, bound)
         if value > best_value:
-            value, _ = _ascend(blocks, forces, live_contacts, candidate)
-            if value > best_value:
-                best_value = value
-                for p in range(m):
-                    best[p] = candidate[p]
-                pool_size = _remember(pool, pool_size, candidate, value)
+            best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
+                                             pool_size)
     for p in range(m):
         node_y[0, p] = y[p]
     _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
@@ -596,12 +613,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             for p in range(m):
                 node_y[child, p] = y[p]
             if value > best_value * (1.0 + 1e-12):
-                value, _ = _ascend(blocks, forces, live_contacts, candidate)
-                if value > best_value:
-                    best_value = value
-                    for p in range(m):
-                        best[p] = candidate[p]
-                    pool_size = _remember(pool, pool_size, candidate, value)
+                best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
+                                                 pool_size)
             bound = min(bound, top)
             if bound > prune_below:
                 _split_direction(factor, rank, count, mu, m, node_dir[child], node_lo[child], node_hi[child],
@@ -689,13 +702,7 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
     pool = np.zeros((POOL, m))
     pool_size = 0
     fresh = np.zeros((POOL, m))
-    live = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            for p in range(m):
-                s += blocks[i, a, p] ** 2
-        live[i] = s > 1e-14
+    live = live_contacts_of(blocks)
     point = np.empty(m)
     for k in range(k_open):
         s = open_index[k]

@@ -35,22 +35,6 @@ def _cholesky(a, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _cho_solve(low, b, out):
-    """Solve (L L^T) x = b for one right-hand side."""
-    n = low.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= low[i, k] * out[k]
-        out[i] = s / low[i, i]
-    for i in range(n - 1, -1, -1):
-        s = out[i]
-        for k in range(i + 1, n):
-            s -= low[k, i] * out[k]
-        out[i] = s / low[i, i]
-
-
-@njit(cache=True, error_model="numpy")
 def _forward(low, rhs, out):
     """out = L^{-1} rhs for a lower triangular L."""
     n = low.shape[0]
@@ -58,6 +42,18 @@ def _forward(low, rhs, out):
         s = rhs[i]
         for k in range(i):
             s -= low[i, k] * out[k]
+        out[i] = s / low[i, i]
+
+
+@njit(cache=True, error_model="numpy")
+def _cho_solve(low, b, out):
+    """Solve (L L^T) x = b for one right-hand side."""
+    n = low.shape[0]
+    _forward(low, b, out)
+    for i in range(n - 1, -1, -1):
+        s = out[i]
+        for k in range(i + 1, n):
+            s -= low[k, i] * out[k]
         out[i] = s / low[i, i]
 
 
