@@ -49,7 +49,7 @@ class Choice(str, Enum):
     @classmethod
     def unknown(cls, value: str) -> str:
         """The message for a name that is not one of the choices."""
-        return f"'{value}' is not a known {cls.__name__.lower()}"
+        return UNKNOWN.get(cls.__name__, "'{}' is not a known " + cls.__name__.lower()).format(value)
 
 
 class Method(Choice):
@@ -60,20 +60,12 @@ class Method(Choice):
     yn = "yn"
     two_finger = "two-finger"
 
-    @classmethod
-    def unknown(cls, value: str) -> str:
-        return f"unknown method '{value}'"
-
 
 class Solver(Choice):
     """The IFDT solvers (ifdt_cli.solvers.engine.SOLVERS)."""
 
     batch = "batch"
     ipopt = "ipopt"
-
-    @classmethod
-    def unknown(cls, value: str) -> str:
-        return f"--solver {value} is not an IFDT solver"
 
 
 class Encoding(Choice):
@@ -86,10 +78,6 @@ class Encoding(Choice):
     wide = "wide"
     long = "long"
 
-    @classmethod
-    def unknown(cls, value: str) -> str:
-        return f"--encoding {value} is not known"
-
 
 class Format(Choice):
     """How a command prints its results on stdout."""
@@ -98,9 +86,14 @@ class Format(Choice):
     json = "json"
     csv = "csv"
 
-    @classmethod
-    def unknown(cls, value: str) -> str:
-        return f"--format {value} is not known"
+
+#: what an unknown name is called, per choice ({} is the name given)
+UNKNOWN = {
+    "Method": "unknown method '{}'",
+    "Solver": "--solver {} is not an IFDT solver",
+    "Encoding": "--encoding {} is not known",
+    "Format": "--format {} is not known",
+}
 
 
 @dataclass
