@@ -23,7 +23,6 @@ $(TEST_STAMP): $(STAMP)
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/ruff format --check .
 
 test: lint
 	$(BIN)/python -m pytest

@@ -27,10 +27,8 @@ def __getattr__(name: str):
     # Lazy so that `import ifdt_cli` does not pull in CasADi and pandas.
     if name == "decompose":
         from .methods import decompose
-
         return decompose
     if name == "load_trial":
         from .pipeline import load_trial
-
         return load_trial
     raise AttributeError(name)

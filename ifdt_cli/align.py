@@ -49,16 +49,12 @@ class Aligned:
         """Consecutive pieces of one clock as one."""
         if len(parts) == 1:
             return parts[0]
-        return Aligned(np.concatenate([p.t_ns for p in parts]), np.concatenate([p.readings for p in parts]))
+        return Aligned(np.concatenate([p.t_ns for p in parts]),
+                       np.concatenate([p.readings for p in parts]))
 
 
-def align_streams(
-    streams: dict[int, Stream],
-    pad_ids: list[int],
-    rate_hz: float | None = None,
-    max_gap_s: float | None = None,
-    source: str | None = None,
-) -> Aligned:
+def align_streams(streams: dict[int, Stream], pad_ids: list[int], rate_hz: float | None = None,
+                  max_gap_s: float | None = None, source: str | None = None) -> Aligned:
     """Interpolate the streams of ``pad_ids`` onto one clock.
 
     streams: by pad id, each on the log's clock [ns], in any order (sorted here; of readings
@@ -81,37 +77,26 @@ class StreamAligner:
     emitted, since the gap tolerances depend on them.
     """
 
-    def __init__(
-        self,
-        pad_ids: list[int],
-        rate_hz: float | None = None,
-        max_gap_s: float | None = None,
-        source: str | None = None,
-    ):
+    def __init__(self, pad_ids: list[int], rate_hz: float | None = None,
+                 max_gap_s: float | None = None, source: str | None = None):
         if not pad_ids:
             raise ValueError("StreamAligner needs at least one pad id")
         if max_gap_s is not None and not max_gap_s > 0:
-            raise IfdtError(
-                f"the gap tolerance must be positive, got {max_gap_s!r} s",
-                source=source,
-                fix="give a gap tolerance > 0 seconds, or none for 5 sample periods.",
-            )
+            raise IfdtError(f"the gap tolerance must be positive, got {max_gap_s!r} s", source=source,
+                            fix="give a gap tolerance > 0 seconds, or none for 5 sample periods.")
         if rate_hz is not None and (not rate_hz > 0 or not np.isfinite(rate_hz)):
-            raise IfdtError(
-                f"the resampling rate must be a positive number, got {rate_hz!r} Hz",
-                source=source,
-                fix="give --rate a rate in Hz, e.g. --rate 100.",
-            )
+            raise IfdtError(f"the resampling rate must be a positive number, got {rate_hz!r} Hz",
+                            source=source, fix="give --rate a rate in Hz, e.g. --rate 100.")
         self.pad_ids = list(pad_ids)
         self.rate_hz = rate_hz
         self.max_gap_s = max_gap_s
         self.source = source
         empty = (np.empty(0, np.int64), np.empty((0, 3)))
-        self._buffers = {p: empty for p in pad_ids}  # sorted, unique readings still needed
-        self._counts = dict.fromkeys(pad_ids, 0)  # unique readings seen per pad
-        self._firsts: dict[int, int] = {}  # first timestamp per pad [ns]
-        self._tolerance: dict[int, tuple[float, float]] | None = None  # (gap, edge) [ns]
-        self._next_ns: int | None = None  # clock: next sample not yet emitted
+        self._buffers = {p: empty for p in pad_ids}       # sorted, unique readings still needed
+        self._counts = dict.fromkeys(pad_ids, 0)            # unique readings seen per pad
+        self._firsts: dict[int, int] = {}                   # first timestamp per pad [ns]
+        self._tolerance: dict[int, tuple[float, float]] | None = None   # (gap, edge) [ns]
+        self._next_ns: int | None = None                    # clock: next sample not yet emitted
         self._emitted = 0
 
     def push(self, block: dict[int, Stream]) -> Aligned:
@@ -128,13 +113,10 @@ class StreamAligner:
     def _add(self, p: int, stream: Stream) -> None:
         old_t, old_v = self._buffers[p]
         if self._next_ns is not None and old_t.size and int(stream.t_ns.min()) < old_t[-1]:
-            raise IfdtError(
-                f"pad {p} has a reading at {int(stream.t_ns.min())} ns after one at "
-                f"{int(old_t[-1])} ns, in a part of the log that comes later: its readings "
-                "are not in time order",
-                source=self.source,
-                fix="sort the log by time (the rows of a CSV; an MCAP with `mcap sort`).",
-            )
+            raise IfdtError(f"pad {p} has a reading at {int(stream.t_ns.min())} ns after one at "
+                            f"{int(old_t[-1])} ns, in a part of the log that comes later: its readings "
+                            "are not in time order", source=self.source,
+                            fix="sort the log by time (the rows of a CSV; an MCAP with `mcap sort`).")
         t, v = _sorted_unique(Stream.concatenate([Stream(old_t, old_v), stream]))
         self._counts[p] += t.size - old_t.size
         self._firsts.setdefault(p, int(t[0]))
@@ -142,7 +124,7 @@ class StreamAligner:
 
     def _fix_tolerances(self) -> None:
         # nothing has been emitted, so no buffer has been trimmed: each starts at its first reading
-        periods = {p: _median_period_ns(self._buffers[p][0][: PERIOD_WINDOW + 1]) for p in self.pad_ids}
+        periods = {p: _median_period_ns(self._buffers[p][0][:PERIOD_WINDOW + 1]) for p in self.pad_ids}
         if self.rate_hz is None:
             fallback = periods[self.pad_ids[0]]
         else:
@@ -179,7 +161,8 @@ class StreamAligner:
         wins), so only samples up to the one before it are final."""
         if done:
             return np.inf
-        return min(float(self._buffers[p][0][-2]) if self._buffers[p][0].size > 1 else -np.inf for p in self.pad_ids)
+        return min(float(self._buffers[p][0][-2]) if self._buffers[p][0].size > 1 else -np.inf
+                   for p in self.pad_ids)
 
     def _clock(self, done: bool) -> np.ndarray:
         frontier = self._frontier(done)
@@ -189,7 +172,7 @@ class StreamAligner:
             hi = np.searchsorted(first_t, frontier, side="right") if np.isfinite(frontier) else first_t.size
             return first_t[lo:hi].copy()
         if (len(self._firsts) < len(self.pad_ids) and not done) or not self._firsts:
-            return np.empty(0, np.int64)  # the span all pads cover is not known yet
+            return np.empty(0, np.int64)      # the span all pads cover is not known yet
         step = 1e9 / self.rate_hz
         start = max(self._firsts.values())
         ends = [self._buffers[p][0][-1] for p in self.pad_ids if self._buffers[p][0].size]
@@ -210,14 +193,11 @@ class StreamAligner:
         if count <= MAX_UPSAMPLING * max(readings, 1):
             return
         span_s = (end - start) / 1e9
-        raise IfdtError(
-            f"--rate {self.rate_hz:g} Hz would make {count} samples of {span_s:g} s from "
-            f"{'at most ' if done else 'the first '}{readings} readings per pad (more than "
-            f"{MAX_UPSAMPLING} times as many)",
-            source=self.source,
-            fix=f"give a rate near the sensors' own, about "
-            f"{max(readings - 1, 1) / max(span_s, 1e-9):.3g} Hz, or leave --rate out.",
-        )
+        raise IfdtError(f"--rate {self.rate_hz:g} Hz would make {count} samples of {span_s:g} s from "
+                        f"{'at most ' if done else 'the first '}{readings} readings per pad (more than "
+                        f"{MAX_UPSAMPLING} times as many)", source=self.source,
+                        fix=f"give a rate near the sensors' own, about "
+                        f"{max(readings - 1, 1) / max(span_s, 1e-9):.3g} Hz, or leave --rate out.")
 
     def _trim(self) -> None:
         """Drop readings no later sample needs: keep from the one before the next sample on."""
@@ -232,7 +212,7 @@ def _sorted_unique(stream: Stream) -> tuple[np.ndarray, np.ndarray]:
     """Timestamps ascending, one reading per timestamp (the last one recorded)."""
     t, v = stream.t_ns, stream.values
     steps = np.diff(t)
-    if np.all(steps > 0):  # the usual case: already in order, no repeats
+    if np.all(steps > 0):           # the usual case: already in order, no repeats
         return t, v
     if np.any(steps < 0):
         order = np.argsort(t, kind="stable")
@@ -247,7 +227,8 @@ def _median_period_ns(t: np.ndarray) -> float:
     return float(np.median(np.diff(t))) if t.size > 1 else 0.0
 
 
-def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float, edge_ns: float) -> np.ndarray:
+def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,
+                 edge_ns: float) -> np.ndarray:
     """Linear interpolation of (ts, vs) at t, NaN across gaps > tol_ns or beyond edge_ns."""
     out = np.full((t.size, 3), np.nan)
     if ts.size == 0 or t.size == 0:

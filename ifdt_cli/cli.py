@@ -15,33 +15,18 @@ from typing import Annotated, Any
 import typer
 
 from . import __version__
-from .cli_core import (
-    App,
-    Encoding,
-    Format,
-    Method,
-    Session,
-    Solver,
-    Target,
-    output_target,
-    report_error,
-    report_warning,
-    session,
-    show_traceback,
-)
+from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, report_error,
+                       report_warning, session, show_traceback)
 from .errors import IfdtError
 
 app = typer.Typer(
     cls=App,
     help="Decompose measured interaction forces on a rigid object into manipulating forces (MF, "
-    "they move it) and compensating forces (CF, they only squeeze it): IFDT, Virtual Linkage, "
-    "Yoshikawa-Nagai. Forces in N, positions in m, object frame.\n\n"
-    "Example: ifdt decompose sample_logs/dyad.mcap",
-    no_args_is_help=True,
-    rich_markup_mode=None,
-    pretty_exceptions_enable=False,
-    context_settings={"help_option_names": ["-h", "--help"]},
-)
+         "they move it) and compensating forces (CF, they only squeeze it): IFDT, Virtual Linkage, "
+         "Yoshikawa-Nagai. Forces in N, positions in m, object frame.\n\n"
+         "Example: ifdt decompose sample_logs/dyad.mcap",
+    no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]})
 
 
 def _complete_layout(incomplete: str) -> list[str]:
@@ -51,46 +36,22 @@ def _complete_layout(incomplete: str) -> list[str]:
 
 
 # --- Options shared by several commands (one definition each) ----------------------------------
-LayoutOption = Annotated[
-    str | None,
-    typer.Option(
-        "--layout",
-        "-l",
-        autocompletion=_complete_layout,
-        show_default=False,
-        metavar="LAYOUT",
-        help="Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's "
-        "embedded ifdt.layout metadata, else <log stem>.layout.yaml beside it.",
-    ),
-]
-RateOption = Annotated[
-    float | None,
-    typer.Option(
-        "--rate",
-        show_default=False,
-        metavar="HZ",
-        help="Resample all pads to this rate [Hz]. Default: the first pad's clock.",
-    ),
-]
-MuOption = Annotated[
-    float | None,
-    typer.Option("--mu", show_default=False, metavar="MU", help="Friction coefficient for yn. Default: the layout's."),
-]
-SolverOption = Annotated[
-    Solver | None,
-    typer.Option("--solver", parser=Solver.parse, show_default=False, help="IFDT solver. Default: batch."),
-]
+LayoutOption = Annotated[str | None, typer.Option(
+    "--layout", "-l", autocompletion=_complete_layout, show_default=False, metavar="LAYOUT",
+    help="Sensor layout: a preset name (see `ifdt layouts`) or a YAML file. Default: the log's "
+         "embedded ifdt.layout metadata, else <log stem>.layout.yaml beside it.")]
+RateOption = Annotated[float | None, typer.Option(
+    "--rate", show_default=False, metavar="HZ", help="Resample all pads to this rate [Hz]. Default: the first pad's clock.")]
+MuOption = Annotated[float | None, typer.Option(
+    "--mu", show_default=False, metavar="MU", help="Friction coefficient for yn. Default: the layout's.")]
+SolverOption = Annotated[Solver | None, typer.Option(
+    "--solver", parser=Solver.parse, show_default=False, help="IFDT solver. Default: batch.")]
 ProgressOption = Annotated[bool, typer.Option("--progress/--no-progress", help="Progress bar on stderr.")]
-FormatOption = Annotated[
-    Format,
-    typer.Option(
-        "--format", "-f", parser=Format.parse, help="Results on stdout: text (a table), json (one document) or csv."
-    ),
-]
-OUTPUT_RULE = (
-    "A file for one input, a folder for several (an existing folder, or a new name without a suffix, "
-    "is a folder; it is created)."
-)
+FormatOption = Annotated[Format, typer.Option(
+    "--format", "-f", parser=Format.parse,
+    help="Results on stdout: text (a table), json (one document) or csv.")]
+OUTPUT_RULE = "A file for one input, a folder for several (an existing folder, or a new name without a suffix, " \
+              "is a folder; it is created)."
 
 
 def _version(value: bool) -> None:
@@ -100,28 +61,16 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _main(
-    ctx: typer.Context,
-    debug: Annotated[bool, typer.Option("--debug", help="Show a traceback with errors.")] = False,
-    version: Annotated[
-        bool, typer.Option("--version", "-V", callback=_version, is_eager=True, help="Print the version and exit.")
-    ] = False,
-) -> None:
+def _main(ctx: typer.Context,
+          debug: Annotated[bool, typer.Option("--debug", help="Show a traceback with errors.")] = False,
+          version: Annotated[bool, typer.Option("--version", "-V", callback=_version, is_eager=True,
+                                                help="Print the version and exit.")] = False) -> None:
     ctx.obj = Session(debug=debug)
 
 
 # --- The call sites into the batch runner (pipeline / parallel): one place -------------------
-def _run_logs(
-    paths: list[Path],
-    layout: str | None,
-    method: str,
-    target: Target,
-    rate: float | None,
-    options: dict[str, Any],
-    jobs: int | None,
-    dask_scheduler: str | None,
-    reporter,
-) -> list:
+def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target, rate: float | None,
+              options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter) -> list:
     """Decompose the logs; a RunSummary or a Failure per log, in order."""
     from .parallel import default_jobs, local_executor, run_batch, run_on_dask
     from .pipeline import RunPlan
@@ -141,18 +90,10 @@ def _record(summary):
 
     if isinstance(summary, Failure):
         return LogRecord(path=str(summary.source), samples=summary.samples, error=summary.message)
-    return LogRecord(
-        path=str(summary.source),
-        output=str(summary.output),
-        method=summary.method,
-        samples=summary.samples,
-        statuses=dict(summary.statuses),
-        certified=summary.certified,
-        largest_gap=summary.largest_gap,
-        wall_s=round(summary.seconds, 6),
-        method_s=round(summary.solve_seconds, 6),
-        damage=summary.damage,
-    )
+    return LogRecord(path=str(summary.source), output=str(summary.output), method=summary.method,
+                     samples=summary.samples, statuses=dict(summary.statuses), certified=summary.certified,
+                     largest_gap=summary.largest_gap,
+                     wall_s=round(summary.seconds, 6), method_s=round(summary.solve_seconds, 6), damage=summary.damage)
 
 
 def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
@@ -170,48 +111,23 @@ def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
 @app.command()
 def decompose(
     ctx: typer.Context,
-    logs: Annotated[
-        list[str],
-        typer.Argument(help="MCAP or CSV logs, folders of logs, or glob patterns.", metavar="LOG", show_default=False),
-    ],
+    logs: Annotated[list[str], typer.Argument(help="MCAP or CSV logs, folders of logs, or glob patterns.",
+                                              metavar="LOG", show_default=False)],
     layout: LayoutOption = None,
-    method: Annotated[
-        Method, typer.Option("--method", "-m", parser=Method.parse, help="Decomposition method.")
-    ] = Method.ifdt,
-    output: Annotated[
-        Path | None,
-        typer.Option(
-            "--output",
-            "-o",
-            show_default=False,
-            metavar="PATH",
-            help=f"Where results go. {OUTPUT_RULE} Default: <log stem>.ifdt.parquet beside each log.",
-        ),
-    ] = None,
+    method: Annotated[Method, typer.Option("--method", "-m", parser=Method.parse,
+                                           help="Decomposition method.")] = Method.ifdt,
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"Where results go. {OUTPUT_RULE} Default: <log stem>.ifdt.parquet beside each log.")] = None,
     rate: RateOption = None,
     solver: SolverOption = None,
     mu: MuOption = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Also write <result>.png beside each result.")] = False,
-    jobs: Annotated[
-        int | None,
-        typer.Option(
-            "--jobs",
-            "-j",
-            min=1,
-            show_default=False,
-            metavar="N",
-            help="Parallel processes. Default: the number of cores.",
-        ),
-    ] = None,
-    dask_scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--dask-scheduler",
-            show_default=False,
-            metavar="ADDRESS",
-            help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log.",
-        ),
-    ] = None,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, show_default=False, metavar="N",
+                                             help="Parallel processes. Default: the number of cores.")] = None,
+    dask_scheduler: Annotated[str | None, typer.Option(
+        "--dask-scheduler", show_default=False, metavar="ADDRESS",
+        help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log.")] = None,
     fmt: FormatOption = Format.text,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
     progress: ProgressOption = True,
@@ -234,14 +150,15 @@ def decompose(
 
     state = session(ctx)
     options = {"solver": solver.value if solver else None, "mu": mu}
-    check_options(method.value, options)  # before any log is read
+    check_options(method.value, options)   # before any log is read
     paths = expand_inputs(logs)
     target = output_target(output, len(paths))
     clock = RunClock()
-    if not dask_scheduler:  # on a cluster the workers compile their own
+    if not dask_scheduler:      # on a cluster the workers compile their own
         _prepare_solver([method.value], state, quiet)
     with progress_bar("decompose", progress and not quiet) as reporter:
-        summaries = _run_logs(paths, layout, method.value, target, rate, options, jobs, dask_scheduler, reporter)
+        summaries = _run_logs(paths, layout, method.value, target, rate, options, jobs, dask_scheduler,
+                              reporter)
     records = [_record(s) for s in summaries]
     for summary, record in zip(summaries, records):
         if record.failed:
@@ -262,7 +179,8 @@ def decompose(
 def _draw_results(records) -> dict[str, Path]:
     from .plots import plot_results
 
-    return {r.output: plot_results(r.output, Path(r.output).with_suffix(".png")) for r in records if not r.failed}
+    return {r.output: plot_results(r.output, Path(r.output).with_suffix(".png"))
+            for r in records if not r.failed}
 
 
 def _print_decompose(state: Session, records, fmt: Format, timing, figures: dict[str, Path]) -> None:
@@ -293,20 +211,12 @@ def compare(
     ctx: typer.Context,
     log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
     layout: LayoutOption = None,
-    methods: Annotated[
-        str, typer.Option("--methods", help=f"Comma-separated methods to compare: {Method.names()}.")
-    ] = "vl,yn,ifdt",
-    output: Annotated[
-        Path | None,
-        typer.Option(
-            "--output",
-            "-o",
-            show_default=False,
-            metavar="PATH",
-            help=f"The results file (the figure goes beside it, .png), or a folder for "
-            f"<stem>.compare.parquet and .png. {OUTPUT_RULE} Default: beside the log.",
-        ),
-    ] = None,
+    methods: Annotated[str, typer.Option("--methods", help="Comma-separated methods to compare: "
+                                         f"{Method.names()}.")] = "vl,yn,ifdt",
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"The results file (the figure goes beside it, .png), or a folder for "
+             f"<stem>.compare.parquet and .png. {OUTPUT_RULE} Default: beside the log.")] = None,
     rate: RateOption = None,
     mu: MuOption = None,
     solver: SolverOption = None,
@@ -335,18 +245,9 @@ def compare(
     _prepare_solver(names, state, quiet=False)
     with progress_bar("compare", progress) as reporter:
         # compare's one call site into the pipeline
-        run = run_compare(
-            log,
-            layout,
-            names,
-            target.folder,
-            rate,
-            {"mu": mu, "solver": solver.value if solver else None},
-            figure=plot,
-            progress=reporter,
-            on_total=reporter.set_total,
-            output=target.file,
-        )
+        run = run_compare(log, layout, names, target.folder, rate,
+                          {"mu": mu, "solver": solver.value if solver else None}, figure=plot,
+                          progress=reporter, on_total=reporter.set_total, output=target.file)
     if fmt is Format.json:
         typer.echo(render_json(run.summaries))
     elif fmt is Format.csv:
@@ -364,24 +265,12 @@ def compare(
 @app.command()
 def summary(
     ctx: typer.Context,
-    results: Annotated[
-        list[str],
-        typer.Argument(
-            help="Results of `ifdt decompose` or `ifdt compare` (.parquet), or folders of them.",
-            metavar="RESULTS",
-            show_default=False,
-        ),
-    ],
-    output: Annotated[
-        Path | None,
-        typer.Option(
-            "--output",
-            "-o",
-            show_default=False,
-            metavar="FILE",
-            help="Also write the table to FILE: .csv, .json or .parquet, by its suffix.",
-        ),
-    ] = None,
+    results: Annotated[list[str], typer.Argument(
+        help="Results of `ifdt decompose` or `ifdt compare` (.parquet), or folders of them.",
+        metavar="RESULTS", show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="FILE",
+        help="Also write the table to FILE: .csv, .json or .parquet, by its suffix.")] = None,
     fmt: FormatOption = Format.text,
 ) -> None:
     """Per-trial statistics: one row per (log, method, contact) and, where the layout names
@@ -397,15 +286,8 @@ def summary(
       ifdt summary results/ -o study.csv
       ifdt summary results/ --format json > study.json
     """
-    from .summary_report import (
-        check_table_output,
-        render_csv,
-        render_json,
-        render_text,
-        results_files,
-        summarise_files,
-        write_table,
-    )
+    from .summary_report import check_table_output, render_csv, render_json, render_text, results_files, \
+        summarise_files, write_table
 
     paths = results_files(results)
     kind = check_table_output(output, paths) if output is not None else None
@@ -422,39 +304,16 @@ def summary(
 
 @app.command()
 def plot(
-    results: Annotated[
-        Path,
-        typer.Argument(
-            help="A .parquet file written by `ifdt decompose` or `ifdt compare`.", metavar="RESULTS", show_default=False
-        ),
-    ],
-    output: Annotated[
-        Path | None,
-        typer.Option(
-            "--output",
-            "-o",
-            show_default=False,
-            metavar="PATH",
-            help=f"PNG, PDF or SVG to write, or a folder for <results stem>.png. {OUTPUT_RULE} "
-            "Default: the results file with .png.",
-        ),
-    ] = None,
-    method: Annotated[
-        Method | None,
-        typer.Option(
-            "--method", "-m", parser=Method.parse, show_default=False, help="Method to draw. Default: ifdt if present."
-        ),
-    ] = None,
-    contacts: Annotated[
-        list[int] | None,
-        typer.Option(
-            "--contacts",
-            "-c",
-            show_default=False,
-            metavar="PAD",
-            help="A pad id to draw; repeat for several. Default: all.",
-        ),
-    ] = None,
+    results: Annotated[Path, typer.Argument(help="A .parquet file written by `ifdt decompose` or `ifdt compare`.", metavar="RESULTS",
+                                            show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="PATH",
+        help=f"PNG, PDF or SVG to write, or a folder for <results stem>.png. {OUTPUT_RULE} "
+             "Default: the results file with .png.")] = None,
+    method: Annotated[Method | None, typer.Option("--method", "-m", parser=Method.parse, show_default=False,
+                                                  help="Method to draw. Default: ifdt if present.")] = None,
+    contacts: Annotated[list[int] | None, typer.Option(
+        "--contacts", "-c", show_default=False, metavar="PAD", help="A pad id to draw; repeat for several. Default: all.")] = None,
     start: Annotated[float | None, typer.Option("--start", help="First time to draw [s].", show_default=False)] = None,
     end: Annotated[float | None, typer.Option("--end", help="Last time to draw [s].", show_default=False)] = None,
 ) -> None:
@@ -470,9 +329,8 @@ def plot(
 
     target = output_target(output, 1)
     figure = target.file or (target.folder or results.parent) / f"{results.stem}.png"
-    written = plot_results(
-        results, figure, method=method.value if method else None, contacts=contacts or None, start=start, end=end
-    )
+    written = plot_results(results, figure, method=method.value if method else None,
+                           contacts=contacts or None, start=start, end=end)
     typer.echo(f"wrote {written}", err=True)
 
 
@@ -491,28 +349,24 @@ def layouts(ctx: typer.Context) -> None:
 
     from .layout import load_layout, preset_names
 
-    table = Table(
-        title="layout presets (use one with --layout NAME)", title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False
-    )
+    table = Table(title="layout presets (use one with --layout NAME)", title_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
     for column in ("preset", "dims", "mu", "pad", "x [m]", "y [m]", "z [m]"):
         table.add_column(Text(column), justify="left" if column == "preset" else "right")
     for name in preset_names():
         lay = load_layout(name)
         for k, pad in enumerate(lay.pads):
             head = [name, str(lay.dims), f"{lay.friction_coefficient:g}"] if k == 0 else ["", "", ""]
-            table.add_row(
-                *head, str(pad.id), *(f"{v:+.4f}" for v in pad.position[:3]), end_section=k == len(lay.pads) - 1
-            )
+            table.add_row(*head, str(pad.id), *(f"{v:+.4f}" for v in pad.position[:3]),
+                          end_section=k == len(lay.pads) - 1)
     session(ctx).out.print(table)
     session(ctx).note("Write your own layout as YAML: see README, 'Layouts'.")
 
 
 @app.command()
-def info(
-    ctx: typer.Context,
-    log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
-    layout: LayoutOption = None,
-) -> None:
+def info(ctx: typer.Context,
+         log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
+         layout: LayoutOption = None) -> None:
     """Print a log's topics (or columns), message counts, rates, duration, and the layout it would use.
 
     Example:
@@ -542,34 +396,23 @@ def info(
 
 @app.command()
 def simulate(
-    output: Annotated[
-        Path, typer.Option("--output", "-o", show_default=False, metavar="PATH", help="LOG.mcap or LOG.csv to write.")
-    ],
-    layout: Annotated[
-        str, typer.Option("--layout", "-l", autocompletion=_complete_layout, help="Preset name or YAML file.")
-    ] = "tripod-120",
+    output: Annotated[Path, typer.Option("--output", "-o", show_default=False, metavar="PATH",
+                                         help="LOG.mcap or LOG.csv to write.")],
+    layout: Annotated[str, typer.Option("--layout", "-l", autocompletion=_complete_layout,
+                                        help="Preset name or YAML file.")] = "tripod-120",
     duration: Annotated[float, typer.Option("--duration", help="Trial length [s].")] = 5.0,
     rate: Annotated[float, typer.Option("--rate", help="Nominal sensor rate [Hz].")] = 100.0,
     mass: Annotated[float, typer.Option("--mass", help="Simulated inertia of the object [kg] (paper: 5 or 10).")] = 5.0,
     period: Annotated[float, typer.Option("--period", help="Time for one clockwise circle [s].")] = 2.5,
     seed: Annotated[int, typer.Option("--seed", help="Random seed (noise, clocks).")] = 0,
-    circle: Annotated[
-        float, typer.Option("--circle-radius", help="Radius of the circle the object follows [m].")
-    ] = 0.1,
+    circle: Annotated[float, typer.Option("--circle-radius", help="Radius of the circle the object follows [m].")] = 0.1,
     grip: Annotated[float, typer.Option("--grip", help="Squeeze per pad [N] (raised where a pad would slip).")] = 2.0,
     noise: Annotated[float, typer.Option("--noise", help="Sensor noise, standard deviation per component [N].")] = 0.02,
-    jitter: Annotated[
-        bool, typer.Option("--clock-jitter/--shared-clock", help="Each sensor on its own clock, or all on one.")
-    ] = True,
-    encoding: Annotated[
-        Encoding | None,
-        typer.Option(
-            "--encoding",
-            parser=Encoding.parse,
-            show_default=False,
-            help="MCAP: json (default), json-nested, ros2 or ros2-vector3; CSV: wide (default) or long.",
-        ),
-    ] = None,
+    jitter: Annotated[bool, typer.Option("--clock-jitter/--shared-clock",
+                                         help="Each sensor on its own clock, or all on one.")] = True,
+    encoding: Annotated[Encoding | None, typer.Option(
+        "--encoding", parser=Encoding.parse, show_default=False,
+        help="MCAP: json (default), json-nested, ros2 or ros2-vector3; CSV: wide (default) or long.")] = None,
 ) -> None:
     """Write a synthetic trial like the paper's experiments: a 5 cm cylinder driven clockwise
     along a horizontal circle by the pads, with grip squeeze, sensor noise and per-pad clocks.
@@ -584,27 +427,12 @@ def simulate(
     from .io import write_log
 
     lay = load_layout(layout)
-    for name, value in (
-        ("--duration", duration),
-        ("--rate", rate),
-        ("--mass", mass),
-        ("--period", period),
-        ("--circle-radius", circle),
-    ):
+    for name, value in (("--duration", duration), ("--rate", rate), ("--mass", mass), ("--period", period),
+                        ("--circle-radius", circle)):
         if not value > 0:
             raise IfdtError(f"{name} must be positive, got {value}", fix="give a value > 0.")
-    trial = simulate_trial(
-        lay,
-        duration_s=duration,
-        rate_hz=rate,
-        mass_kg=mass,
-        period_s=period,
-        seed=seed,
-        circle_radius_m=circle,
-        grip_n=grip,
-        noise_n=noise,
-        clock_jitter=jitter,
-    )
+    trial = simulate_trial(lay, duration_s=duration, rate_hz=rate, mass_kg=mass, period_s=period, seed=seed,
+                           circle_radius_m=circle, grip_n=grip, noise_n=noise, clock_jitter=jitter)
     path = write_log(output, trial, lay, encoding=encoding.value if encoding else None)
     typer.echo(f"wrote {path}: {lay.name}, {duration:g} s at {rate:g} Hz, {mass:g} kg", err=True)
 

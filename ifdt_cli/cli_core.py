@@ -216,15 +216,13 @@ def output_target(output: Path | None, inputs: int, noun: str = "logs") -> Targe
     if not (several or output.is_dir() or (not output.exists() and not output.suffix)):
         return Target(file=output)
     if several and output.suffix == ".parquet":
-        raise OutputError(f"-o names one file but {inputs} {noun} were given", source=str(output), fix="give a folder.")
+        raise OutputError(f"-o names one file but {inputs} {noun} were given", source=str(output),
+                          fix="give a folder.")
     try:
         output.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         why = "a file of that name exists" if output.exists() else (err.strerror or str(err))
         count = f" for {inputs} {noun}" if several else ""
-        raise OutputError(
-            f"cannot create the output folder{count} ({why})",
-            source=str(output),
-            fix="give a new or existing folder with -o.",
-        ) from err
+        raise OutputError(f"cannot create the output folder{count} ({why})", source=str(output),
+                          fix="give a new or existing folder with -o.") from err
     return Target(folder=output)

@@ -34,11 +34,11 @@ class MethodSummary:
 
     method: str
     samples: int
-    decomposed: float  # share of samples with status ok
-    empty: float  # share with status empty
-    virtual: float  # share of decomposed samples with virtual forces
-    mean_cf: dict[int, float]  # per pad id [N]
-    mean_mf: dict[int, float]  # per pad id [N]
+    decomposed: float            # share of samples with status ok
+    empty: float                 # share with status empty
+    virtual: float               # share of decomposed samples with virtual forces
+    mean_cf: dict[int, float]    # per pad id [N]
+    mean_mf: dict[int, float]    # per pad id [N]
     us_per_sample: float
     #: vl only: true when the diagnostic is true on every decomposed sample (geometry only, so
     #: it is all or none); None for the other methods and when vl decomposed no sample
@@ -55,31 +55,27 @@ def summarise(decomposition: Decomposition, pad_ids: list[int]) -> MethodSummary
     cf = np.linalg.norm(d.compensating[ok], axis=2)
     mf = np.linalg.norm(d.manipulating[ok], axis=2)
     samples = d.n_samples
-    tried = d.status != "missing"  # missing samples cost no method time
+    tried = d.status != "missing"          # missing samples cost no method time
     singular = d.diagnostics.get("vl_linkage_singular")
     return MethodSummary(
-        method=d.method,
-        samples=samples,
+        method=d.method, samples=samples,
         decomposed=n_ok / samples if samples else 0.0,
         empty=float(np.mean(d.status == "empty")) if samples else 0.0,
         virtual=float(virtual.sum()) / n_ok if n_ok else 0.0,
         mean_cf={pid: float(cf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
         mean_mf={pid: float(mf[:, k].mean()) if n_ok else float("nan") for k, pid in enumerate(pad_ids)},
         us_per_sample=float(np.mean(d.solve_us[tried])) if np.any(tried) else 0.0,
-        vl_linkage_singular=bool(np.all(singular[ok])) if singular is not None and n_ok else None,
-    )
+        vl_linkage_singular=bool(np.all(singular[ok])) if singular is not None and n_ok else None)
 
 
 def table_rows(summaries: list[MethodSummary]) -> tuple[list[str], list[list[str]]]:
     """The comparison table transposed: one column per method (methods are few, pads may be
     many), one row per quantity. Returns the header and the rows of text cells."""
     pads = list(summaries[0].mean_cf) if summaries else []
-    rows = [
-        ["samples", *(str(s.samples) for s in summaries)],
-        ["decomposed", *(f"{s.decomposed:.1%}" for s in summaries)],
-        ["empty set", *(f"{s.empty:.1%}" for s in summaries)],
-        ["virtual forces", *(f"{s.virtual:.1%}" for s in summaries)],
-    ]
+    rows = [["samples", *(str(s.samples) for s in summaries)],
+            ["decomposed", *(f"{s.decomposed:.1%}" for s in summaries)],
+            ["empty set", *(f"{s.empty:.1%}" for s in summaries)],
+            ["virtual forces", *(f"{s.virtual:.1%}" for s in summaries)]]
     rows += [[f"mean |f_c| pad {p} [N]", *(_number(s.mean_cf[p]) for s in summaries)] for p in pads]
     rows += [[f"mean |f_m| pad {p} [N]", *(_number(s.mean_mf[p]) for s in summaries)] for p in pads]
     rows.append(["time per sample [us]", *(f"{s.us_per_sample:.1f}" for s in summaries)])
@@ -105,12 +101,13 @@ def render_table(summaries: list[MethodSummary], title: str | None = None) -> Re
     """The comparison as a rich Table (a terminal draws it in colour, a pipe gets plain text),
     followed by LINKAGE_NOTE where vl ran on a singular virtual linkage."""
     header, rows = table_rows(summaries)
-    table = Table(title=Text(title) if title else None, title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False)
+    table = Table(title=Text(title) if title else None, title_justify="left", box=box.SIMPLE_HEAD,
+                  pad_edge=False)
     table.add_column(header[0], style="bold")
     for name in header[1:]:
         table.add_column(Text(name), justify="right")
     for row in rows:
-        table.add_row(*map(Text, row))  # Text: "[N]" is a unit, not rich markup
+        table.add_row(*map(Text, row))    # Text: "[N]" is a unit, not rich markup
     return Group(table, Text(LINKAGE_NOTE)) if linkage_singular(summaries) else table
 
 
@@ -119,30 +116,22 @@ def render_csv(summaries: list[MethodSummary]) -> str:
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
     pads = list(summaries[0].mean_cf) if summaries else []
-    writer.writerow(
-        ["method", "samples", "decomposed", "empty", "virtual"]
-        + [f"mean_fc_{p}" for p in pads]
-        + [f"mean_fm_{p}" for p in pads]
-        + ["us_per_sample", "vl_linkage_singular"]
-    )
+    writer.writerow(["method", "samples", "decomposed", "empty", "virtual"]
+                    + [f"mean_fc_{p}" for p in pads] + [f"mean_fm_{p}" for p in pads]
+                    + ["us_per_sample", "vl_linkage_singular"])
     for s in summaries:
-        writer.writerow(
-            [s.method, s.samples, s.decomposed, s.empty, s.virtual]
-            + [s.mean_cf[p] for p in pads]
-            + [s.mean_mf[p] for p in pads]
-            + [s.us_per_sample, "" if s.vl_linkage_singular is None else s.vl_linkage_singular]
-        )
+        writer.writerow([s.method, s.samples, s.decomposed, s.empty, s.virtual]
+                        + [s.mean_cf[p] for p in pads] + [s.mean_mf[p] for p in pads]
+                        + [s.us_per_sample, "" if s.vl_linkage_singular is None else s.vl_linkage_singular])
     return out.getvalue().rstrip("\n")
 
 
 def render_json(summaries: list[MethodSummary]) -> str:
     """A JSON list of the methods' rows (NaN as null)."""
-
     def clean(value):
         if isinstance(value, float) and not np.isfinite(value):
             return None
         if isinstance(value, dict):
             return {str(k): clean(v) for k, v in value.items()}
         return value
-
     return json.dumps([{k: clean(v) for k, v in asdict(s).items()} for s in summaries], indent=2)

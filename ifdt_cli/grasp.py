@@ -23,13 +23,13 @@ def grasp_matrix(contact_positions: np.ndarray) -> np.ndarray:
     if d == 2:
         w = np.zeros((3, 2 * n))
         for i, (x, y) in enumerate(r):
-            w[0:2, 2 * i : 2 * i + 2] = np.eye(2)
-            w[2, 2 * i : 2 * i + 2] = (-y, x)  # tau_z = x f_y - y f_x
+            w[0:2, 2 * i: 2 * i + 2] = np.eye(2)
+            w[2, 2 * i: 2 * i + 2] = (-y, x)  # tau_z = x f_y - y f_x
         return w
     w = np.zeros((6, 3 * n))
     for i, ri in enumerate(r):
-        w[0:3, 3 * i : 3 * i + 3] = np.eye(3)
-        w[3:6, 3 * i : 3 * i + 3] = skew(ri)
+        w[0:3, 3 * i: 3 * i + 3] = np.eye(3)
+        w[3:6, 3 * i: 3 * i + 3] = skew(ri)
     return w
 
 
@@ -105,7 +105,7 @@ def linkage_singular(contact_positions: np.ndarray, rtol: float = 1e-9) -> bool:
     """
     r, _ = normalised_positions(contact_positions)
     internal = null_space_basis(r).shape[1]
-    if internal == 0:  # a single contact: no internal force to represent
+    if internal == 0:           # a single contact: no internal force to represent
         return False
     s = np.linalg.svd(pair_tensions(r), compute_uv=False)
     rank = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0

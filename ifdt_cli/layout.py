@@ -21,20 +21,12 @@ from .errors import LayoutError
 from .layout_checks import check_pads, parse_partners, warn_if_collinear
 from .yamlsafe import MAX_CHARS, UnsafeYAMLError, dump_yaml, load_yaml
 
-TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n", "partners")
+TOP_FIELDS = ("name", "description", "object", "friction_coefficient", "dims", "pads", "saturation_n",
+              "partners")
 OBJECT_FIELDS = ("shape", "radius_m")
 PAD_FIELDS = (
-    "id",
-    "angle_deg",
-    "height_m",
-    "position_m",
-    "normal",
-    "frame",
-    "topic",
-    "columns",
-    "gain",
-    "offset",
-    "saturation_n",
+    "id", "angle_deg", "height_m", "position_m", "normal", "frame", "topic", "columns",
+    "gain", "offset", "saturation_n",
 )
 FRAMES = ("pad", "object")
 #: largest distance of a pad from the object's origin [m]: beyond it a length is a unit mistake
@@ -152,20 +144,17 @@ def _read_text(path: Path) -> str:
     and only from a regular file (a FIFO would block)."""
     try:
         if not path.is_file():
-            raise LayoutError("cannot read the layout (not a regular file)", source=str(path), fix="give a YAML file.")
+            raise LayoutError("cannot read the layout (not a regular file)", source=str(path),
+                              fix="give a YAML file.")
         with path.open("rb") as stream:
-            data = stream.read(4 * MAX_CHARS + 1)  # UTF-8: at most 4 bytes per character
+            data = stream.read(4 * MAX_CHARS + 1)   # UTF-8: at most 4 bytes per character
         if len(data) > 4 * MAX_CHARS:
-            raise LayoutError(
-                f"the layout file is larger than {4 * MAX_CHARS:,} bytes",
-                source=str(path),
-                fix="give the YAML of a layout (a few KB); this is not one.",
-            )
+            raise LayoutError(f"the layout file is larger than {4 * MAX_CHARS:,} bytes", source=str(path),
+                              fix="give the YAML of a layout (a few KB); this is not one.")
         return data.decode("utf-8")
     except (OSError, UnicodeDecodeError) as err:
-        raise LayoutError(
-            f"cannot read the layout ({err})", source=str(path), fix="give a readable UTF-8 YAML file."
-        ) from err
+        raise LayoutError(f"cannot read the layout ({err})", source=str(path),
+                          fix="give a readable UTF-8 YAML file.") from err
 
 
 def parse_layout(text: str, source: str = "<layout>") -> Layout:
@@ -177,17 +166,11 @@ def parse_layout(text: str, source: str = "<layout>") -> Layout:
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
         if isinstance(err, UnsafeYAMLError):
             raise LayoutError(f"the layout {err.problem}{where}", source=source, fix=err.fix) from err
-        raise LayoutError(
-            f"the layout is not valid YAML{where}",
-            source=source,
-            fix="correct the YAML syntax (indentation, colons, brackets).",
-        ) from err
+        raise LayoutError(f"the layout is not valid YAML{where}", source=source,
+                          fix="correct the YAML syntax (indentation, colons, brackets).") from err
     if not isinstance(data, dict):
-        raise LayoutError(
-            "the layout must be a YAML mapping with at least a 'pads' list",
-            source=source,
-            fix="see `ifdt layouts` for an example.",
-        )
+        raise LayoutError("the layout must be a YAML mapping with at least a 'pads' list",
+                          source=source, fix="see `ifdt layouts` for an example.")
     return _build_layout(data, source, text)
 
 
@@ -196,20 +179,13 @@ def layout_to_yaml(layout: Layout) -> str:
     if layout.yaml_text:
         return layout.yaml_text
     pads = [
-        {
-            "id": p.id,
-            "position_m": list(p.position),
-            "normal": list(p.normal),
-            "frame": p.frame,
-            "topic": p.topic,
-            "columns": list(p.columns),
-            "gain": list(p.gain),
-            "offset": list(p.offset),
-            **({"saturation_n": p.saturation_n} if p.saturation_n is not None else {}),
-        }
+        {"id": p.id, "position_m": list(p.position), "normal": list(p.normal), "frame": p.frame,
+         "topic": p.topic, "columns": list(p.columns), "gain": list(p.gain), "offset": list(p.offset),
+         **({"saturation_n": p.saturation_n} if p.saturation_n is not None else {})}
         for p in layout.pads
     ]
-    data = {"name": layout.name, "dims": layout.dims, "friction_coefficient": layout.friction_coefficient, "pads": pads}
+    data = {"name": layout.name, "dims": layout.dims,
+            "friction_coefficient": layout.friction_coefficient, "pads": pads}
     if layout.partners:
         data["partners"] = {name: list(ids) for name, ids in layout.partners.items()}
     return dump_yaml(data)
@@ -220,21 +196,18 @@ def _check_fields(data: dict, allowed: tuple[str, ...], where: str, source: str)
         if key not in allowed:
             near = difflib.get_close_matches(str(key), allowed, n=1)
             hint = f"did you mean '{near[0]}'? " if near else ""
-            raise LayoutError(
-                f"unknown field '{where}{key}'", source=source, fix=f"{hint}known fields: {', '.join(allowed)}."
-            )
+            raise LayoutError(f"unknown field '{where}{key}'", source=source,
+                              fix=f"{hint}known fields: {', '.join(allowed)}.")
 
 
 def _number(value: Any, name: str, source: str, *, positive: bool = False) -> float:
     number = _finite(value)
     if number is None:
-        raise LayoutError(
-            f"field '{name}' must be a number, got {value!r}", source=source, fix=f"write '{name}' as a plain number."
-        )
+        raise LayoutError(f"field '{name}' must be a number, got {value!r}", source=source,
+                          fix=f"write '{name}' as a plain number.")
     if positive and number <= 0:
-        raise LayoutError(
-            f"field '{name}' must be positive, got {value!r}", source=source, fix=f"give '{name}' a value > 0."
-        )
+        raise LayoutError(f"field '{name}' must be positive, got {value!r}", source=source,
+                          fix=f"give '{name}' a value > 0.")
     return number
 
 
@@ -253,11 +226,8 @@ def _finite(value: Any) -> float | None:
 def _vector(value: Any, name: str, source: str, length: tuple[int, ...] = (3,)) -> tuple[float, ...]:
     if not isinstance(value, (list, tuple)) or len(value) not in length:
         sizes = " or ".join(str(n) for n in length)
-        raise LayoutError(
-            f"field '{name}' must be a list of {sizes} numbers, got {value!r}",
-            source=source,
-            fix=f"write '{name}' like [0.0, 0.0, 0.0].",
-        )
+        raise LayoutError(f"field '{name}' must be a list of {sizes} numbers, got {value!r}",
+                          source=source, fix=f"write '{name}' like [0.0, 0.0, 0.0].")
     return tuple(_number(v, name, source) for v in value)
 
 
@@ -265,111 +235,76 @@ def _build_layout(data: dict, source: str, text: str) -> Layout:
     _check_fields(data, TOP_FIELDS, "", source)
     dims = data.get("dims", 3)
     if isinstance(dims, bool) or not isinstance(dims, int) or dims not in (2, 3):
-        raise LayoutError(
-            f"field 'dims' must be 2 or 3, got {dims!r}",
-            source=source,
-            fix="use dims: 3 (spatial) or dims: 2 (planar, object x-y plane).",
-        )
+        raise LayoutError(f"field 'dims' must be 2 or 3, got {dims!r}", source=source,
+                          fix="use dims: 3 (spatial) or dims: 2 (planar, object x-y plane).")
     obj = data.get("object") or {}
     if not isinstance(obj, dict):
-        raise LayoutError(
-            "field 'object' must be a mapping", source=source, fix="write object: {shape: cylinder, radius_m: 0.025}."
-        )
+        raise LayoutError("field 'object' must be a mapping", source=source,
+                          fix="write object: {shape: cylinder, radius_m: 0.025}.")
     _check_fields(obj, OBJECT_FIELDS, "object.", source)
     shape = obj.get("shape", "cylinder")
     if shape not in SHAPES:
-        raise LayoutError(
-            f"field 'object.shape' must be one of {', '.join(SHAPES)}, got {shape!r}",
-            source=source,
-            fix="use shape: cylinder, or custom with explicit positions.",
-        )
+        raise LayoutError(f"field 'object.shape' must be one of {', '.join(SHAPES)}, got {shape!r}",
+                          source=source, fix="use shape: cylinder, or custom with explicit positions.")
     radius = _number(obj["radius_m"], "object.radius_m", source, positive=True) if "radius_m" in obj else None
     mu = _number(data.get("friction_coefficient", 0.9), "friction_coefficient", source)
     if mu < 0:
-        raise LayoutError(
-            "field 'friction_coefficient' must be >= 0",
-            source=source,
-            fix="give the Coulomb friction coefficient of the pads, e.g. 0.9.",
-        )
+        raise LayoutError("field 'friction_coefficient' must be >= 0", source=source,
+                          fix="give the Coulomb friction coefficient of the pads, e.g. 0.9.")
     default_sat = data.get("saturation_n")
     if default_sat is not None:
         default_sat = _number(default_sat, "saturation_n", source, positive=True)
     raw_pads = data.get("pads")
     if not isinstance(raw_pads, list) or len(raw_pads) < 2:
         count = len(raw_pads) if isinstance(raw_pads, list) else 0
-        raise LayoutError(
-            f"field 'pads' must list at least 2 pads, found {count}",
-            source=source,
-            fix="add one entry per force pad under 'pads:'.",
-        )
+        raise LayoutError(f"field 'pads' must list at least 2 pads, found {count}", source=source,
+                          fix="add one entry per force pad under 'pads:'.")
     if len(raw_pads) > MAX_PADS:
-        raise LayoutError(
-            f"field 'pads' lists {len(raw_pads):,} pads, more than the {MAX_PADS} the methods can decompose",
-            source=source,
-            fix=f"use at most {MAX_PADS} pads (split the object's pads into groups if need be).",
-        )
+        raise LayoutError(f"field 'pads' lists {len(raw_pads):,} pads, more than the {MAX_PADS} the methods "
+                          "can decompose", source=source,
+                          fix=f"use at most {MAX_PADS} pads (split the object's pads into groups if need be).")
     pads = tuple(_build_pad(entry, k, radius, dims, default_sat, source) for k, entry in enumerate(raw_pads))
     check_pads(pads, dims, source)
     partners = parse_partners(data.get("partners"), [p.id for p in pads], source)
-    warn_if_collinear(pads, dims, source)  # last: a layout that is refused gets no warning
-    return Layout(
-        name=_text(data, "name", Path(source).stem, source),
-        pads=pads,
-        dims=dims,
-        friction_coefficient=mu,
-        radius_m=radius,
-        shape=shape,
-        source=source,
-        yaml_text=text,
-        partners=partners,
-    )
+    warn_if_collinear(pads, dims, source)   # last: a layout that is refused gets no warning
+    return Layout(name=_text(data, "name", Path(source).stem, source), pads=pads, dims=dims,
+                  friction_coefficient=mu, radius_m=radius, shape=shape, source=source, yaml_text=text,
+                  partners=partners)
 
 
 def _text(data: dict, key: str, default: str, source: str) -> str:
     """A text field (a plain number is taken as its text, as YAML reads `name: 7`)."""
     value = data.get(key, default)
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise LayoutError(
-            f"field '{key}' must be a text, got {value!r}", source=source, fix=f"write e.g. {key}: my-layout."
-        )
+        raise LayoutError(f"field '{key}' must be a text, got {value!r}", source=source,
+                          fix=f"write e.g. {key}: my-layout.")
     return str(value)
 
 
-def _build_pad(entry: Any, index: int, radius: float | None, dims: int, default_sat: float | None, source: str) -> Pad:
+def _build_pad(entry: Any, index: int, radius: float | None, dims: int,
+               default_sat: float | None, source: str) -> Pad:
     where = f"pads[{index}]"
     if not isinstance(entry, dict):
-        raise LayoutError(
-            f"{where} must be a mapping with at least 'id'",
-            source=source,
-            fix="write each pad like {id: 1, angle_deg: 90}.",
-        )
+        raise LayoutError(f"{where} must be a mapping with at least 'id'", source=source,
+                          fix="write each pad like {id: 1, angle_deg: 90}.")
     _check_fields(entry, PAD_FIELDS, f"{where}.", source)
     if "id" not in entry or isinstance(entry["id"], bool) or not isinstance(entry["id"], int):
         raise LayoutError(f"{where}.id must be an integer", source=source, fix="number the pads 1, 2, 3, ...")
     pad_id = int(entry["id"])
     if not PAD_ID_RANGE[0] <= pad_id <= PAD_ID_RANGE[1]:
-        raise LayoutError(
-            f"{where}.id {pad_id} is beyond the range of a 64-bit integer (+-9.2e18)",
-            source=source,
-            fix="number the pads 1, 2, 3, ...",
-        )
+        raise LayoutError(f"{where}.id {pad_id} is beyond the range of a 64-bit integer (+-9.2e18)",
+                          source=source, fix="number the pads 1, 2, 3, ...")
     where = f"pads[{index}] (id {pad_id})"
     if "position_m" in entry:
         position = np.array(_vector(entry["position_m"], f"{where}.position_m", source, (2, 3)) + (0.0,))[:3]
         if "normal" not in entry:
-            raise LayoutError(
-                f"{where} has position_m but no normal",
-                source=source,
-                fix="give the inward unit normal, e.g. normal: [-1, 0, 0].",
-            )
+            raise LayoutError(f"{where} has position_m but no normal", source=source,
+                              fix="give the inward unit normal, e.g. normal: [-1, 0, 0].")
         normal = np.array(_vector(entry["normal"], f"{where}.normal", source, (2, 3)) + (0.0,))[:3]
     elif "angle_deg" in entry:
         if radius is None:
-            raise LayoutError(
-                f"{where} uses angle_deg but object.radius_m is missing",
-                source=source,
-                fix="add object: {shape: cylinder, radius_m: ...} or use position_m.",
-            )
+            raise LayoutError(f"{where} uses angle_deg but object.radius_m is missing", source=source,
+                              fix="add object: {shape: cylinder, radius_m: ...} or use position_m.")
         theta = np.deg2rad(_number(entry["angle_deg"], f"{where}.angle_deg", source))
         height = _number(entry.get("height_m", 0.0), f"{where}.height_m", source)
         position = np.array([radius * np.cos(theta), radius * np.sin(theta), height])
@@ -377,60 +312,40 @@ def _build_pad(entry: Any, index: int, radius: float | None, dims: int, default_
         if "normal" in entry:
             normal = np.array(_vector(entry["normal"], f"{where}.normal", source, (2, 3)) + (0.0,))[:3]
     else:
-        raise LayoutError(
-            f"{where} has neither angle_deg nor position_m",
-            source=source,
-            fix="give angle_deg (on the cylinder) or position_m with normal.",
-        )
+        raise LayoutError(f"{where} has neither angle_deg nor position_m", source=source,
+                          fix="give angle_deg (on the cylinder) or position_m with normal.")
     far = float(position[np.argmax(np.abs(position))])
     if abs(far) > MAX_DISTANCE_M:
-        raise LayoutError(
-            f"{where} has a coordinate of {far:.3g} m, beyond +-{MAX_DISTANCE_M:g} m of the object's origin",
-            source=source,
-            fix="give positions (position_m, height_m, object.radius_m) in metres, e.g. 0.025 for 25 mm.",
-        )
+        raise LayoutError(f"{where} has a coordinate of {far:.3g} m, beyond +-{MAX_DISTANCE_M:g} m "
+                          "of the object's origin", source=source,
+                          fix="give positions (position_m, height_m, object.radius_m) in metres, "
+                          "e.g. 0.025 for 25 mm.")
     normal = _unit_normal(normal, dims, where, source)
     frame = entry.get("frame", "pad")
     if frame not in FRAMES:
-        raise LayoutError(
-            f"{where}.frame must be 'pad' or 'object', got {frame!r}",
-            source=source,
-            fix="use frame: pad (reading in the pad frame) or frame: object.",
-        )
+        raise LayoutError(f"{where}.frame must be 'pad' or 'object', got {frame!r}", source=source,
+                          fix="use frame: pad (reading in the pad frame) or frame: object.")
     rotation = np.eye(3) if frame == "object" else _pad_rotation(normal)
     topic = entry.get("topic", f"/pad{pad_id}/force")
     if not isinstance(topic, str) or not topic:
         raise LayoutError(f"{where}.topic must be a string", source=source, fix="e.g. topic: /pad1/force.")
     columns = entry.get("columns", [f"pad{pad_id}_fx", f"pad{pad_id}_fy", f"pad{pad_id}_fz"])
-    if not isinstance(columns, list) or len(columns) not in (2, 3) or not all(isinstance(c, str) for c in columns):
-        raise LayoutError(
-            f"{where}.columns must list 2 or 3 column names",
-            source=source,
-            fix=f"e.g. columns: [pad{pad_id}_fx, pad{pad_id}_fy, pad{pad_id}_fz].",
-        )
+    if (not isinstance(columns, list) or len(columns) not in (2, 3)
+            or not all(isinstance(c, str) for c in columns)):
+        raise LayoutError(f"{where}.columns must list 2 or 3 column names", source=source,
+                          fix=f"e.g. columns: [pad{pad_id}_fx, pad{pad_id}_fy, pad{pad_id}_fz].")
     if len(columns) == 2 and frame != "object":
-        raise LayoutError(
-            f"{where}.columns has 2 names, but in the pad frame the third (fz) is the normal force, the squeeze",
-            source=source,
-            fix="list fx, fy and fz, or set frame: object for forces already in the object frame.",
-        )
+        raise LayoutError(f"{where}.columns has 2 names, but in the pad frame the third (fz) is the "
+                          "normal force, the squeeze", source=source,
+                          fix="list fx, fy and fz, or set frame: object for forces already in the object frame.")
     gain = _gain(entry.get("gain", 1.0), f"{where}.gain", source)
     offset = _vector(entry.get("offset", [0.0, 0.0, 0.0]), f"{where}.offset", source)
     sat = entry.get("saturation_n", default_sat)
     if sat is not None:
         sat = _number(sat, f"{where}.saturation_n", source, positive=True)
-    return Pad(
-        id=pad_id,
-        position=tuple(map(float, position)),
-        normal=tuple(map(float, normal)),
-        rotation=tuple(tuple(map(float, row)) for row in rotation),
-        frame=frame,
-        topic=topic,
-        columns=tuple(columns),
-        gain=tuple(gain),
-        offset=tuple(offset),
-        saturation_n=sat,
-    )
+    return Pad(id=pad_id, position=tuple(map(float, position)), normal=tuple(map(float, normal)),
+               rotation=tuple(tuple(map(float, row)) for row in rotation), frame=frame, topic=topic,
+               columns=tuple(columns), gain=tuple(gain), offset=tuple(offset), saturation_n=sat)
 
 
 def _unit_normal(normal: np.ndarray, dims: int, where: str, source: str) -> np.ndarray:
@@ -442,20 +357,14 @@ def _unit_normal(normal: np.ndarray, dims: int, where: str, source: str) -> np.n
         normal[2] = 0.0  # a planar layout uses only x and y (docs/design.md, section 3)
     scale = np.max(np.abs(normal))
     if scale < 1e-12:
-        raise LayoutError(
-            f"{where}.normal is zero (in the first {dims} components)",
-            source=source,
-            fix="give the inward surface normal as a non-zero vector.",
-        )
+        raise LayoutError(f"{where}.normal is zero (in the first {dims} components)", source=source,
+                          fix="give the inward surface normal as a non-zero vector.")
     length = scale * np.linalg.norm(normal / scale)  # scaled first: the norm cannot overflow
     if abs(length - 1.0) > NORMAL_LENGTH_TOL:
         unit = ", ".join(f"{x:.4g}" for x in (normal / length)[:dims])
         part = " (of x and y; dims: 2)" if dims == 2 else ""
-        raise LayoutError(
-            f"{where}.normal has length {length:.4g}{part}, not 1",
-            source=source,
-            fix=f"give the inward unit normal, e.g. normal: [{unit}] (the same direction).",
-        )
+        raise LayoutError(f"{where}.normal has length {length:.4g}{part}, not 1", source=source,
+                          fix=f"give the inward unit normal, e.g. normal: [{unit}] (the same direction).")
     return normal / length
 
 
@@ -466,12 +375,9 @@ def _gain(value: Any, name: str, source: str) -> tuple[float, float, float]:
     for index, gain in enumerate(gains):
         if gain <= 0:
             label = f"{name}[{index}] ({AXES[index]})" if isinstance(value, list) else name
-            raise LayoutError(
-                f"field '{label}' must be positive, got {gain:g}",
-                source=source,
-                fix="give the sensor's calibration factor (> 0) for every axis; a sensor "
-                "mounted the other way round is described by its normal or frame: object.",
-            )
+            raise LayoutError(f"field '{label}' must be positive, got {gain:g}", source=source,
+                              fix="give the sensor's calibration factor (> 0) for every axis; a sensor "
+                                  "mounted the other way round is described by its normal or frame: object.")
     return gains
 
 

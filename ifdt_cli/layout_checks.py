@@ -38,7 +38,8 @@ def _unique_ids(pads: Sequence[Pad], source: str) -> None:
     seen: set[int] = set()
     for pad in pads:
         if pad.id in seen:
-            raise LayoutError(f"duplicate pad id {pad.id} in 'pads'", source=source, fix="give every pad its own id.")
+            raise LayoutError(f"duplicate pad id {pad.id} in 'pads'", source=source,
+                              fix="give every pad its own id.")
         seen.add(pad.id)
 
 
@@ -54,11 +55,9 @@ def _distinct_positions(pads: Sequence[Pad], dims: int, source: str) -> None:
         for offset in offsets:
             for other in cells.get(tuple(key + offset), ()):
                 if np.linalg.norm(positions[k] - positions[other]) < SAME_POSITION_M:
-                    raise LayoutError(
-                        f"pads {pads[other].id} and {pads[k].id} are at the same position",
-                        source=source,
-                        fix="give each pad its own angle_deg/height_m or position_m.",
-                    )
+                    raise LayoutError(f"pads {pads[other].id} and {pads[k].id} are at the same position",
+                                      source=source,
+                                      fix="give each pad its own angle_deg/height_m or position_m.")
         cells.setdefault(tuple(key), []).append(k)
 
 
@@ -70,26 +69,18 @@ def _unique_names(pads: Sequence[Pad], source: str) -> None:
     for index, pad in enumerate(pads):
         where = f"pads[{index}] (id {pad.id})"
         if pad.topic in topics:
-            raise LayoutError(
-                f"{where}.topic {pad.topic} is also the topic of pad {topics[pad.topic]}",
-                source=source,
-                fix="give every pad the topic of its own sensor.",
-            )
+            raise LayoutError(f"{where}.topic {pad.topic} is also the topic of pad {topics[pad.topic]}",
+                              source=source, fix="give every pad the topic of its own sensor.")
         topics[pad.topic] = pad.id
         for column in pad.columns:
             if column in TIME_COLUMNS:
-                raise LayoutError(
-                    f"{where}.columns names the time column '{column}'",
-                    source=source,
-                    fix=f"list the pad's force columns, e.g. [pad{pad.id}_fx, pad{pad.id}_fy, pad{pad.id}_fz].",
-                )
+                raise LayoutError(f"{where}.columns names the time column '{column}'", source=source,
+                                  fix=f"list the pad's force columns, e.g. [pad{pad.id}_fx, pad{pad.id}_fy, "
+                                      f"pad{pad.id}_fz].")
             if column in columns:
                 owner = "this pad" if columns[column] == pad.id else f"pad {columns[column]}"
-                raise LayoutError(
-                    f"{where}.columns names '{column}', which {owner} reads already",
-                    source=source,
-                    fix="give every force component its own CSV column.",
-                )
+                raise LayoutError(f"{where}.columns names '{column}', which {owner} reads already",
+                                  source=source, fix="give every force component its own CSV column.")
             columns[column] = pad.id
 
 
@@ -108,13 +99,10 @@ def warn_if_collinear(pads: Sequence[Pad], dims: int, source: str) -> None:
         return
     direction = axes[0] * np.sign(axes[0][np.argmax(np.abs(axes[0]))])
     ids = ", ".join(str(p.id) for p in pads)
-    warn(
-        f"pads {ids} lie on one line (direction {_vector_text(direction)} through "
-        f"{_vector_text(positions.mean(axis=0))} m): the torque about that line cannot be recovered "
-        "from their forces (the grasp matrix has rank 5 of 6)",
-        source=source,
-        fix="add a pad off that line if the object can turn about it.",
-    )
+    warn(f"pads {ids} lie on one line (direction {_vector_text(direction)} through "
+         f"{_vector_text(positions.mean(axis=0))} m): the torque about that line cannot be recovered "
+         "from their forces (the grasp matrix has rank 5 of 6)", source=source,
+         fix="add a pad off that line if the object can turn about it.")
 
 
 def _vector_text(v: np.ndarray) -> str:
@@ -128,42 +116,28 @@ def parse_partners(value: Any, pad_ids: Sequence[int], source: str) -> dict[str,
     if value is None or value == {}:
         return {}
     if not isinstance(value, dict):
-        raise LayoutError(
-            f"field 'partners' must map partner names to lists of pad ids, got {value!r}",
-            source=source,
-            fix="write e.g. partners: {left: [1, 2], right: [3, 4]}, or leave it out.",
-        )
+        raise LayoutError(f"field 'partners' must map partner names to lists of pad ids, got {value!r}",
+                          source=source, fix="write e.g. partners: {left: [1, 2], right: [3, 4]}, or leave it out.")
     known = set(pad_ids)
     owner: dict[int, str] = {}
     partners: dict[str, tuple[int, ...]] = {}
     for name, ids in value.items():
         if not isinstance(name, str) or not name.strip():
-            raise LayoutError(
-                f"partner name {name!r} in 'partners' is not a name",
-                source=source,
-                fix="write the name as text, e.g. partner1: [1, 2] or '1': [1, 2].",
-            )
+            raise LayoutError(f"partner name {name!r} in 'partners' is not a name", source=source,
+                              fix="write the name as text, e.g. partner1: [1, 2] or '1': [1, 2].")
         where = f"partners.{name}"
-        if not isinstance(ids, list) or not ids or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids):
-            raise LayoutError(
-                f"field '{where}' must be a non-empty list of pad ids, got {ids!r}",
-                source=source,
-                fix=f"list the ids of the pads this partner holds, e.g. {where}: [1, 2].",
-            )
+        if (not isinstance(ids, list) or not ids
+                or not all(isinstance(i, int) and not isinstance(i, bool) for i in ids)):
+            raise LayoutError(f"field '{where}' must be a non-empty list of pad ids, got {ids!r}",
+                              source=source, fix=f"list the ids of the pads this partner holds, e.g. {where}: [1, 2].")
         for pad_id in ids:
             if pad_id not in known:
-                raise LayoutError(
-                    f"field '{where}' names pad {pad_id}, which the layout does not have",
-                    source=source,
-                    fix=f"use ids of 'pads' ({', '.join(map(str, pad_ids))}).",
-                )
+                raise LayoutError(f"field '{where}' names pad {pad_id}, which the layout does not have",
+                                  source=source, fix=f"use ids of 'pads' ({', '.join(map(str, pad_ids))}).")
             if pad_id in owner:
                 twice = "twice" if owner[pad_id] == name else f"also in partners.{owner[pad_id]}"
-                raise LayoutError(
-                    f"field '{where}' names pad {pad_id} {twice}",
-                    source=source,
-                    fix="give every pad to one partner at most.",
-                )
+                raise LayoutError(f"field '{where}' names pad {pad_id} {twice}", source=source,
+                                  fix="give every pad to one partner at most.")
             owner[pad_id] = name
         partners[name] = tuple(ids)
     return partners

@@ -130,22 +130,11 @@ class Decomposition:
         keys = list(first.diagnostics)
         return Decomposition(
             method=first.method,
-            **{
-                name: np.concatenate([getattr(p, name) for p in parts])
-                for name in (
-                    "forces",
-                    "compensating",
-                    "manipulating",
-                    "status",
-                    "objective",
-                    "bound_violation",
-                    "iterations",
-                    "solve_us",
-                )
-            },
+            **{name: np.concatenate([getattr(p, name) for p in parts])
+               for name in ("forces", "compensating", "manipulating", "status", "objective",
+                            "bound_violation", "iterations", "solve_us")},
             diagnostics={k: np.concatenate([p.diagnostics[k] for p in parts]) for k in keys},
-            options=first.options,
-        )
+            options=first.options)
 
     def status_counts(self) -> dict[str, int]:
         """Number of samples per status, in the order of STATUSES (zero counts left out)."""

@@ -28,17 +28,16 @@ def ensure_cache_dir() -> Path | None:
     """Make sure numba can cache; returns the temporary folder chosen, or None when numba's own
     places work (or the user set NUMBA_CACHE_DIR). Raises IfdtError when no folder at all is
     writable (numba could not compile the kernels either)."""
-    if os.environ.get("NUMBA_CACHE_DIR") or _writable(KERNEL_PACKAGE / "__pycache__") or _writable(_user_cache_dir()):
+    if os.environ.get("NUMBA_CACHE_DIR") or _writable(KERNEL_PACKAGE / "__pycache__") \
+            or _writable(_user_cache_dir()):
         return None
     folder, new = _private_temp_dir()
-    os.environ["NUMBA_CACHE_DIR"] = str(folder)  # inherited by worker processes
-    if "numba" in sys.modules:  # imported before us: numba reads its settings at import
+    os.environ["NUMBA_CACHE_DIR"] = str(folder)   # inherited by worker processes
+    if "numba" in sys.modules:   # imported before us: numba reads its settings at import
         sys.modules["numba"].config.CACHE_DIR = str(folder)
     if new:
-        warn(
-            f"the install folder and {_user_cache_dir()} are not writable: the compiled kernels are "
-            f"cached in {folder} (set NUMBA_CACHE_DIR to choose another folder)"
-        )
+        warn(f"the install folder and {_user_cache_dir()} are not writable: the compiled kernels are "
+             f"cached in {folder} (set NUMBA_CACHE_DIR to choose another folder)")
     return folder
 
 
@@ -68,23 +67,18 @@ def _private_temp_dir() -> tuple[Path, bool]:
     can write is never used."""
     try:
         base = Path(tempfile.gettempdir())
-    except FileNotFoundError as err:  # no writable temporary directory anywhere
-        raise IfdtError(
-            "no writable folder for the compiled kernels' cache (the install folder, "
-            "the user's cache folder and the temporary directories are read-only)",
-            fix="set NUMBA_CACHE_DIR (or TMPDIR) to a writable folder.",
-        ) from err
+    except FileNotFoundError as err:   # no writable temporary directory anywhere
+        raise IfdtError("no writable folder for the compiled kernels' cache (the install folder, "
+                        "the user's cache folder and the temporary directories are read-only)",
+                        fix="set NUMBA_CACHE_DIR (or TMPDIR) to a writable folder.") from err
     user = os.getuid() if hasattr(os, "getuid") else getpass.getuser()
     folder = base / f"ifdt-numba-{user}"
     try:
         new = not folder.exists()
         folder.mkdir(mode=0o700, exist_ok=True)
         info = folder.lstat()
-        ours = (
-            stat.S_ISDIR(info.st_mode)
-            and not info.st_mode & 0o022
+        ours = stat.S_ISDIR(info.st_mode) and not info.st_mode & 0o022 \
             and (not hasattr(os, "getuid") or info.st_uid == os.getuid())
-        )
         if ours and _writable(folder):
             return folder, new
     except OSError:

@@ -33,20 +33,14 @@ def expand_inputs(items: list[str | Path]) -> list[Path]:
         if path.is_dir() and not is_log(path):
             found = sorted(p for p in path.iterdir() if is_log(p))
             if not found:
-                raise InputError(
-                    "the folder holds no .mcap or .csv logs",
-                    source=str(path),
-                    fix="give a folder with logs (or ROS 2 bags), or the log files themselves.",
-                )
+                raise InputError("the folder holds no .mcap or .csv logs", source=str(path),
+                                 fix="give a folder with logs (or ROS 2 bags), or the log files themselves.")
             logs.extend(found)
         elif not path.exists() and any(ch in str(item) for ch in "*?["):
             matches = sorted(p for p in map(Path, glob.glob(str(item))) if is_log(p))
             if not matches:
-                raise InputError(
-                    "the pattern matches no .mcap or .csv logs",
-                    source=str(item),
-                    fix="check the pattern, or quote it so the shell does not expand it.",
-                )
+                raise InputError("the pattern matches no .mcap or .csv logs", source=str(item),
+                                 fix="check the pattern, or quote it so the shell does not expand it.")
             logs.extend(matches)
         else:
             logs.append(path)
@@ -64,13 +58,8 @@ class Failure:
     error: BaseException | None = field(default=None, repr=False, compare=False)
 
 
-def process_or_fail(
-    log: Path,
-    plan: RunPlan,
-    output: Path,
-    progress: Progress | None = None,
-    on_total: Callable[[int], None] | None = None,
-) -> RunSummary | Failure:
+def process_or_fail(log: Path, plan: RunPlan, output: Path, progress: Progress | None = None,
+                    on_total: Callable[[int], None] | None = None) -> RunSummary | Failure:
     """:func:`process_log`, an IfdtError returned as a Failure (a task's result, picklable)."""
     try:
         return process_log(log, plan, output, progress, on_total)
@@ -78,15 +67,9 @@ def process_or_fail(
         return Failure(source=Path(log), message=str(err), error=err)
 
 
-def run_batch(
-    logs: list[Path],
-    plan: RunPlan,
-    executor: Executor | None = None,
-    *,
-    outputs: list[Path] | None = None,
-    progress: Progress | None = None,
-    on_total: Callable[[int], None] | None = None,
-) -> list[RunSummary | Failure]:
+def run_batch(logs: list[Path], plan: RunPlan, executor: Executor | None = None, *,
+              outputs: list[Path] | None = None, progress: Progress | None = None,
+              on_total: Callable[[int], None] | None = None) -> list[RunSummary | Failure]:
     """Decompose many logs; one summary (or Failure) per log, in order.
 
     executor: where the logs run, one task per log; None runs them here one after the other
@@ -98,7 +81,7 @@ def run_batch(
     checked: list[Failure | None] = []
     for log, target in zip(logs, targets):
         try:
-            check_output(target)  # an unwritable result fails now, not after the work
+            check_output(target)     # an unwritable result fails now, not after the work
             checked.append(None)
         except IfdtError as err:
             checked.append(Failure(source=Path(log), message=str(err), error=err))
@@ -110,10 +93,8 @@ def run_batch(
             if on_total is not None:
                 on_total(expected[0])
 
-        return [
-            failed or process_or_fail(Path(log), plan, target, progress, add_total)
-            for log, target, failed in zip(logs, targets, checked)
-        ]
+        return [failed or process_or_fail(Path(log), plan, target, progress, add_total)
+                for log, target, failed in zip(logs, targets, checked)]
     futures: list[Future | Failure] = []
     for log, target, failed in zip(logs, targets, checked):
         if failed is not None:
@@ -129,11 +110,9 @@ def run_batch(
 def _report_done(progress: Progress):
     """A future's done-callback that reports its log's samples; silent for failed or cancelled
     ones (an interrupt cancels the pending logs, and fut.exception() raises on those)."""
-
     def report(fut: Future) -> None:
         if not fut.cancelled() and fut.exception() is None and isinstance(fut.result(), RunSummary):
             progress(fut.result().samples)
-
     return report
 
 
@@ -176,29 +155,20 @@ def local_executor(jobs: int, logs: int) -> Iterator[Executor | None]:
         pool.shutdown(cancel_futures=True)
 
 
-def run_on_dask(
-    scheduler: str,
-    logs: list[Path],
-    plan: RunPlan,
-    *,
-    outputs: list[Path] | None = None,
-    progress: Progress | None = None,
-) -> list[RunSummary | Failure]:
+def run_on_dask(scheduler: str, logs: list[Path], plan: RunPlan, *, outputs: list[Path] | None = None,
+                progress: Progress | None = None) -> list[RunSummary | Failure]:
     """:func:`run_batch` on an existing Dask distributed cluster, one task per log, written by
     the task (the cluster's workers must see the same file system)."""
     try:
         from distributed import Client
     except ImportError as err:
-        raise IfdtError(
-            "--dask-scheduler needs the optional Dask extra", fix="install it with: pip install 'ifdt-cli[dask]'"
-        ) from err
+        raise IfdtError("--dask-scheduler needs the optional Dask extra",
+                        fix="install it with: pip install 'ifdt-cli[dask]'") from err
     try:
         client = Client(scheduler, timeout="10s")
     except (OSError, TimeoutError) as err:
-        raise IfdtError(
-            f"cannot reach the Dask scheduler at {scheduler} ({err})",
-            fix="check the address (e.g. tcp://127.0.0.1:8786) and that the scheduler runs.",
-        ) from err
+        raise IfdtError(f"cannot reach the Dask scheduler at {scheduler} ({err})",
+                        fix="check the address (e.g. tcp://127.0.0.1:8786) and that the scheduler runs.") from err
     # the workers may run elsewhere: absolute paths
     absolute = [Path(log).resolve() for log in logs]
     targets = [Path(t).resolve() for t in outputs] if outputs else [plan.output_for(log).resolve() for log in logs]
@@ -214,3 +184,4 @@ def default_jobs() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
         return max(1, os.cpu_count() or 1)
+

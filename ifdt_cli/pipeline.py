@@ -73,9 +73,8 @@ class RunPlan:
         return default_output(Path(log), folder=self.output_dir)
 
 
-def resolve_layout(
-    log: str | Path, layout: str | Path | Layout | None = None, reader: LogReader | None = None
-) -> tuple[Layout, str]:
+def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
+                   reader: LogReader | None = None) -> tuple[Layout, str]:
     """The layout to use for a log and where it came from, in the order of docs/design.md,
     section 3: the given one, the log's embedded layout, its sidecar. reader: the log opened."""
     log = Path(log)
@@ -90,10 +89,9 @@ def resolve_layout(
     if sidecar.exists():
         return load_layout(sidecar), f"sidecar {sidecar.name}"
     raise LayoutError(
-        f"no sensor layout: the log carries no 'ifdt.layout' metadata and there is no sidecar {sidecar.name}",
-        source=str(log),
-        fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).",
-    )
+        "no sensor layout: the log carries no 'ifdt.layout' metadata and there is no sidecar "
+        f"{sidecar.name}", source=str(log),
+        fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).")
 
 
 @dataclass
@@ -127,10 +125,8 @@ class TrialStream:
         for block in self.reader.blocks(self.layout, self.block_readings):
             # a saturated reading is unknown, not a value to interpolate from: NaN before aligning
             # makes every sample that depends on it missing
-            clean = {
-                pid: Stream(s.t_ns, np.where(pads[pid].saturated(s.values)[:, None], np.nan, s.values))
-                for pid, s in block.items()
-            }
+            clean = {pid: Stream(s.t_ns, np.where(pads[pid].saturated(s.values)[:, None], np.nan, s.values))
+                     for pid, s in block.items()}
             yield from self._mapped(aligner.push(clean))
         yield from self._mapped(aligner.finish())
 
@@ -139,55 +135,35 @@ class TrialStream:
             yield aligned.t_ns, self.layout.to_object_frame(aligned.readings)
 
 
-def open_trial(
-    log: str | Path,
-    layout: str | Path | Layout | None = None,
-    rate_hz: float | None = None,
-    block_readings: int = BLOCK_READINGS,
-) -> TrialStream:
+def open_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_hz: float | None = None,
+               block_readings: int = BLOCK_READINGS) -> TrialStream:
     """A log opened for reading as a trial, its layout resolved; nothing is read yet."""
     log = Path(log)
     if not log.exists():
         raise InputError("no such file", source=str(log), fix="check the path of the log.")
-    reader = open_log(log) if layout is None else None  # opened here to read the layout it carries
+    reader = open_log(log) if layout is None else None   # opened here to read the layout it carries
     resolved, origin = resolve_layout(log, layout, reader)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
-        raise InputError(
-            f"--rate must be a positive number of Hz, got {rate_hz}",
-            source=str(log),
-            fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.",
-        )
-    return TrialStream(
-        source=log,
-        layout=resolved,
-        layout_origin=origin,
-        rate_hz=rate_hz,
-        reader=reader or open_log(log),
-        block_readings=block_readings,
-    )
+        raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
+                         fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
+    return TrialStream(source=log, layout=resolved, layout_origin=origin, rate_hz=rate_hz,
+                       reader=reader or open_log(log), block_readings=block_readings)
 
 
-def load_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_hz: float | None = None) -> Trial:
+def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
+               rate_hz: float | None = None) -> Trial:
     """Read a whole log, align its pads onto one clock and map the readings to the object frame."""
     stream = open_trial(log, layout, rate_hz)
     parts = list(stream.chunks())
     d = stream.layout.dims
     t = np.concatenate([p[0] for p in parts]) if parts else np.empty(0, np.int64)
     forces = np.concatenate([p[1] for p in parts]) if parts else np.empty((0, len(stream.layout.pads), d))
-    return Trial(
-        source=stream.source,
-        layout=stream.layout,
-        t_ns=t,
-        forces=forces,
-        layout_origin=stream.layout_origin,
-        damage=stream.damage,
-        rate_hz=rate_hz,
-    )
+    return Trial(source=stream.source, layout=stream.layout, t_ns=t, forces=forces,
+                 layout_origin=stream.layout_origin, damage=stream.damage, rate_hz=rate_hz)
 
 
-def method_options(
-    method: str, layout: Layout, overrides: Mapping[str, Any] | None = None, strict: bool = False
-) -> dict[str, Any]:
+def method_options(method: str, layout: Layout, overrides: Mapping[str, Any] | None = None,
+                   strict: bool = False) -> dict[str, Any]:
     """A method's options: what it takes from the layout, then the user's overrides (None = unset).
 
     strict: an override the method does not take is an error (for one method, as in decompose);
@@ -207,17 +183,14 @@ def check_options(method: str, overrides: Mapping[str, Any]) -> None:
     given = {k: v for k, v in overrides.items() if v is not None}
     foreign = sorted(set(given) - set(impl.defaults))
     if foreign:
-        raise MethodError(
-            f"--{foreign[0]} does not apply to the method '{method}'",
-            fix=f"leave it out, or choose a method that takes it ({_takers(foreign[0])}).",
-        )
+        raise MethodError(f"--{foreign[0]} does not apply to the method '{method}'",
+                          fix=f"leave it out, or choose a method that takes it ({_takers(foreign[0])}).")
     if given.get("solver") is not None:
         from .solvers.engine import SOLVERS
 
         if given["solver"] not in SOLVERS:
-            raise MethodError(
-                f"--solver {given['solver']} is not an IFDT solver", fix=f"use one of: {', '.join(SOLVERS)}."
-            )
+            raise MethodError(f"--solver {given['solver']} is not an IFDT solver",
+                              fix=f"use one of: {', '.join(SOLVERS)}.")
 
 
 def _takers(option: str) -> str:
@@ -232,21 +205,16 @@ def recorded_options(method: str, options: Mapping[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in {**get_method(method).defaults, **options}.items() if k != "normals"}
 
 
-def decompose_trial(
-    trial: Trial,
-    method: str = "ifdt",
-    options: Mapping[str, Any] | None = None,
-    progress: Progress | None = None,
-    chunk: int | None = None,
-    strict: bool = False,
-) -> Decomposition:
+def decompose_trial(trial: Trial, method: str = "ifdt", options: Mapping[str, Any] | None = None,
+                    progress: Progress | None = None, chunk: int | None = None,
+                    strict: bool = False) -> Decomposition:
     """Decompose every sample of a trial in memory, CHUNK samples at a time (each chunk starts
     cold), as :func:`process_log` does while streaming."""
     opts = method_options(method, trial.layout, options, strict)
     size = chunk or CHUNK
     parts = []
     for start in range(0, max(trial.n_samples, 1), size):
-        parts.append(decompose(trial.forces[start : start + size], trial.contact_positions, method, **opts))
+        parts.append(decompose(trial.forces[start:start + size], trial.contact_positions, method, **opts))
         if progress is not None:
             progress(parts[-1].n_samples)
     return Decomposition.concatenate(parts)
@@ -260,21 +228,11 @@ def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataF
     return frame_of(pa.Table.from_batches(batches))
 
 
-def provenance(
-    source: Path,
-    layout: Layout,
-    layout_origin: str,
-    rate_hz: float | None,
-    settings: dict[str, Any],
-    damage: str | None = None,
-) -> Provenance:
+def provenance(source: Path, layout: Layout, layout_origin: str, rate_hz: float | None,
+               settings: dict[str, Any], damage: str | None = None) -> Provenance:
     """The file metadata of a log's results: layout, settings, source, damage."""
-    return Provenance(
-        layout_yaml=layout_to_yaml(layout),
-        source=source,
-        damage=damage,
-        settings={"rate_hz": rate_hz, "layout": layout_origin, **settings},
-    )
+    return Provenance(layout_yaml=layout_to_yaml(layout), source=source, damage=damage,
+                      settings={"rate_hz": rate_hz, "layout": layout_origin, **settings})
 
 
 @dataclass(frozen=True)
@@ -289,7 +247,7 @@ class RunSummary:
     seconds: float
     solve_seconds: float
     certified: int | None = None
-    largest_gap: float | None = None  # over the ok samples a certifying method left uncertified
+    largest_gap: float | None = None   # over the ok samples a certifying method left uncertified
     damage: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -333,13 +291,8 @@ class _Tally:
         return {s: self.statuses[s] for s in STATUSES if s in self.statuses}
 
 
-def process_log(
-    log: str | Path,
-    plan: RunPlan,
-    output: str | Path | None = None,
-    progress: Progress | None = None,
-    on_total: Callable[[int], None] | None = None,
-) -> RunSummary:
+def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None,
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> RunSummary:
     """Decompose one log with the plan's method and write its results file (streaming).
 
     output: the results file, default ``plan.output_for(log)``. progress(n) is told of every
@@ -364,7 +317,8 @@ def process_log(
 
     def run(t: np.ndarray, forces: np.ndarray) -> None:
         result = decompose(forces, positions, plan.method, **options)
-        sink.write(result_batch(result, t, pad_ids, positions, first_sample=tally.samples, first_ns=first_ns))
+        sink.write(result_batch(result, t, pad_ids, positions, first_sample=tally.samples,
+                                first_ns=first_ns))
         tally.add(result)
         if progress is not None:
             progress(result.n_samples)
@@ -381,27 +335,17 @@ def process_log(
             t_all, f_all = np.concatenate(held_t), np.concatenate(held_f)
             cut = held // CHUNK * CHUNK
             for k in range(0, cut, CHUNK):
-                run(t_all[k : k + CHUNK], f_all[k : k + CHUNK])
+                run(t_all[k:k + CHUNK], f_all[k:k + CHUNK])
             held_t, held_f, held = [t_all[cut:]], [f_all[cut:]], held - cut
-        if held or tally.samples == 0:  # the rest; an empty trial still has its (empty) result
+        if held or tally.samples == 0:   # the rest; an empty trial still has its (empty) result
             d = trial.layout.dims
-            run(
-                np.concatenate(held_t) if held_t else np.empty(0, np.int64),
-                np.concatenate(held_f) if held_f else np.empty((0, len(pad_ids), d)),
-            )
+            run(np.concatenate(held_t) if held_t else np.empty(0, np.int64),
+                np.concatenate(held_f) if held_f else np.empty((0, len(pad_ids), d)))
         sink.close(trial.damage)
-    return RunSummary(
-        source=trial.source,
-        output=target,
-        method=plan.method,
-        samples=tally.samples,
-        statuses=tally.ordered(),
-        seconds=time.perf_counter() - start,
-        solve_seconds=tally.solve_us / 1e6,
-        certified=tally.certified,
-        largest_gap=tally.largest_gap,
-        damage=trial.damage,
-    )
+    return RunSummary(source=trial.source, output=target, method=plan.method, samples=tally.samples,
+                      statuses=tally.ordered(), seconds=time.perf_counter() - start,
+                      solve_seconds=tally.solve_us / 1e6, certified=tally.certified, largest_gap=tally.largest_gap,
+                      damage=trial.damage)
 
 
 @dataclass(frozen=True)
@@ -415,18 +359,11 @@ class CompareRun:
     damage: str | None = None
 
 
-def run_compare(
-    log: str | Path,
-    layout: str | Path | None = None,
-    methods: list[str] | None = None,
-    output_dir: str | Path | None = None,
-    rate_hz: float | None = None,
-    options: dict[str, Any] | None = None,
-    figure: bool = True,
-    progress: Progress | None = None,
-    on_total: Callable[[int], None] | None = None,
-    output: str | Path | None = None,
-) -> CompareRun:
+def run_compare(log: str | Path, layout: str | Path | None = None, methods: list[str] | None = None,
+                output_dir: str | Path | None = None, rate_hz: float | None = None,
+                options: dict[str, Any] | None = None, figure: bool = True,
+                progress: Progress | None = None, on_total: Callable[[int], None] | None = None,
+                output: str | Path | None = None) -> CompareRun:
     """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
 
     output: the results file instead (its folder must exist); the figure goes beside it. In
@@ -440,35 +377,26 @@ def run_compare(
         check_options("ifdt", {"solver": options["solver"]})
     trial = load_trial(log, layout, rate_hz)
     folder = Path(output_dir) if output_dir is not None else trial.source.parent
-    if output is None and not folder.exists():  # as decompose does for several logs
+    if output is None and not folder.exists():        # as decompose does for several logs
         try:
             folder.mkdir(parents=True)
         except OSError as err:
-            raise OutputError(
-                f"cannot create the output folder ({err.strerror})",
-                source=str(folder),
-                fix="give a new or existing folder with -o.",
-            ) from err
-    out = check_output(Path(output) if output is not None else default_output(trial.source, ".compare.parquet", folder))
+            raise OutputError(f"cannot create the output folder ({err.strerror})", source=str(folder),
+                              fix="give a new or existing folder with -o.") from err
+    out = check_output(Path(output) if output is not None
+                       else default_output(trial.source, ".compare.parquet", folder))
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
     frame = results_frame(trial, results)
     settings = {"methods": methods, "options": {r.method: recorded_options(r.method, r.options) for r in results}}
-    write_results(
-        out, frame, provenance(trial.source, trial.layout, trial.layout_origin, rate_hz, settings, trial.damage)
-    )
+    write_results(out, frame, provenance(trial.source, trial.layout, trial.layout_origin, rate_hz, settings,
+                                         trial.damage))
     picture = None
     if figure:
         from .plots import plot_compare
 
-        picture = plot_compare(
-            frame, out.with_suffix(".png"), methods=methods, layout=trial.layout, title=trial.source.name
-        )
-    return CompareRun(
-        source=trial.source,
-        summaries=[summarise(r, trial.layout.pad_ids) for r in results],
-        output=out,
-        figure=picture,
-        damage=trial.damage,
-    )
+        picture = plot_compare(frame, out.with_suffix(".png"), methods=methods, layout=trial.layout,
+                               title=trial.source.name)
+    return CompareRun(source=trial.source, summaries=[summarise(r, trial.layout.pad_ids) for r in results],
+                      output=out, figure=picture, damage=trial.damage)

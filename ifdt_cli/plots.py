@@ -50,48 +50,29 @@ WIDTH_IN = 7.0
 TOP_IN, PANEL_IN, COMPARE_PANEL_IN = 2.3, 1.05, 1.55
 DPI = 200
 STYLE: dict[str, object] = {
-    "font.size": 8,
-    "axes.titlesize": 8,
-    "axes.labelsize": 8,
-    "xtick.labelsize": 7,
-    "ytick.labelsize": 7,
-    "legend.fontsize": 7,
-    "legend.title_fontsize": 7.5,
-    "axes.linewidth": 0.6,
-    "lines.linewidth": 1.0,
-    "patch.linewidth": 0.6,
-    "xtick.major.width": 0.6,
-    "ytick.major.width": 0.6,
-    "xtick.major.size": 2.5,
-    "ytick.major.size": 2.5,
-    "axes.spines.top": False,
-    "axes.spines.right": False,
-    "axes.grid": True,
-    "grid.color": "#d9d9d9",
-    "grid.linewidth": 0.4,
-    "legend.frameon": False,
-    "mathtext.fontset": "dejavusans",
-    "savefig.dpi": DPI,
-    "savefig.bbox": "tight",
-    "savefig.pad_inches": 0.03,
+    "font.size": 8, "axes.titlesize": 8, "axes.labelsize": 8, "xtick.labelsize": 7,
+    "ytick.labelsize": 7, "legend.fontsize": 7, "legend.title_fontsize": 7.5,
+    "axes.linewidth": 0.6, "lines.linewidth": 1.0, "patch.linewidth": 0.6,
+    "xtick.major.width": 0.6, "ytick.major.width": 0.6, "xtick.major.size": 2.5,
+    "ytick.major.size": 2.5, "axes.spines.top": False, "axes.spines.right": False,
+    "axes.grid": True, "grid.color": "#d9d9d9", "grid.linewidth": 0.4,
+    "legend.frameon": False, "mathtext.fontset": "dejavusans",
+    "savefig.dpi": DPI, "savefig.bbox": "tight", "savefig.pad_inches": 0.03,
     # a fixed salt and no dates keep SVG/PDF output byte-stable, so regenerated docs diff cleanly
-    "svg.hashsalt": "ifdt",
-    "svg.fonttype": "path",
+    "svg.hashsalt": "ifdt", "svg.fonttype": "path",
 }
 #: colour per contact, indexed by the contact's place in the layout (Okabe-Ito, no yellow:
 #: distinguishable with colour-blindness and on grey print)
 PALETTE = ("#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#000000")
 MEASURED_COLOUR = "#8c8c8c"
 #: shade and legend text of each status that is not ``ok``
-STATUS_STYLE = {
-    EMPTY: ("#f0b44c", "empty set"),
-    FAILED: ("#d7263d", "solver failed"),
-    MISSING: ("#9e9e9e", "input missing"),
-}
+STATUS_STYLE = {EMPTY: ("#f0b44c", "empty set"), FAILED: ("#d7263d", "solver failed"),
+                MISSING: ("#9e9e9e", "input missing")}
 STATUS_ALPHA = 0.28
 #: height of the solid status strip at the bottom of a time panel [axes fraction]
 RUG_HEIGHT = 0.05
-METHOD_NAMES = {"ifdt": "IFDT", "vl": "Virtual Linkage", "yn": "Yoshikawa-Nagai", "two-finger": "two-finger"}
+METHOD_NAMES = {"ifdt": "IFDT", "vl": "Virtual Linkage", "yn": "Yoshikawa-Nagai",
+                "two-finger": "two-finger"}
 #: the paper's order of methods in a comparison (Figs. 8 and 9)
 METHOD_ORDER = ("vl", "yn", "ifdt", "two-finger")
 #: points per drawn line above which it is thinned to a min/max envelope (display only)
@@ -99,11 +80,8 @@ MAX_LINE_POINTS = 4000
 #: instants at which the IF vectors are drawn in the top view
 N_INSTANTS = 8
 FORMATS = {".png": "png", ".pdf": "pdf", ".svg": "svg"}
-_SAVE_METADATA = {
-    "png": {"Software": "ifdt"},
-    "pdf": {"Creator": "ifdt", "CreationDate": None},
-    "svg": {"Creator": "ifdt", "Date": None},
-}
+_SAVE_METADATA = {"png": {"Software": "ifdt"}, "pdf": {"Creator": "ifdt", "CreationDate": None},
+                  "svg": {"Creator": "ifdt", "Date": None}}
 #: dash pattern of |f_c| where it shares a panel with |f_m| (on/off lengths [pt])
 FC_DASH = (0, (3.5, 1.5))
 LABEL_F, LABEL_FM, LABEL_FC = r"$|f|$ measured", r"$|f_m|$ manipulating", r"$|f_c|$ compensating"
@@ -124,16 +102,10 @@ def plot_compare(results: str | Path | pd.DataFrame, output: str | Path, **optio
     return _save(compare_figure(results, **options), target, fmt)
 
 
-def results_figure(
-    results: str | Path | pd.DataFrame,
-    *,
-    method: str | None = None,
-    contacts: list[int] | None = None,
-    start: float | None = None,
-    end: float | None = None,
-    layout: Layout | None = None,
-    title: str | None = None,
-) -> Figure:
+def results_figure(results: str | Path | pd.DataFrame, *, method: str | None = None,
+                   contacts: list[int] | None = None, start: float | None = None,
+                   end: float | None = None, layout: Layout | None = None,
+                   title: str | None = None) -> Figure:
     """Figure of one method's decomposition.
 
     results: a results Parquet file or its table (docs/design.md, section 7).
@@ -176,25 +148,19 @@ def results_figure(
         _finish_time_axes(first, series.t)
         ax.set_xlabel("t [s]")
 
-        handles = [
-            Line2D([], [], color=MEASURED_COLOUR, lw=0.8, label=LABEL_F),
-            Line2D([], [], color="0.15", label=LABEL_FM),
-            Line2D([], [], color="0.15", ls=FC_DASH, label=LABEL_FC),
-        ]
+        handles = [Line2D([], [], color=MEASURED_COLOUR, lw=0.8, label=LABEL_F),
+                   Line2D([], [], color="0.15", label=LABEL_FM),
+                   Line2D([], [], color="0.15", ls=FC_DASH, label=LABEL_FC)]
         handles += _status_handles(series.status, counted=True)
         handles += _event_handles(series)
-        heading = f"{METHOD_NAMES.get(name, name)} ({name}): {data.title}\n{len(shown)} pads, {_samples_text(series)}"
+        heading = (f"{METHOD_NAMES.get(name, name)} ({name}): {data.title}\n"
+                   f"{len(shown)} pads, {_samples_text(series)}")
         _draw_key(ax_key, handles, heading, len(instants))
     return fig
 
 
-def compare_figure(
-    results: str | Path | pd.DataFrame,
-    *,
-    methods: list[str] | None = None,
-    layout: Layout | None = None,
-    title: str | None = None,
-) -> Figure:
+def compare_figure(results: str | Path | pd.DataFrame, *, methods: list[str] | None = None,
+                   layout: Layout | None = None, title: str | None = None) -> Figure:
     """Methods side by side (like the paper's Figs. 8 and 9).
 
     One column per method, rows |f_m| and |f_c| [N] of every contact over t [s], one colour per
@@ -216,7 +182,8 @@ def compare_figure(
         grid = fig.add_gridspec(3, len(names), height_ratios=[TOP_IN] + [COMPARE_PANEL_IN] * 2)
         ax_map, ax_key = _top_row(grid[0, :])
         # the IFs are measured, the same for every method: draw them where all pads read
-        instants = _draw_object(ax_map, data.geometry(shown), columns[0].f, columns[0].measured, colours)
+        instants = _draw_object(ax_map, data.geometry(shown), columns[0].f, columns[0].measured,
+                                colours)
 
         rows: list[list[Axes]] = [[], []]
         for j, series in enumerate(columns):
@@ -234,16 +201,13 @@ def compare_figure(
                     ax.tick_params(labelleft=False)
                 if i == 0:
                     ax.tick_params(labelbottom=False)
-                    ax.set_title(
-                        f"{METHOD_NAMES.get(series.method, series.method)} ({series.method})\n"
-                        + _gap_note(series.status, len(names))
-                    )
+                    ax.set_title(f"{METHOD_NAMES.get(series.method, series.method)} ({series.method})\n"
+                                 + _gap_note(series.status, len(names)))
                 else:
                     ax.set_xlabel("t [s]")
                 if not np.any(series.ok):
-                    ax.text(
-                        0.5, 0.5, "no decomposition", transform=ax.transAxes, ha="center", va="center", color="0.35"
-                    )
+                    ax.text(0.5, 0.5, "no decomposition", transform=ax.transAxes, ha="center",
+                            va="center", color="0.35")
                 if i == 0 and _linkage_singular(data.frame, series.method):
                     _linkage_note(ax, len(names))
         # after every column is drawn: one y scale per row must fit all methods
@@ -272,7 +236,7 @@ def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) ->
     n = y.size
     if n <= max_points:
         return t, y
-    size = -(-n // max(1, max_points // 3))  # samples per bucket, rounded up
+    size = -(-n // max(1, max_points // 3))          # samples per bucket, rounded up
     buckets = -(-n // size)
     block = np.full(buckets * size, np.nan)
     block[:n] = y
@@ -286,7 +250,7 @@ def decimate(t: np.ndarray, y: np.ndarray, max_points: int = MAX_LINE_POINTS) ->
     base = np.arange(buckets)[:, None] * size
     candidates = np.stack([low, high, gap.argmax(axis=1)], axis=1) + base
     keep = np.stack([has_value, has_value, gap.any(axis=1)], axis=1)
-    index = np.unique(candidates[keep])  # sorted: time order, low == high once
+    index = np.unique(candidates[keep])               # sorted: time order, low == high once
     return t[index], y[index]
 
 
@@ -357,11 +321,8 @@ def _load(results: str | Path | pd.DataFrame, layout: Layout | None, title: str 
         default_title = f"layout {layout.name}" if layout is not None else source
         missing = [c for c in BASE_COLUMNS if c not in frame]
         if missing:
-            raise OutputError(
-                f"not an ifdt results table (no column {missing[0]})",
-                source=source,
-                fix="pass the table of ifdt_cli.results.to_frame or read_results.",
-            )
+            raise OutputError(f"not an ifdt results table (no column {missing[0]})", source=source,
+                              fix="pass the table of ifdt_cli.results.to_frame or read_results.")
     else:
         frame, meta = read_results(results)
         source, default_title = str(results), Path(results).name
@@ -371,9 +332,8 @@ def _load(results: str | Path | pd.DataFrame, layout: Layout | None, title: str 
             pass  # a damaged source record only costs the figure its heading
     title = title or default_title
     if frame.empty:
-        raise OutputError(
-            "the results table has no rows", source=source, fix="decompose a log with at least one sample first."
-        )
+        raise OutputError("the results table has no rows", source=source,
+                          fix="decompose a log with at least one sample first.")
     if layout is None and "ifdt.layout" in meta:
         try:
             layout = parse_layout(meta["ifdt.layout"], source=f"{source} (metadata ifdt.layout)")
@@ -384,14 +344,8 @@ def _load(results: str | Path | pd.DataFrame, layout: Layout | None, title: str 
     found = pd.unique(frame["contact"]).tolist()
     order = [p for p in layout.pad_ids if p in found] if layout is not None else []
     contacts = order + sorted(c for c in found if c not in order)
-    return _Data(
-        frame=frame,
-        source=source,
-        title=title,
-        methods=pd.unique(frame["method"]).tolist(),
-        contacts=[int(c) for c in contacts],
-        layout=layout,
-    )
+    return _Data(frame=frame, source=source, title=title, methods=pd.unique(frame["method"]).tolist(),
+                 contacts=[int(c) for c in contacts], layout=layout)
 
 
 def _pick_method(data: _Data, method: str | None) -> str:
@@ -407,11 +361,8 @@ def _pick_methods(data: _Data, methods: list[str] | None) -> list[str]:
     unknown = [m for m in methods if m not in data.methods]
     if unknown or not methods:
         what = f"method {', '.join(unknown)} is not" if unknown else "no method is"
-        raise OutputError(
-            f"{what} in the results",
-            source=data.source,
-            fix=f"choose from the methods in the file: {', '.join(data.methods)}.",
-        )
+        raise OutputError(f"{what} in the results", source=data.source,
+                          fix=f"choose from the methods in the file: {', '.join(data.methods)}.")
     return list(methods)
 
 
@@ -421,11 +372,8 @@ def _pick_contacts(data: _Data, contacts: list[int] | None) -> list[int]:
     unknown = [c for c in contacts if c not in data.contacts]
     if unknown or not contacts:
         what = f"contact {', '.join(map(str, unknown))} is not" if unknown else "no contact is"
-        raise OutputError(
-            f"{what} in the results",
-            source=data.source,
-            fix=f"choose from the pad ids in the file: {', '.join(map(str, data.contacts))}.",
-        )
+        raise OutputError(f"{what} in the results", source=data.source,
+                          fix=f"choose from the pad ids in the file: {', '.join(map(str, data.contacts))}.")
     return list(dict.fromkeys(int(c) for c in contacts))
 
 
@@ -441,11 +389,8 @@ def _window(rows: pd.DataFrame, start: float | None, end: float | None, source: 
         span = f"{np.nanmin(t):g} s to {np.nanmax(t):g} s" if t.size else "no samples"
         lo = "start" if start is None else f"{start:g} s"
         hi = "end" if end is None else f"{end:g} s"
-        raise OutputError(
-            f"no samples between {lo} and {hi}",
-            source=source,
-            fix=f"choose a window inside the recording ({span}) with start <= end.",
-        )
+        raise OutputError(f"no samples between {lo} and {hi}", source=source,
+                          fix=f"choose a window inside the recording ({span}) with start <= end.")
     return rows[keep]
 
 
@@ -459,8 +404,8 @@ class _Series:
     f: np.ndarray
     fc: np.ndarray
     fm: np.ndarray
-    switch: np.ndarray  # (S,) bool: the optimum changed basin here (ifdt; else all False)
-    uncertified: np.ndarray  # (S,) bool: an ok sample whose certificate did not close (ifdt)
+    switch: np.ndarray          # (S,) bool: the optimum changed basin here (ifdt; else all False)
+    uncertified: np.ndarray     # (S,) bool: an ok sample whose certificate did not close (ifdt)
 
     @property
     def ok(self) -> np.ndarray:
@@ -550,18 +495,10 @@ def _shade_status(ax: Axes, t: np.ndarray, status: np.ndarray) -> None:
         joined = np.concatenate([[True], lo[1:] - hi[:-1] > least])
         starts = np.flatnonzero(joined)
         spans = list(zip(lo[joined], np.maximum.reduceat(hi, starts) - lo[joined]))
-        ax.broken_barh(
-            spans,
-            (0, 1),
-            transform=ax.get_xaxis_transform(),
-            facecolor=colour,
-            alpha=STATUS_ALPHA,
-            linewidth=0,
-            zorder=0,
-        )
-        ax.broken_barh(
-            spans, (0, RUG_HEIGHT), transform=ax.get_xaxis_transform(), facecolor=colour, linewidth=0, zorder=1
-        )
+        ax.broken_barh(spans, (0, 1), transform=ax.get_xaxis_transform(), facecolor=colour,
+                       alpha=STATUS_ALPHA, linewidth=0, zorder=0)
+        ax.broken_barh(spans, (0, RUG_HEIGHT), transform=ax.get_xaxis_transform(), facecolor=colour,
+                       linewidth=0, zorder=1)
 
 
 def _finish_time_axes(ax: Axes, t: np.ndarray) -> None:
@@ -570,12 +507,8 @@ def _finish_time_axes(ax: Axes, t: np.ndarray) -> None:
     pad = 0.5 * (hi - lo) / max(t.size - 1, 1) if hi > lo else 0.5
     ax.set_xlim(lo - pad, hi + pad)
     # data lines of every panel sharing this y axis; markers placed in axes units do not count
-    lines = [
-        line
-        for other in ax.get_shared_y_axes().get_siblings(ax)
-        for line in other.get_lines()
-        if line.get_transform() == other.transData and np.any(np.isfinite(line.get_ydata()))
-    ]
+    lines = [line for other in ax.get_shared_y_axes().get_siblings(ax) for line in other.get_lines()
+             if line.get_transform() == other.transData and np.any(np.isfinite(line.get_ydata()))]
     top = max((float(np.nanmax(line.get_ydata())) for line in lines), default=0.0)
     ax.set_ylim(0.0, 1.06 * top if top > 0 else 1.0)
 
@@ -583,17 +516,8 @@ def _finish_time_axes(ax: Axes, t: np.ndarray) -> None:
 def _mark_instants(ax: Axes, times: np.ndarray) -> None:
     """Small triangles on the top edge where the top view draws the IFs, faded like the arrows."""
     for time, alpha in zip(times, _fades(times.size)):
-        ax.plot(
-            [time],
-            [1.0],
-            marker="v",
-            ms=4,
-            color="0.2",
-            alpha=alpha,
-            clip_on=False,
-            transform=ax.get_xaxis_transform(),
-            zorder=5,
-        )
+        ax.plot([time], [1.0], marker="v", ms=4, color="0.2", alpha=alpha, clip_on=False,
+                transform=ax.get_xaxis_transform(), zorder=5)
 
 
 #: markers on the time axis: where the optimum changed basin, and where a certificate did not close
@@ -605,18 +529,8 @@ def _mark_events(ax: Axes, series: _Series) -> None:
     for name, (marker, colour, _) in EVENT_STYLE.items():
         times = series.t[getattr(series, name)]
         if times.size:
-            ax.plot(
-                times,
-                np.zeros(times.size),
-                ls="none",
-                marker=marker,
-                ms=6,
-                mew=1.2,
-                color=colour,
-                clip_on=False,
-                transform=ax.get_xaxis_transform(),
-                zorder=6,
-            )
+            ax.plot(times, np.zeros(times.size), ls="none", marker=marker, ms=6, mew=1.2, color=colour,
+                    clip_on=False, transform=ax.get_xaxis_transform(), zorder=6)
 
 
 def _event_handles(series: _Series) -> list[Line2D]:
@@ -625,9 +539,8 @@ def _event_handles(series: _Series) -> list[Line2D]:
     for name, (marker, colour, label) in EVENT_STYLE.items():
         count = int(np.sum(getattr(series, name)))
         if count:
-            handles.append(
-                Line2D([], [], ls="none", marker=marker, ms=6, mew=1.2, color=colour, label=f"{label} ({count})")
-            )
+            handles.append(Line2D([], [], ls="none", marker=marker, ms=6, mew=1.2, color=colour,
+                                  label=f"{label} ({count})"))
     return handles
 
 
@@ -636,9 +549,8 @@ def _fades(count: int) -> np.ndarray:
     return np.linspace(0.25, 1.0, count) if count > 1 else np.ones(count)
 
 
-def _draw_object(
-    ax: Axes, geometry: _Geometry, forces: np.ndarray, usable: np.ndarray, colours: list[str]
-) -> np.ndarray:
+def _draw_object(ax: Axes, geometry: _Geometry, forces: np.ndarray, usable: np.ndarray,
+                 colours: list[str]) -> np.ndarray:
     """The object from above, pads marked and numbered, and the IFs (x-y parts) at up to
     N_INSTANTS evenly spaced usable samples, each arrow ending at its pad (the finger pushes
     there), faded by time; a scale bar in N. Returns the sample indices drawn."""
@@ -653,41 +565,26 @@ def _draw_object(
     # a small object frame at the centre: the reader needs x and y to relate vectors to the data
     for direction, name in (((1, 0), "x"), ((0, 1), "y")):
         tip = centre + 0.28 * size * np.array(direction)
-        ax.annotate(
-            "",
-            xy=tip,
-            xytext=centre,
-            arrowprops={"arrowstyle": "-|>", "color": "0.55", "lw": 0.6, "shrinkA": 0, "shrinkB": 0},
-        )
-        ax.text(*(centre + 0.36 * size * np.array(direction)), name, color="0.45", fontsize=6, ha="center", va="center")
+        ax.annotate("", xy=tip, xytext=centre, arrowprops={"arrowstyle": "-|>", "color": "0.55",
+                                                           "lw": 0.6, "shrinkA": 0, "shrinkB": 0})
+        ax.text(*(centre + 0.36 * size * np.array(direction)), name, color="0.45", fontsize=6,
+                ha="center", va="center")
 
     candidates = np.flatnonzero(usable)
     count = min(N_INSTANTS, candidates.size)
-    picked = (
-        candidates[np.unique(np.round(np.linspace(0, candidates.size - 1, count)).astype(int))] if count else candidates
-    )
-    vectors = np.nan_to_num(forces[picked][:, :, :2])  # (K, N, 2) [N]
+    picked = candidates[np.unique(np.round(np.linspace(0, candidates.size - 1, count)).astype(int))] \
+        if count else candidates
+    vectors = np.nan_to_num(forces[picked][:, :, :2])                    # (K, N, 2) [N]
     longest = float(np.max(np.linalg.norm(vectors, axis=2), initial=0.0))
     metres_per_newton = 1.1 * size / longest if longest > 0 else 0.0
     reach = [geometry.positions, centre[None] + size * np.array([[-1, -1], [1, 1]])]
     if picked.size and longest > 0:
         tails = geometry.positions[None] - metres_per_newton * vectors
         rgba = np.array([[to_rgba(c, a) for c in colours] for a in _fades(picked.size)])
-        ax.quiver(
-            tails[..., 0].ravel(),
-            tails[..., 1].ravel(),
-            (metres_per_newton * vectors[..., 0]).ravel(),
-            (metres_per_newton * vectors[..., 1]).ravel(),
-            color=rgba.reshape(-1, 4),
-            angles="xy",
-            scale_units="xy",
-            scale=1,
-            width=0.007,
-            headwidth=4.0,
-            headlength=5.0,
-            headaxislength=4.5,
-            zorder=5,
-        )
+        ax.quiver(tails[..., 0].ravel(), tails[..., 1].ravel(),
+                  (metres_per_newton * vectors[..., 0]).ravel(), (metres_per_newton * vectors[..., 1]).ravel(),
+                  color=rgba.reshape(-1, 4), angles="xy", scale_units="xy", scale=1, width=0.007,
+                  headwidth=4.0, headlength=5.0, headaxislength=4.5, zorder=5)
         reach.append(tails.reshape(-1, 2))
     ax.scatter(*geometry.positions.T, s=14, c=colours, edgecolors="black", linewidths=0.6, zorder=4)
     for (x, y), colour, contact in zip(geometry.positions, colours, geometry.ids):
@@ -695,17 +592,8 @@ def _draw_object(
         inward = centre - (x, y)
         length = np.linalg.norm(inward)
         inward = inward / length if length > 1e-12 else np.array([0.0, -1.0])
-        ax.text(
-            x + 0.22 * size * inward[0],
-            y + 0.22 * size * inward[1],
-            str(contact),
-            color=colour,
-            fontsize=7,
-            fontweight="bold",
-            ha="center",
-            va="center",
-            zorder=4,
-        )
+        ax.text(x + 0.22 * size * inward[0], y + 0.22 * size * inward[1], str(contact), color=colour,
+                fontsize=7, fontweight="bold", ha="center", va="center", zorder=4)
 
     points = np.concatenate(reach)
     lo, hi = points.min(axis=0), points.max(axis=0)
@@ -717,20 +605,10 @@ def _draw_object(
     ax.set_axis_off()
     if metres_per_newton > 0:
         value = _nice(0.5 * longest)
-        ax.add_artist(
-            AnchoredSizeBar(
-                ax.transData,
-                value * metres_per_newton,
-                f"{value:g} N",
-                loc="lower center",
-                frameon=False,
-                size_vertical=0,
-                pad=0.1,
-                borderpad=0.2,
-                sep=2,
-                fontproperties={"size": 7},
-            )
-        )
+        ax.add_artist(AnchoredSizeBar(ax.transData, value * metres_per_newton, f"{value:g} N",
+                                      loc="lower center", frameon=False, size_vertical=0,
+                                      pad=0.1, borderpad=0.2, sep=2,
+                                      fontproperties={"size": 7}))
     return picked
 
 
@@ -747,31 +625,13 @@ def _draw_key(ax: Axes, handles: list, heading: str, instants: int, ncol: int = 
     """The legend area beside the top view: what is shown, the legend and how to read the arrows."""
     ax.set_axis_off()
     ax.text(0.0, 1.0, heading, transform=ax.transAxes, ha="left", va="top", fontsize=8)
-    ax.legend(
-        handles=handles,
-        loc="center left",
-        bbox_to_anchor=(0.0, 0.48),
-        ncol=ncol,
-        handlelength=2.2,
-        borderaxespad=0.0,
-        columnspacing=1.2,
-    )
-    when = (
-        f"{instants} instants\n(\u25bc on the time axis, faint = early)"
-        if instants > 1
-        else "one instant\n(\u25bc on the time axis)"
-    )
+    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(0.0, 0.48), ncol=ncol,
+              handlelength=2.2, borderaxespad=0.0, columnspacing=1.2)
+    when = f"{instants} instants\n(\u25bc on the time axis, faint = early)" if instants > 1 else \
+        "one instant\n(\u25bc on the time axis)"
     note = f"Top view: measured IFs $f_i$ (x-y part) at {when}; arrows end at the pads."
-    ax.text(
-        0.0,
-        0.0,
-        note if instants else "Top view: no sample with readings at every pad.",
-        transform=ax.transAxes,
-        ha="left",
-        va="bottom",
-        fontsize=7,
-        color="0.3",
-    )
+    ax.text(0.0, 0.0, note if instants else "Top view: no sample with readings at every pad.",
+            transform=ax.transAxes, ha="left", va="bottom", fontsize=7, color="0.3")
 
 
 def _status_counts(status: np.ndarray) -> dict[str, int]:
@@ -780,14 +640,9 @@ def _status_counts(status: np.ndarray) -> dict[str, int]:
 
 def _status_handles(status: np.ndarray, counted: bool) -> list[Patch]:
     """Legend entries for the non-ok statuses present, with their sample counts if counted."""
-    return [
-        Patch(
-            facecolor=STATUS_STYLE[s][0],
-            alpha=STATUS_ALPHA,
-            label=f"{STATUS_STYLE[s][1]}: {n} of {status.size} samples" if counted else STATUS_STYLE[s][1],
-        )
-        for s, n in _status_counts(status).items()
-    ]
+    return [Patch(facecolor=STATUS_STYLE[s][0], alpha=STATUS_ALPHA,
+                  label=f"{STATUS_STYLE[s][1]}: {n} of {status.size} samples" if counted else STATUS_STYLE[s][1])
+            for s, n in _status_counts(status).items()]
 
 
 def _gap_note(status: np.ndarray, columns: int) -> str:
@@ -813,18 +668,8 @@ def _linkage_note(ax: Axes, columns: int) -> None:
     """LINKAGE_NOTE in the top corner of a panel, wrapped to its width (~3.4 pt per character
     at 6 pt), on a light box so that the lines behind it stay visible."""
     text = textwrap.fill(LINKAGE_NOTE.replace("\n", " "), width=max(20, int(WIDTH_IN * 72 / columns / 3.4)))
-    ax.text(
-        0.03,
-        0.96,
-        text,
-        transform=ax.transAxes,
-        ha="left",
-        va="top",
-        fontsize=6,
-        color="0.15",
-        bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "0.6", "linewidth": 0.5},
-        zorder=5,
-    )
+    ax.text(0.03, 0.96, text, transform=ax.transAxes, ha="left", va="top", fontsize=6, color="0.15",
+            bbox={"facecolor": "white", "alpha": 0.75, "edgecolor": "0.6", "linewidth": 0.5}, zorder=5)
 
 
 def _samples_text(series: _Series) -> str:
@@ -841,8 +686,8 @@ def _outline(points: np.ndarray) -> np.ndarray:
     if len(pts) < 3:
         return pts
     try:
-        return pts[ConvexHull(pts).vertices]  # 2-D vertices come counter-clockwise
-    except QhullError:  # collinear: no area to enclose
+        return pts[ConvexHull(pts).vertices]          # 2-D vertices come counter-clockwise
+    except QhullError:                                # collinear: no area to enclose
         axis = np.linalg.svd(pts - pts.mean(axis=0))[2][0]
         along = pts @ axis
         return pts[[int(along.argmin()), int(along.argmax())]]
@@ -854,27 +699,19 @@ def _check_output(output: str | Path) -> tuple[Path, str]:
     path = Path(output)
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
-        raise OutputError(
-            f"cannot write a figure with suffix '{path.suffix}'",
-            source=str(path),
-            fix=f"name the output with one of: {', '.join(FORMATS)}.",
-        )
+        raise OutputError(f"cannot write a figure with suffix '{path.suffix}'", source=str(path),
+                          fix=f"name the output with one of: {', '.join(FORMATS)}.")
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
-        raise OutputError(
-            "the output folder does not exist",
-            source=str(path),
-            fix=f"create {folder} first or choose another output file.",
-        )
+        raise OutputError("the output folder does not exist", source=str(path),
+                          fix=f"create {folder} first or choose another output file.")
     return path, fmt
 
 
 def _save(fig: Figure, path: Path, fmt: str) -> Path:
     """Save beside the target and rename, so a crash never leaves half a picture. In the house
     style: its savefig and SVG settings are read when saving."""
-    with (
-        matplotlib.rc_context(STYLE),
-        replaced_atomically(path, "figure", fix="choose a writable output location.") as temp,
-    ):
+    with matplotlib.rc_context(STYLE), \
+            replaced_atomically(path, "figure", fix="choose a writable output location.") as temp:
         fig.savefig(temp, format=fmt, metadata=_SAVE_METADATA[fmt])
     return path

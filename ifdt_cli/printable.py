@@ -25,9 +25,8 @@ SEPARATOR = ", "
 FIX = " Fix: "
 #: C0 and C1 controls, DEL, lone surrogates (undecodable bytes of a file name) and the invisible
 #: format characters that reorder or hide text (bidirectional overrides, zero-width marks)
-_CONTROL = re.compile(
-    "[\x00-\x1f\x7f-\x9f\u061c\u200b-\u200f\u2028-\u202e\u2060-\u2069\ufeff\ufff9-\ufffb\ud800-\udfff]"
-)
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u061c\u200b-\u200f\u2028-\u202e\u2060-\u2069\ufeff"
+                      "\ufff9-\ufffb\ud800-\udfff]")
 _NAMED = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
 #: where the last item of a list ends: punctuation before a space or the end of the text
 _ITEM_END = re.compile(r"[.;:](?: |$)")
@@ -77,12 +76,12 @@ def _pieces(text: str) -> list[str | _Hidden]:
         return list(text.split(SEPARATOR))
     head_end = text.rfind(SEPARATOR, 0, WINDOW)
     tail_start = text.find(SEPARATOR, len(text) - WINDOW)
-    if tail_start < 0:  # the last item is longer than the window
+    if tail_start < 0:          # the last item is longer than the window
         tail_start = text.rfind(SEPARATOR)
     if head_end < 0 or tail_start <= head_end:
         return [text[:WINDOW], _Hidden(1), text[-WINDOW:]]
     middle = text.count(SEPARATOR, head_end + len(SEPARATOR), tail_start) + 1
-    return [*text[:head_end].split(SEPARATOR), _Hidden(middle), *text[tail_start + len(SEPARATOR) :].split(SEPARATOR)]
+    return [*text[:head_end].split(SEPARATOR), _Hidden(middle), *text[tail_start + len(SEPARATOR):].split(SEPARATOR)]
 
 
 def _weight(piece: str | _Hidden) -> int:
@@ -107,7 +106,7 @@ def _collapse_lists(text: str) -> str:
         end = start + 1
         while end < len(pieces) - 1 and _is_item(pieces[end]):
             end += 1
-        run = pieces[start : end + 1]
+        run = pieces[start:end + 1]
         items = sum(map(_weight, run))
         if items > MAX_ITEMS + 1:
             shown = []
@@ -118,7 +117,7 @@ def _collapse_lists(text: str) -> str:
             last = run[-1]
             stop = _ITEM_END.search(last) if isinstance(last, str) else None
             out.extend(shown)
-            out.append(f"... and {items - len(shown):,} more{last[stop.start() :] if stop else ''}")
+            out.append(f"... and {items - len(shown):,} more{last[stop.start():] if stop else ''}")
         else:
             out.extend("…" if isinstance(p, _Hidden) else p for p in run)
         start = end + 1
@@ -127,10 +126,8 @@ def _collapse_lists(text: str) -> str:
 
 def _cut_values(text: str) -> str:
     """Every value longer than MAX_VALUE cut with "…", keeping the punctuation that ends it."""
-
     def cut(match: re.Match) -> str:
         value = match.group()
         kept = value.rstrip(".,;:)'\"")
-        return kept[:MAX_VALUE] + "…" + value[len(kept) :]
-
+        return kept[:MAX_VALUE] + "…" + value[len(kept):]
     return _LONG_VALUE.sub(cut, text)

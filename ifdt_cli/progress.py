@@ -16,7 +16,8 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, ProgressColumn, Task, TaskProgressColumn, TextColumn, TimeElapsedColumn
+from rich.progress import (BarColumn, Progress, ProgressColumn, Task, TaskProgressColumn, TextColumn,
+                           TimeElapsedColumn)
 from rich.text import Text
 
 try:
@@ -58,7 +59,8 @@ class CountColumn(ProgressColumn):
 
     def render(self, task: Task) -> Text:
         expected = task.fields.get("expected")
-        return Text(f"{int(task.completed)}/{expected if expected is not None else '?'}", style="progress.download")
+        return Text(f"{int(task.completed)}/{expected if expected is not None else '?'}",
+                    style="progress.download")
 
 
 class Reporter:
@@ -72,7 +74,7 @@ class Reporter:
     def __init__(self, bar: Progress | None = None):
         self._bar = bar
         self._task = bar.add_task("", total=None, expected=None) if bar is not None else None
-        self._lock = threading.Lock()  # process-pool callbacks arrive on another thread
+        self._lock = threading.Lock()   # process-pool callbacks arrive on another thread
 
     def set_total(self, total: int) -> None:
         if self._bar is not None:
@@ -91,15 +93,8 @@ def progress_bar(label: str, enabled: bool = True) -> Iterator[Reporter]:
     if not enabled or not sys.stderr.isatty():
         yield Reporter()
         return
-    columns = (
-        TextColumn(label),
-        BarColumn(),
-        CountColumn(),
-        TaskProgressColumn(),
-        AverageRateColumn(),
-        TimeElapsedColumn(),
-        RemainingColumn(),
-    )
+    columns = (TextColumn(label), BarColumn(), CountColumn(), TaskProgressColumn(),
+               AverageRateColumn(), TimeElapsedColumn(), RemainingColumn())
     with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
         yield Reporter(bar)
 

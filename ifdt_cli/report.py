@@ -45,15 +45,12 @@ class LogRecord:
 
     def timing_line(self) -> str:
         per_sample = (self.method_s or 0.0) / max(self.samples, 1) * 1e6
-        return (
-            f"wrote {self.output} ({self.wall_s:.2f} s; method {self.method_s:.2f} s summed over "
-            f"processes, {per_sample:.0f} us per sample)"
-        )
+        return (f"wrote {self.output} ({self.wall_s:.2f} s; method {self.method_s:.2f} s summed over "
+                f"processes, {per_sample:.0f} us per sample)")
 
 
-def status_text(
-    samples: int, statuses: dict[str, int], certified: int | None = None, largest_gap: float | None = None
-) -> str:
+def status_text(samples: int, statuses: dict[str, int], certified: int | None = None,
+                largest_gap: float | None = None) -> str:
     """'1200 samples: 1190 ok, 10 missing; 1188 certified globally optimal, 2 not (largest gap
     3.1e-05)': the counts per status, and for a certifying method how many ok samples its
     certificate did not close and the largest gap among them."""
@@ -75,7 +72,8 @@ def all_statuses(counts: dict[str, int]) -> dict[str, int]:
 def render_json(records: list[LogRecord], timing: Timing) -> str:
     """One JSON document: every log, and the run's wall and CPU time [s]."""
     logs = [{**asdict(r), "statuses": all_statuses(r.statuses)} for r in records]
-    return json.dumps({"logs": logs, "wall_s": round(timing.wall, 6), "cpu_s": round(timing.cpu, 6)}, indent=2)
+    return json.dumps({"logs": logs, "wall_s": round(timing.wall, 6), "cpu_s": round(timing.cpu, 6)},
+                      indent=2)
 
 
 CSV_COLUMNS = ("path", "output", "method", "samples", *STATUSES, "certified", "wall_s", "method_s", "error")
@@ -105,11 +103,6 @@ def batch_table(records: list[LogRecord]) -> Table:
             table.add_row(Text(Path(r.path).name), "-", "FAILED (see above)", "-", "-")
             continue
         counts = ", ".join(f"{n} {s}" for s, n in r.statuses.items() if n) or "none"
-        table.add_row(
-            Text(Path(r.path).name),
-            str(r.samples),
-            counts,
-            "-" if r.certified is None else str(r.certified),
-            f"{r.wall_s:.2f}",
-        )
+        table.add_row(Text(Path(r.path).name), str(r.samples), counts, "-" if r.certified is None else str(r.certified),
+                      f"{r.wall_s:.2f}")
     return table

@@ -27,71 +27,52 @@ from .atomic import probe_writable, replaced_atomically
 from .errors import OutputError
 from .model import STATUSES, Decomposition
 
-if TYPE_CHECKING:  # pandas only where a table is handed to or from pandas: decomposing needs none
+if TYPE_CHECKING:   # pandas only where a table is handed to or from pandas: decomposing needs none
     import pandas as pd
 
 AXES = ("x", "y", "z")
 BASE_COLUMNS = (
     ["sample", "t", "t_ns", "method", "contact"]
-    + [f"r_{a}" for a in AXES]
-    + [f"f_{a}" for a in AXES]
-    + [f"fc_{a}" for a in AXES]
-    + [f"fm_{a}" for a in AXES]
+    + [f"r_{a}" for a in AXES] + [f"f_{a}" for a in AXES]
+    + [f"fc_{a}" for a in AXES] + [f"fm_{a}" for a in AXES]
     + ["status", "objective", "bound_violation", "iterations", "solve_us"]
 )
 #: strings from a small set: stored dictionary-encoded
 CATEGORY = pa.dictionary(pa.int32(), pa.string())
 #: the methods' per-sample diagnostic columns, repeated on each contact row: Arrow type, unit
 DIAGNOSTICS: dict[str, tuple[pa.DataType, str | None]] = {
-    "vl_condition": (pa.float64(), None),  # vl: condition number of W W^T
-    "vl_linkage_singular": (pa.bool_(), None),  # vl: W W^T singular
-    "upper_bound": (pa.float64(), "N^2"),  # ifdt: proven bound on max |f_c|^2
-    "gap": (pa.float64(), None),  # ifdt: relative optimality gap
-    "certified": (pa.bool_(), None),  # ifdt: gap <= 1e-6
-    "runner_up": (pa.float64(), "N^2"),  # ifdt: best other local optimum
-    "margin": (pa.float64(), "N^2"),  # ifdt: optimum minus runner-up
-    "switch": (pa.bool_(), None),  # ifdt: the optimum changed branch
-    "yn_grasp_mode": (CATEGORY, None),  # yn: the chosen grasp mode
-    "yn_selection": (CATEGORY, None),  # yn: the chosen selection vector
-    "yn_feasible": (pa.int64(), None),  # yn: feasible combinations
+    "vl_condition": (pa.float64(), None),            # vl: condition number of W W^T
+    "vl_linkage_singular": (pa.bool_(), None),       # vl: W W^T singular
+    "upper_bound": (pa.float64(), "N^2"),            # ifdt: proven bound on max |f_c|^2
+    "gap": (pa.float64(), None),                     # ifdt: relative optimality gap
+    "certified": (pa.bool_(), None),                 # ifdt: gap <= 1e-6
+    "runner_up": (pa.float64(), "N^2"),              # ifdt: best other local optimum
+    "margin": (pa.float64(), "N^2"),                 # ifdt: optimum minus runner-up
+    "switch": (pa.bool_(), None),                    # ifdt: the optimum changed branch
+    "yn_grasp_mode": (CATEGORY, None),               # yn: the chosen grasp mode
+    "yn_selection": (CATEGORY, None),                # yn: the chosen selection vector
+    "yn_feasible": (pa.int64(), None),               # yn: feasible combinations
 }
-UNITS = {
-    "t": "s",
-    "t_ns": "ns",
-    "objective": "N^2",
-    "bound_violation": "N^2",
-    "solve_us": "us",
-    **{f"r_{a}": "m" for a in AXES},
-    **{f"{p}_{a}": "N" for p in ("f", "fc", "fm") for a in AXES},
-}
-TYPES = {
-    "sample": pa.int64(),
-    "t": pa.float64(),
-    "t_ns": pa.int64(),
-    "method": CATEGORY,
-    "contact": pa.int64(),
-    "status": CATEGORY,
-    "iterations": pa.int64(),
-}
+UNITS = {"t": "s", "t_ns": "ns", "objective": "N^2", "bound_violation": "N^2", "solve_us": "us",
+         **{f"r_{a}": "m" for a in AXES},
+         **{f"{p}_{a}": "N" for p in ("f", "fc", "fm") for a in AXES}}
+TYPES = {"sample": pa.int64(), "t": pa.float64(), "t_ns": pa.int64(), "method": CATEGORY,
+         "contact": pa.int64(), "status": CATEGORY, "iterations": pa.int64()}
 
 
 def _field(name: str, kind: pa.DataType, unit: str | None) -> pa.Field:
     return pa.field(name, kind, metadata={"unit": unit} if unit else None)
 
 
-SCHEMA = pa.schema(
-    [_field(c, TYPES.get(c, pa.float64()), UNITS.get(c)) for c in BASE_COLUMNS]
-    + [_field(c, kind, unit) for c, (kind, unit) in DIAGNOSTICS.items()]
-)
+SCHEMA = pa.schema([_field(c, TYPES.get(c, pa.float64()), UNITS.get(c)) for c in BASE_COLUMNS]
+                   + [_field(c, kind, unit) for c, (kind, unit) in DIAGNOSTICS.items()])
 #: rows per Parquet row group (a few ten MB in memory while writing)
 ROW_GROUP_ROWS = 1 << 17
 #: how the columns are stored: zstd; dictionary pages only for the columns of few values (for
 #: the forces, noisy floats, they cost time and make the file larger)
-WRITE_OPTIONS = {
-    "compression": "zstd",
-    "use_dictionary": [f.name for f in SCHEMA if pa.types.is_dictionary(f.type)]
-    + ["contact", "iterations", "r_x", "r_y", "r_z"],
-}
+WRITE_OPTIONS = {"compression": "zstd",
+                 "use_dictionary": [f.name for f in SCHEMA if pa.types.is_dictionary(f.type)]
+                 + ["contact", "iterations", "r_x", "r_y", "r_z"]}
 
 
 def _pad3(values: np.ndarray) -> np.ndarray:
@@ -119,14 +100,9 @@ def _categories(values: np.ndarray, repeat: int = 1, categories: list[str] | Non
     return pa.DictionaryArray.from_arrays(indices, pa.array(list(uniques), pa.string()))
 
 
-def result_batch(
-    decomposition: Decomposition,
-    t_ns: np.ndarray,
-    pad_ids: list[int],
-    contact_positions: np.ndarray,
-    first_sample: int = 0,
-    first_ns: int | None = None,
-) -> pa.RecordBatch:
+def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
+                 contact_positions: np.ndarray, first_sample: int = 0,
+                 first_ns: int | None = None) -> pa.RecordBatch:
     """The rows of one method's decomposition of S samples (S * N rows, sample-major).
 
     t_ns: (S,) the samples' times [ns, log clock]; first_sample: index of the first of them in
@@ -144,12 +120,8 @@ def result_batch(
         "contact": pa.array(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),
     }
     positions = np.broadcast_to(_pad3(np.asarray(contact_positions, float)), (s, n, 3))
-    for prefix, values in (
-        ("r", positions),
-        ("f", _pad3(d.forces)),
-        ("fc", _pad3(d.compensating)),
-        ("fm", _pad3(d.manipulating)),
-    ):
+    for prefix, values in (("r", positions), ("f", _pad3(d.forces)), ("fc", _pad3(d.compensating)),
+                           ("fm", _pad3(d.manipulating))):
         flat = values.reshape(s * n, 3)
         for k, axis in enumerate(AXES):
             columns[f"{prefix}_{axis}"] = pa.array(np.ascontiguousarray(flat[:, k], dtype=np.float64))
@@ -163,7 +135,7 @@ def result_batch(
             columns[name] = _categories(d.diagnostics[name], n)
         else:
             columns[name] = pa.array(np.repeat(np.asarray(d.diagnostics[name]).astype(kind.to_pandas_dtype()), n), kind)
-    extra = [k for k in d.diagnostics if k not in DIAGNOSTICS]  # a method registered by a user
+    extra = [k for k in d.diagnostics if k not in DIAGNOSTICS]   # a method registered by a user
     schema = SCHEMA
     for name in extra:
         columns[name] = pa.array(np.repeat(d.diagnostics[name], n))
@@ -171,9 +143,8 @@ def result_batch(
     return pa.RecordBatch.from_arrays([columns[f.name] for f in schema], schema=schema)
 
 
-def to_frame(
-    decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int], contact_positions: np.ndarray
-) -> pd.DataFrame:
+def to_frame(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
+             contact_positions: np.ndarray) -> pd.DataFrame:
     """The tidy table of one method's decomposition of S samples, as pandas."""
     return frame_of(pa.Table.from_batches([result_batch(decomposition, t_ns, pad_ids, contact_positions)]))
 
@@ -233,19 +204,14 @@ def check_output(path: str | Path) -> Path:
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
     if folder.exists() and not folder.is_dir():
-        raise OutputError(
-            f"{folder} is a file, not a folder", source=str(path), fix="choose an output path inside a folder with -o."
-        )
+        raise OutputError(f"{folder} is a file, not a folder", source=str(path),
+                          fix="choose an output path inside a folder with -o.")
     if not folder.is_dir():
-        raise OutputError(
-            "the output folder does not exist", source=str(path), fix=f"create {folder} first or choose another -o."
-        )
+        raise OutputError("the output folder does not exist", source=str(path),
+                          fix=f"create {folder} first or choose another -o.")
     if path.is_dir():
-        raise OutputError(
-            "is a folder, not a file",
-            source=str(path),
-            fix="give a file name ending in .parquet, or a folder for several logs.",
-        )
+        raise OutputError("is a folder, not a file", source=str(path),
+                          fix="give a file name ending in .parquet, or a folder for several logs.")
     probe_writable(path)
     return path
 
@@ -289,9 +255,8 @@ class ResultSink:
         if self._pending:
             table = pa.Table.from_batches(self._pending).replace_schema_metadata(self._schema.metadata)
             self._wait()
-            self._in_flight = self._thread.submit(
-                self._writer.write_table, table, row_group_size=max(table.num_rows, 1)
-            )
+            self._in_flight = self._thread.submit(self._writer.write_table, table,
+                                                  row_group_size=max(table.num_rows, 1))
         self._pending, self._rows = [], 0
 
     def _wait(self) -> None:
@@ -319,7 +284,7 @@ class ResultSink:
     def abort(self) -> None:
         try:
             if self._in_flight is not None:
-                self._in_flight.exception()  # let it finish: the file is closed after it
+                self._in_flight.exception()     # let it finish: the file is closed after it
             self._thread.shutdown()
         finally:
             if self._writer is not None:
@@ -387,25 +352,16 @@ def read_results(path: str | Path) -> tuple[pd.DataFrame, dict[str, str]]:
     """A results file's table (pandas, see :func:`frame_of`) and its ifdt.* metadata."""
     path = Path(path)
     if not path.exists():
-        raise OutputError(
-            "no such results file",
-            source=str(path),
-            fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.",
-        )
+        raise OutputError("no such results file", source=str(path),
+                          fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.")
     try:
         table = pq.read_table(path)
     except (pa.ArrowInvalid, OSError) as err:
-        raise OutputError(
-            "not a Parquet results file",
-            source=str(path),
-            fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.",
-        ) from err
+        raise OutputError("not a Parquet results file", source=str(path),
+                          fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.") from err
     meta = {k.decode(): v.decode() for k, v in (table.schema.metadata or {}).items() if k.startswith(b"ifdt.")}
     missing = [c for c in BASE_COLUMNS if c not in table.column_names]
     if missing:
-        raise OutputError(
-            f"not an ifdt results table (no column {missing[0]})",
-            source=str(path),
-            fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.",
-        )
+        raise OutputError(f"not an ifdt results table (no column {missing[0]})", source=str(path),
+                          fix="give a .parquet file written by `ifdt decompose` or `ifdt compare`.")
     return frame_of(table), meta

@@ -32,17 +32,17 @@ from .grasp import null_space_basis
 from .layout import Layout, Pad
 from .model import Stream
 
-RAMP_S = 0.5  # speed-up from rest [s]
-SHARE_FLOOR = 0.05  # share weight every pad keeps, so no share drops to exactly zero
-LEADER_SHARE = 0.8  # dyad: the leading partner's part of the resultant
-ROLE_SHARPNESS = 6.0  # dyad: how abruptly the roles swap at the end of a circle
-GRIP_VARIATION = 0.2  # relative amplitude of the slow change of the squeeze
-GRIP_PERIOD_S = 1.9  # period of that change [s]
-MIN_NORMAL_N = 0.2  # every pad presses at least this hard [N]
-FRICTION_USE = 0.8  # pads use at most this fraction of the friction cone
-RATE_SPREAD = 0.02  # sensor rates differ from the nominal one by up to this fraction
+RAMP_S = 0.5            # speed-up from rest [s]
+SHARE_FLOOR = 0.05      # share weight every pad keeps, so no share drops to exactly zero
+LEADER_SHARE = 0.8      # dyad: the leading partner's part of the resultant
+ROLE_SHARPNESS = 6.0    # dyad: how abruptly the roles swap at the end of a circle
+GRIP_VARIATION = 0.2    # relative amplitude of the slow change of the squeeze
+GRIP_PERIOD_S = 1.9     # period of that change [s]
+MIN_NORMAL_N = 0.2      # every pad presses at least this hard [N]
+FRICTION_USE = 0.8      # pads use at most this fraction of the friction cone
+RATE_SPREAD = 0.02      # sensor rates differ from the nominal one by up to this fraction
 START_SPREAD_S = 0.005  # sensors start up to this late [s]
-JITTER_PERIODS = 0.02  # timestamp jitter, standard deviation in sample periods (clipped at 0.2)
+JITTER_PERIODS = 0.02   # timestamp jitter, standard deviation in sample periods (clipped at 0.2)
 
 
 @dataclass(frozen=True)
@@ -64,18 +64,10 @@ class SimulatedTrial:
     settings: dict[str, float | int | bool | str] = field(default_factory=dict)
 
 
-def simulate_trial(
-    layout: Layout,
-    duration_s: float = 5.0,
-    rate_hz: float = 100.0,
-    mass_kg: float = 5.0,
-    circle_radius_m: float = 0.1,
-    period_s: float = 2.5,
-    grip_n: float = 2.0,
-    noise_n: float = 0.02,
-    seed: int = 0,
-    clock_jitter: bool = True,
-) -> SimulatedTrial:
+def simulate_trial(layout: Layout, duration_s: float = 5.0, rate_hz: float = 100.0,
+                   mass_kg: float = 5.0, circle_radius_m: float = 0.1, period_s: float = 2.5,
+                   grip_n: float = 2.0, noise_n: float = 0.02, seed: int = 0,
+                   clock_jitter: bool = True) -> SimulatedTrial:
     """Simulate one trial (see the module docstring for the model).
 
     duration_s [s], rate_hz nominal sensor rate [Hz], mass_kg rendered mass [kg],
@@ -89,7 +81,8 @@ def simulate_trial(
     ([1, 2, 3], (100, 3, 3))
     """
     _check(duration_s=duration_s, rate_hz=rate_hz, period_s=period_s)
-    _check(mass_kg=mass_kg, circle_radius_m=circle_radius_m, grip_n=grip_n, noise_n=noise_n, positive=False)
+    _check(mass_kg=mass_kg, circle_radius_m=circle_radius_m, grip_n=grip_n, noise_n=noise_n,
+           positive=False)
     rng = np.random.default_rng(seed)
     n_pads = len(layout.pads)
     grip_phase = rng.uniform(0.0, 2.0 * np.pi)
@@ -119,18 +112,10 @@ def simulate_trial(
         noise = np.zeros_like(force)
         noise[:, : layout.dims] = rng.normal(0.0, noise_n, (force.shape[0], layout.dims))
         streams[pad.id] = Stream(t_ns=stamps, values=raw_reading(pad, force + noise))
-    settings = {
-        "duration_s": duration_s,
-        "rate_hz": rate_hz,
-        "mass_kg": mass_kg,
-        "circle_radius_m": circle_radius_m,
-        "period_s": period_s,
-        "grip_n": grip_n,
-        "noise_n": noise_n,
-        "seed": seed,
-        "clock_jitter": clock_jitter,
-        "layout": layout.name,
-    }
+    settings = {"duration_s": duration_s, "rate_hz": rate_hz, "mass_kg": mass_kg,
+                "circle_radius_m": circle_radius_m, "period_s": period_s, "grip_n": grip_n,
+                "noise_n": noise_n, "seed": seed, "clock_jitter": clock_jitter,
+                "layout": layout.name}
     return SimulatedTrial(layout=layout, streams=streams, truth=truth, settings=settings)
 
 
@@ -168,17 +153,10 @@ class _Model:
         manipulating = shares[:, :, None] * resultant[:, None, :]
         pattern = self.grip_pattern()
         grip = self.grip_level(t, manipulating, pattern)[:, None, None] * pattern[None]
-        out = {
-            "object_position": position,
-            "object_velocity": velocity,
-            "object_acceleration": acceleration,
-            "laps": laps,
-            "resultant_force": resultant,
-            "manipulating_share": shares,
-            "manipulating_force": manipulating,
-            "grip_force": grip,
-            "pad_force": manipulating + grip,
-        }
+        out = {"object_position": position, "object_velocity": velocity,
+               "object_acceleration": acceleration, "laps": laps, "resultant_force": resultant,
+               "manipulating_share": shares, "manipulating_force": manipulating,
+               "grip_force": grip, "pad_force": manipulating + grip}
         if leader is not None:
             out["leader"] = leader
         return out
@@ -196,9 +174,10 @@ class _Model:
     def grip_level(self, t: np.ndarray, manipulating: np.ndarray, pattern: np.ndarray) -> np.ndarray:
         """Squeeze (S,) [N]: grip_n varied slowly by +-GRIP_VARIATION, raised where a pad would
         otherwise pull (pads only press) or slip (beyond FRICTION_USE x the friction cone)."""
-        level = self.grip_n * (1.0 + GRIP_VARIATION * np.sin(2.0 * np.pi * t / GRIP_PERIOD_S + self.grip_phase))
+        level = self.grip_n * (1.0 + GRIP_VARIATION * np.sin(2.0 * np.pi * t / GRIP_PERIOD_S
+                                                             + self.grip_phase))
         normals = np.array([p.normal for p in self.layout.pads])
-        press = np.sum(pattern * normals, axis=1)  # normal force per newton of squeeze
+        press = np.sum(pattern * normals, axis=1)           # normal force per newton of squeeze
         along = np.einsum("snd,nd->sn", manipulating, normals)
         need = np.full(along.shape, MIN_NORMAL_N)
         mu = self.layout.friction_coefficient
@@ -213,7 +192,8 @@ class _Model:
     def shares(self, resultant: np.ndarray, laps: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Shares of the resultant (S, N), >= 0, summing to 1; for four pads also the leader."""
         magnitude = np.linalg.norm(resultant, axis=1, keepdims=True)
-        direction = np.divide(resultant, magnitude, out=np.zeros_like(resultant), where=magnitude > 1e-12)
+        direction = np.divide(resultant, magnitude, out=np.zeros_like(resultant),
+                              where=magnitude > 1e-12)
         normals = np.array([p.normal for p in self.layout.pads])
         weight = np.maximum(0.0, direction @ normals.T) ** 2 + SHARE_FLOOR
         if len(self.layout.pads) != 4:
@@ -228,9 +208,8 @@ class _Model:
         return shares, np.where(lead_one >= 0.5, 1, 2).astype(np.int8)
 
 
-def circle_motion(
-    t: np.ndarray, radius_m: float, period_s: float, ramp_s: float = RAMP_S
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def circle_motion(t: np.ndarray, radius_m: float, period_s: float,
+                  ramp_s: float = RAMP_S) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Clockwise circle from rest at the top: position, velocity, acceleration (S, 2)
     [m, m/s, m/s^2] and circles travelled (S,), at times t (S,) [s].
 
@@ -243,7 +222,8 @@ def circle_motion(
     speed = omega * (10 * u**3 - 15 * u**4 + 6 * u**5)
     accel = np.where(u < 1.0, omega * 30 * u**2 * (1 - u) ** 2 / max(ramp_s, 1e-300), 0.0)
     # travelled angle: the integral of the speed, closed form on the ramp
-    travelled = np.where(u < 1.0, omega * ramp_s * (2.5 * u**4 - 3 * u**5 + u**6), omega * (t - ramp_s / 2))
+    travelled = np.where(u < 1.0, omega * ramp_s * (2.5 * u**4 - 3 * u**5 + u**6),
+                         omega * (t - ramp_s / 2))
     phi = np.pi / 2 - travelled  # clockwise seen from above: the angle decreases
     radial = np.column_stack([np.cos(phi), np.sin(phi)])
     tangent = np.column_stack([np.sin(phi), -np.cos(phi)])  # direction of motion
@@ -257,6 +237,5 @@ def _check(positive: bool = True, **values: float) -> None:
     for name, value in values.items():
         if not np.isfinite(value) or value < 0 or (positive and value == 0):
             need = "> 0" if positive else ">= 0"
-            raise IfdtError(
-                f"simulation setting {name} must be a number {need}, got {value!r}", fix=f"give {name} {need}."
-            )
+            raise IfdtError(f"simulation setting {name} must be a number {need}, got {value!r}",
+                            fix=f"give {name} {need}.")

@@ -35,24 +35,24 @@ from .layout import parse_layout
 
 #: the summary table's columns and their pandas types, in order (the same for every trial)
 COLUMNS: dict[str, str] = {
-    "results": "string",  # the results file it was computed from
-    "log": "string",  # the log that file was computed from
-    "level": "string",  # "contact" or "partner"
+    "results": "string",      # the results file it was computed from
+    "log": "string",          # the log that file was computed from
+    "level": "string",        # "contact" or "partner"
     "method": "string",
-    "contact": "Int64",  # pad id (contact rows), null on partner rows
-    "partner": "string",  # partner name (partner rows), null on contact rows
-    "pads": "string",  # the pad ids of the row, e.g. "1" or "1,2"
+    "contact": "Int64",       # pad id (contact rows), null on partner rows
+    "partner": "string",      # partner name (partner rows), null on contact rows
+    "pads": "string",         # the pad ids of the row, e.g. "1" or "1,2"
     "samples": "Int64",
     "ok": "Int64",
-    "certified": "Float64",  # share of the ok samples [1]
-    "fm_mean": "Float64",  # [N]
-    "fm_p95": "Float64",  # [N]
-    "fc_mean": "Float64",  # [N]
-    "fc_p95": "Float64",  # [N]
-    "fm_share": "Float64",  # [1]
-    "leads": "Float64",  # [1]
+    "certified": "Float64",   # share of the ok samples [1]
+    "fm_mean": "Float64",     # [N]
+    "fm_p95": "Float64",      # [N]
+    "fc_mean": "Float64",     # [N]
+    "fc_p95": "Float64",      # [N]
+    "fm_share": "Float64",    # [1]
+    "leads": "Float64",       # [1]
     "switches": "Int64",
-    "unit": "string",  # the unit of the force columns
+    "unit": "string",         # the unit of the force columns
 }
 #: the unit of every force statistic
 FORCE_UNIT = "N"
@@ -72,9 +72,8 @@ def partners_from_layout(text: str | None, source: str) -> dict[str, tuple[int, 
     return parse_layout(text, source=source).partners
 
 
-def summarise(
-    frame: pd.DataFrame, partners: Mapping[str, tuple[int, ...]] | None = None, *, results: str = "", log: str = ""
-) -> pd.DataFrame:
+def summarise(frame: pd.DataFrame, partners: Mapping[str, tuple[int, ...]] | None = None, *,
+              results: str = "", log: str = "") -> pd.DataFrame:
     """The summary rows of one results table (module docstring), with the types of COLUMNS.
 
     frame: the tidy results of one file (any methods); partners: partner name -> pad ids;
@@ -82,22 +81,16 @@ def summarise(
     is missing or a partner names a pad the table does not have."""
     missing = [c for c in NEEDED if c not in frame]
     if missing:
-        raise InputError(
-            f"not an ifdt results table (no column {missing[0]})",
-            source=results,
-            fix="give .parquet files written by `ifdt decompose` or `ifdt compare`.",
-        )
+        raise InputError(f"not an ifdt results table (no column {missing[0]})", source=results,
+                         fix="give .parquet files written by `ifdt decompose` or `ifdt compare`.")
     partners = dict(partners or {})
     contacts = pd.unique(frame["contact"]).tolist()
     for name, pads in partners.items():
         unknown = [p for p in pads if p not in contacts]
         if unknown:
-            raise InputError(
-                f"the layout's partner '{name}' names pad {unknown[0]}, which the results "
-                f"do not have (pads {', '.join(map(str, contacts))})",
-                source=results,
-                fix="correct 'partners' in the layout and decompose the log again.",
-            )
+            raise InputError(f"the layout's partner '{name}' names pad {unknown[0]}, which the results "
+                             f"do not have (pads {', '.join(map(str, contacts))})", source=results,
+                             fix="correct 'partners' in the layout and decompose the log again.")
     rows = []
     for method in pd.unique(frame["method"]):
         rows += _method_rows(frame[frame["method"] == method], str(method), contacts, partners)
@@ -108,14 +101,9 @@ def summarise(
 
 def conform(table: pd.DataFrame) -> pd.DataFrame:
     """The table with exactly the columns of COLUMNS, in order, with their types."""
-    return pd.DataFrame(
-        {
-            name: pd.Series(table[name], dtype=kind)
-            if name in table
-            else pd.Series(pd.NA, index=table.index, dtype=kind)
-            for name, kind in COLUMNS.items()
-        }
-    ).reset_index(drop=True)
+    return pd.DataFrame({name: pd.Series(table[name], dtype=kind) if name in table
+                         else pd.Series(pd.NA, index=table.index, dtype=kind)
+                         for name, kind in COLUMNS.items()}).reset_index(drop=True)
 
 
 def combine(tables: list[pd.DataFrame]) -> pd.DataFrame:
@@ -123,36 +111,23 @@ def combine(tables: list[pd.DataFrame]) -> pd.DataFrame:
     return conform(pd.concat(tables, ignore_index=True)) if tables else conform(pd.DataFrame(columns=list(COLUMNS)))
 
 
-def _method_rows(
-    rows: pd.DataFrame, method: str, contacts: list[int], partners: dict[str, tuple[int, ...]]
-) -> list[dict]:
+def _method_rows(rows: pd.DataFrame, method: str, contacts: list[int],
+                 partners: dict[str, tuple[int, ...]]) -> list[dict]:
     """The contact rows, then the partner rows, of one method's part of a results table."""
-    per_sample = rows.drop_duplicates("sample")  # per-sample columns repeat on every contact
+    per_sample = rows.drop_duplicates("sample")      # per-sample columns repeat on every contact
     ok = rows[rows["status"] == "ok"]
     n_ok = int(ok["sample"].nunique())
-    common = {
-        "method": method,
-        "samples": int(per_sample.shape[0]),
-        "ok": n_ok,
-        "certified": _certified_share(per_sample, method),
-        "switches": _switches(per_sample, method),
-    }
+    common = {"method": method, "samples": int(per_sample.shape[0]), "ok": n_ok,
+              "certified": _certified_share(per_sample, method), "switches": _switches(per_sample, method)}
     levels = [("contact", {c: (c,) for c in contacts}, _contact_magnitudes(ok))]
     if partners:
         levels.append(("partner", partners, _partner_magnitudes(ok, partners)))
     out = []
     for level, members, magnitudes in levels:
         for member, values in _level_stats(magnitudes, list(members), n_ok).items():
-            out.append(
-                {
-                    **common,
-                    **values,
-                    "level": level,
-                    "pads": ",".join(map(str, members[member])),
-                    "contact": member if level == "contact" else None,
-                    "partner": member if level == "partner" else None,
-                }
-            )
+            out.append({**common, **values, "level": level, "pads": ",".join(map(str, members[member])),
+                        "contact": member if level == "contact" else None,
+                        "partner": member if level == "partner" else None})
     return out
 
 
@@ -175,14 +150,8 @@ def _norm(vectors: pd.DataFrame) -> np.ndarray:
 
 def _contact_magnitudes(ok: pd.DataFrame) -> pd.DataFrame:
     """|f_m| and |f_c| [N] per (sample, contact) of the ok rows, as (sample, member, fm, fc)."""
-    return pd.DataFrame(
-        {
-            "sample": ok["sample"].to_numpy(),
-            "member": ok["contact"].to_numpy(),
-            "fm": _norm(ok[FM]),
-            "fc": _norm(ok[FC]),
-        }
-    )
+    return pd.DataFrame({"sample": ok["sample"].to_numpy(), "member": ok["contact"].to_numpy(),
+                         "fm": _norm(ok[FM]), "fc": _norm(ok[FC])})
 
 
 def _partner_magnitudes(ok: pd.DataFrame, partners: dict[str, tuple[int, ...]]) -> pd.DataFrame:
@@ -190,11 +159,8 @@ def _partner_magnitudes(ok: pd.DataFrame, partners: dict[str, tuple[int, ...]]) 
     parts = []
     for name, pads in partners.items():
         sums = ok[ok["contact"].isin(pads)].groupby("sample", sort=True)[FM + FC].sum()
-        parts.append(
-            pd.DataFrame(
-                {"sample": sums.index.to_numpy(), "member": name, "fm": _norm(sums[FM]), "fc": _norm(sums[FC])}
-            )
-        )
+        parts.append(pd.DataFrame({"sample": sums.index.to_numpy(), "member": name,
+                                   "fm": _norm(sums[FM]), "fc": _norm(sums[FC])}))
     # partner by partner in layout order: within a sample the first partner has the lower row
     # label, which is what breaks an exact tie in "leads" (idxmax takes the first)
     return pd.concat(parts, ignore_index=True)

@@ -23,23 +23,13 @@ from .summary import COLUMNS, FORCE_UNIT, combine, partners_from_layout, summari
 TABLE_KEY, TABLE_KIND = b"ifdt.table", b"summary"
 #: the output formats -o chooses by suffix
 SUFFIXES = (".csv", ".json", ".parquet")
-UNIT_NOTE = "\n".join(
-    (
-        f"|f_m|, |f_c| [{FORCE_UNIT}], object frame; a partner's force: the sum of its pads' forces.",
-        "ok: share decomposed; cert: share of those certified (ifdt); sw: switches (ifdt)",
-        "share: of its level's total |f_m|; leads: share of samples with the top |f_m|",
-    )
-)
+UNIT_NOTE = "\n".join((
+    f"|f_m|, |f_c| [{FORCE_UNIT}], object frame; a partner's force: the sum of its pads' forces.",
+    "ok: share decomposed; cert: share of those certified (ifdt); sw: switches (ifdt)",
+    "share: of its level's total |f_m|; leads: share of samples with the top |f_m|"))
 ARROW_TYPES = {"string": pa.string(), "Int64": pa.int64(), "Float64": pa.float64()}
-UNITS = {
-    "fm_mean": FORCE_UNIT,
-    "fm_p95": FORCE_UNIT,
-    "fc_mean": FORCE_UNIT,
-    "fc_p95": FORCE_UNIT,
-    "certified": "1",
-    "fm_share": "1",
-    "leads": "1",
-}
+UNITS = {"fm_mean": FORCE_UNIT, "fm_p95": FORCE_UNIT, "fc_mean": FORCE_UNIT, "fc_p95": FORCE_UNIT,
+         "certified": "1", "fm_share": "1", "leads": "1"}
 
 
 def results_files(items: list[str | Path]) -> list[Path]:
@@ -53,11 +43,8 @@ def results_files(items: list[str | Path]) -> list[Path]:
             continue
         found = [p for p in sorted(path.glob("*.parquet")) if p.is_file() and not _is_summary(p)]
         if not found:
-            raise InputError(
-                "the folder holds no .parquet results",
-                source=str(path),
-                fix="give a folder of `ifdt decompose` or `ifdt compare` results, or the files.",
-            )
+            raise InputError("the folder holds no .parquet results", source=str(path),
+                             fix="give a folder of `ifdt decompose` or `ifdt compare` results, or the files.")
         files.extend(found)
     return files
 
@@ -66,7 +53,7 @@ def _is_summary(path: Path) -> bool:
     try:
         meta = pq.read_schema(path).metadata or {}
     except (pa.ArrowInvalid, OSError):
-        return False  # not Parquet at all: reading it reports that
+        return False                # not Parquet at all: reading it reports that
     return meta.get(TABLE_KEY) == TABLE_KIND
 
 
@@ -91,19 +78,14 @@ def check_table_output(output: Path, inputs: list[Path]) -> str:
     file would replace an input or cannot be chosen."""
     suffix = output.suffix.lower()
     if output.is_dir() or suffix not in SUFFIXES:
-        raise OutputError(
-            "-o must name a .csv, .json or .parquet file", source=str(output), fix="give e.g. -o summary.csv."
-        )
+        raise OutputError("-o must name a .csv, .json or .parquet file", source=str(output),
+                          fix="give e.g. -o summary.csv.")
     if not output.parent.is_dir():
-        raise OutputError(
-            "the output folder does not exist",
-            source=str(output),
-            fix=f"create {output.parent} first or choose another -o.",
-        )
+        raise OutputError("the output folder does not exist", source=str(output),
+                          fix=f"create {output.parent} first or choose another -o.")
     if any(output.resolve() == p.resolve() for p in inputs):
-        raise OutputError(
-            "-o would replace one of the results being summarised", source=str(output), fix="choose another file name."
-        )
+        raise OutputError("-o would replace one of the results being summarised", source=str(output),
+                          fix="choose another file name.")
     return suffix[1:]
 
 
@@ -120,10 +102,8 @@ def write_table(table: pd.DataFrame, output: Path, kind: str) -> Path:
 def arrow_table(table: pd.DataFrame) -> pa.Table:
     """The table with the one Arrow type per column of COLUMNS (no null-typed column, whatever
     the rows) and a unit per force and share column."""
-    fields = [
-        pa.field(name, ARROW_TYPES[kind], metadata={"unit": UNITS[name]} if name in UNITS else None)
-        for name, kind in COLUMNS.items()
-    ]
+    fields = [pa.field(name, ARROW_TYPES[kind], metadata={"unit": UNITS[name]} if name in UNITS else None)
+              for name, kind in COLUMNS.items()]
     arrow = pa.Table.from_pandas(table, schema=pa.schema(fields), preserve_index=False)
     return arrow.replace_schema_metadata({TABLE_KEY: TABLE_KIND, b"ifdt.version": __version__.encode()})
 
@@ -136,7 +116,7 @@ def render_csv(table: pd.DataFrame) -> str:
 def render_json(table: pd.DataFrame) -> str:
     """A JSON list with one object per row, null for null, numbers at full precision."""
     rows = [{k: None if pd.isna(v) else v for k, v in row.items()} for row in table.to_dict("records")]
-    return json.dumps(rows, indent=2, default=lambda value: value.item())  # numpy scalars
+    return json.dumps(rows, indent=2, default=lambda value: value.item())   # numpy scalars
 
 
 def render_text(table: pd.DataFrame) -> RenderableType:
@@ -145,43 +125,21 @@ def render_text(table: pd.DataFrame) -> RenderableType:
     for results, rows in table.groupby("results", sort=False):
         samples = ", ".join(f"{m} {n}" for m, n in rows.groupby("method", sort=False)["samples"].first().items())
         title = f"{rows['log'].iloc[0]} ({Path(str(results)).name}): samples {samples}"
-        grid = Table(
-            title=Text(title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False, collapse_padding=True
-        )
-        for name in (
-            "method",
-            "pad/partner",
-            "ok",
-            "cert",
-            "|f_m|\nmean",
-            "|f_m|\np95",
-            "|f_c|\nmean",
-            "|f_c|\np95",
-            "share",
-            "leads",
-            "sw",
-        ):
-            grid.add_column(
-                Text(name), justify="left" if name in ("method", "pad/partner") else "right", overflow="fold"
-            )
+        grid = Table(title=Text(title), title_justify="left", box=box.SIMPLE_HEAD, pad_edge=False,
+                     collapse_padding=True)
+        for name in ("method", "pad/partner", "ok", "cert", "|f_m|\nmean", "|f_m|\np95", "|f_c|\nmean",
+                     "|f_c|\np95", "share", "leads", "sw"):
+            grid.add_column(Text(name), justify="left" if name in ("method", "pad/partner") else "right",
+                            overflow="fold")
         previous = None
         for row in rows.itertuples(index=False):
             who = f"pad {row.contact}" if row.level == "contact" else f"{row.partner} ({row.pads})"
-            grid.add_row(
-                *map(
-                    Text,
-                    (
-                        "" if row.method == previous else str(row.method),
-                        who,
-                        _percent(row.ok / row.samples if row.samples else None),
-                        _percent(row.certified),
-                        *(_force(getattr(row, c)) for c in ("fm_mean", "fm_p95", "fc_mean", "fc_p95")),
-                        _percent(row.fm_share),
-                        _percent(row.leads),
-                        "-" if pd.isna(row.switches) else str(row.switches),
-                    ),
-                )
-            )
+            grid.add_row(*map(Text, (
+                "" if row.method == previous else str(row.method), who,
+                _percent(row.ok / row.samples if row.samples else None), _percent(row.certified),
+                *(_force(getattr(row, c)) for c in ("fm_mean", "fm_p95", "fc_mean", "fc_p95")),
+                _percent(row.fm_share), _percent(row.leads),
+                "-" if pd.isna(row.switches) else str(row.switches))))
             previous = row.method
         parts.append(grid)
     parts.append(Text(UNIT_NOTE))

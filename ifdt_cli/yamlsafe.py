@@ -43,17 +43,12 @@ def _check_events(text: str) -> None:
             raise UnsafeYAMLError(
                 "uses a YAML anchor or alias (&name / *name)",
                 "write every value out in full; anchors and aliases are refused because a few "
-                "of them can expand a small file into gigabytes.",
-                event.start_mark,
-            )
+                "of them can expand a small file into gigabytes.", event.start_mark)
         if isinstance(event, _OPENS):
             depth += 1
             if depth > MAX_DEPTH:
-                raise UnsafeYAMLError(
-                    f"nests lists or mappings more than {MAX_DEPTH} levels deep",
-                    "flatten the document (a layout nests 4 levels).",
-                    event.start_mark,
-                )
+                raise UnsafeYAMLError(f"nests lists or mappings more than {MAX_DEPTH} levels deep",
+                                      "flatten the document (a layout nests 4 levels).", event.start_mark)
         elif isinstance(event, _CLOSES):
             depth -= 1
 
@@ -67,10 +62,8 @@ def load_yaml(text: str) -> Any:
     Python converts, an impossible date).
     """
     if len(text) > MAX_CHARS:
-        raise UnsafeYAMLError(
-            f"is {len(text):,} characters long, more than the {MAX_CHARS:,} accepted",
-            "give the YAML of a layout (a few KB); this is not one.",
-        )
+        raise UnsafeYAMLError(f"is {len(text):,} characters long, more than the {MAX_CHARS:,} accepted",
+                              "give the YAML of a layout (a few KB); this is not one.")
     _check_events(text)
     try:
         # no alias is left to expand and the nesting is bounded: the plain safe load is safe now
@@ -79,12 +72,10 @@ def load_yaml(text: str) -> Any:
         # the constructors' own conversions: int() refuses more than sys.get_int_max_str_digits()
         # digits (Python >= 3.11), a date like 2024-13-45 is refused by datetime
         if "digits" in str(err):
-            raise UnsafeYAMLError(
-                "holds a number with too many digits", "write numbers with at most a few dozen digits."
-            ) from err
-        raise UnsafeYAMLError(
-            f"holds a value that cannot be converted ({err})", "quote the value if it is text, or correct it."
-        ) from err
+            raise UnsafeYAMLError("holds a number with too many digits",
+                                  "write numbers with at most a few dozen digits.") from err
+        raise UnsafeYAMLError(f"holds a value that cannot be converted ({err})",
+                              "quote the value if it is text, or correct it.") from err
 
 
 class _Dumper(yaml.SafeDumper):

@@ -29,7 +29,8 @@ from ifdt_cli.solvers.relaxation import MAX_ITER, shor_bound, shor_bound_numpy  
 def trial_forces(layout_name: str, samples: int, seed: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Object-frame forces (S, N, d) [N] and positions of a simulated 1 kHz trial."""
     layout = load_layout(layout_name)
-    trial = simulate_trial(layout, duration_s=samples / 1000.0, rate_hz=1000.0, mass_kg=10.0, period_s=2.0, seed=seed)
+    trial = simulate_trial(layout, duration_s=samples / 1000.0, rate_hz=1000.0, mass_kg=10.0,
+                           period_s=2.0, seed=seed)
     aligned = align_streams(trial.streams, layout.pad_ids)
     forces = layout.to_object_frame(aligned.readings)
     keep = np.all(np.isfinite(forces), axis=(1, 2))
@@ -62,32 +63,19 @@ def kernel_table(samples: int) -> str:
         shor_bound(group.blocks, group.forces[:10], polish=False, logdet=False)
         timings = {}
         # the first row is what `ifdt` runs; the next two the numpy reference's own path compiled
-        for name, run in (
-            ("numba, log det, 30 steps", lambda: shor_bound(group.blocks, group.forces)),
-            (
-                "numba, same path, polish",
-                lambda: shor_bound(group.blocks, group.forces, logdet=False, max_iter=MAX_ITER),
-            ),
-            (
-                "numba, same path",
-                lambda: shor_bound(group.blocks, group.forces, polish=False, logdet=False, max_iter=MAX_ITER),
-            ),
-            ("numpy reference", lambda: shor_bound_numpy(group.blocks, group.forces)),
-        ):
+        for name, run in (("numba, log det, 30 steps", lambda: shor_bound(group.blocks, group.forces)),
+                          ("numba, same path, polish",
+                           lambda: shor_bound(group.blocks, group.forces, logdet=False, max_iter=MAX_ITER)),
+                          ("numba, same path", lambda: shor_bound(group.blocks, group.forces, polish=False,
+                                                                  logdet=False, max_iter=MAX_ITER)),
+                          ("numpy reference", lambda: shor_bound_numpy(group.blocks, group.forces))):
             start = time.perf_counter()
             out = run()
             timings[name] = (time.perf_counter() - start, out)
         reference = timings["numpy reference"][0]
         for name, (seconds, out) in timings.items():
-            rows.append(
-                [
-                    f"{len(positions)} pads",
-                    name,
-                    f"{len(forces) / seconds:,.0f}",
-                    f"{np.median(out.iterations):.0f}",
-                    f"{reference / seconds:.1f}x",
-                ]
-            )
+            rows.append([f"{len(positions)} pads", name, f"{len(forces) / seconds:,.0f}",
+                         f"{np.median(out.iterations):.0f}", f"{reference / seconds:.1f}x"])
     return table(["log", "relaxation", "samples/s", "median it", "vs numpy"], rows)
 
 
@@ -121,10 +109,8 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.samples = 2000
-    print(
-        f"Shor relaxation on simulated 1 kHz trials ({args.samples:,} samples), compiled kernel against "
-        "its numpy reference"
-    )
+    print(f"Shor relaxation on simulated 1 kHz trials ({args.samples:,} samples), compiled kernel against "
+          "its numpy reference")
     print(kernel_table(args.samples), flush=True)
     print("\nParallel jobs on the bundled sample logs (ifdt, all logs in one call)")
     print(jobs_table())

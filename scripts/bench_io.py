@@ -48,22 +48,8 @@ def simulate(folder: Path, name: str, layout: str, minutes: float, encoding: str
     path = folder / name
     if not path.exists():
         extra = ["--encoding", encoding] if encoding else []
-        subprocess.run(
-            ifdt(
-                "simulate",
-                "--layout",
-                layout,
-                "--duration",
-                str(minutes * 60),
-                "--rate",
-                str(RATE_HZ),
-                "-o",
-                str(path),
-                *extra,
-            ),
-            check=True,
-            capture_output=True,
-        )
+        subprocess.run(ifdt("simulate", "--layout", layout, "--duration", str(minutes * 60), "--rate",
+                            str(RATE_HZ), "-o", str(path), *extra), check=True, capture_output=True)
     return path
 
 
@@ -82,9 +68,8 @@ print(time.perf_counter() - start, usage.ru_maxrss, os.waitstatus_to_exitcode(st
 def run_child(command: list[str]) -> tuple[float, float]:
     """Wall time [s] and peak RSS [MB] of a child process."""
     with tempfile.TemporaryFile() as errors:
-        out = subprocess.run(
-            [sys.executable, "-c", LAUNCHER, *command], stdout=subprocess.PIPE, stderr=errors, text=True, check=True
-        )
+        out = subprocess.run([sys.executable, "-c", LAUNCHER, *command], stdout=subprocess.PIPE,
+                             stderr=errors, text=True, check=True)
         wall, rss_kib, code = out.stdout.split()
         if int(code) != 0:
             errors.seek(0)
@@ -94,17 +79,8 @@ def run_child(command: list[str]) -> tuple[float, float]:
 
 def decompose(log: Path, folder: Path) -> tuple[float, float]:
     """Wall time [s] and peak RSS [MB] of `ifdt decompose --method vl --jobs 1` (best of REPEAT)."""
-    command = ifdt(
-        "decompose",
-        str(log),
-        "--method",
-        "vl",
-        "--jobs",
-        "1",
-        "--no-progress",
-        "-o",
-        str(folder / f"{log.stem}.bench.parquet"),
-    )
+    command = ifdt("decompose", str(log), "--method", "vl", "--jobs", "1", "--no-progress",
+                   "-o", str(folder / f"{log.stem}.bench.parquet"))
     return best(partial(run_child, command))
 
 
@@ -122,7 +98,6 @@ def timed(work) -> tuple[float, int]:
         start = time.perf_counter()
         count = work()
         return time.perf_counter() - start, count
-
     return best(once)
 
 
@@ -190,7 +165,7 @@ def throughput(folder: Path, quick: bool) -> list[tuple[str, str, float, float]]
 def memory(folder: Path, quick: bool) -> list[tuple[float, int, float, float]]:
     """(minutes, messages, wall s, peak RSS MB) per log length."""
     out = []
-    for minutes in (0.5, 1, 2) if quick else (1, 10, 60):
+    for minutes in ((0.5, 1, 2) if quick else (1, 10, 60)):
         log = simulate(folder, f"dyad-{minutes:g}min-json.mcap", DYAD, minutes, "json")
         wall, rss = decompose(log, folder)
         out.append((minutes, message_count(log), wall, rss))

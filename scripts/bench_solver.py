@@ -63,9 +63,8 @@ def trial_forces(grasp: str, samples: int, seed: int = 1) -> tuple[np.ndarray, n
     layout = parse_layout(text, source=grasp) if "\n" in text else load_layout(text)
     from ifdt_cli.simulate import simulate_trial
 
-    trial = simulate_trial(
-        layout, duration_s=samples / 1000.0 + 0.05, rate_hz=1000.0, mass_kg=10.0, period_s=2.0, seed=seed
-    )
+    trial = simulate_trial(layout, duration_s=samples / 1000.0 + 0.05, rate_hz=1000.0, mass_kg=10.0,
+                           period_s=2.0, seed=seed)
     aligned = align_streams(trial.streams, layout.pad_ids)
     forces = layout.to_object_frame(aligned.readings)
     keep = np.all(np.isfinite(forces), axis=(1, 2))
@@ -73,9 +72,8 @@ def trial_forces(grasp: str, samples: int, seed: int = 1) -> tuple[np.ndarray, n
 
 
 def measure(tree: Path, data: Path, solver: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-c", WORKER, str(tree), str(data), solver], capture_output=True, text=True, check=True
-    )
+    out = subprocess.run([sys.executable, "-c", WORKER, str(tree), str(data), solver], capture_output=True,
+                         text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -87,14 +85,10 @@ def ours(forces: np.ndarray, positions: np.ndarray, solver: str) -> dict:
     out = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool), solver=solver)
     seconds = time.perf_counter() - start
     opened = out.nodes > 0
-    return {
-        "seconds": seconds,
-        "certified": float(np.mean(out.certified)),
-        "open": float(np.mean(opened)),
-        "nodes": float(np.mean(out.nodes[opened])) if opened.any() else 0.0,
-        "us_node": 1e6 * float(np.sum(out.solve_us[opened]) * 1e-6 / max(np.sum(out.nodes), 1)),
-        "objective": np.sum(out.compensating**2, axis=(1, 2)),
-    }
+    return {"seconds": seconds, "certified": float(np.mean(out.certified)), "open": float(np.mean(opened)),
+            "nodes": float(np.mean(out.nodes[opened])) if opened.any() else 0.0,
+            "us_node": 1e6 * float(np.sum(out.solve_us[opened]) * 1e-6 / max(np.sum(out.nodes), 1)),
+            "objective": np.sum(out.compensating**2, axis=(1, 2))}
 
 
 def main() -> None:
@@ -105,56 +99,30 @@ def main() -> None:
     parser.add_argument("--samples", type=int, default=20000)
     parser.add_argument("--ipopt-samples", type=int, default=2000)
     parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. a release tag)")
-    parser.add_argument(
-        "--baseline-samples", type=int, default=2000, help="samples given to the baseline (it can be 100x slower)"
-    )
+    parser.add_argument("--baseline-samples", type=int, default=2000,
+                        help="samples given to the baseline (it can be 100x slower)")
     parser.add_argument("--quick", action="store_true", help="2,000 samples, for a smoke test")
     args = parser.parse_args()
     if args.quick:
         args.samples = args.ipopt_samples = args.baseline_samples = 2000
-    table = Table(
-        title=f"Certified IFDT, simulated 1 kHz trials ({args.samples:,} samples; ipopt "
-        f"{args.ipopt_samples:,}; baseline {args.baseline_samples:,})"
-    )
-    for column in (
-        "grasp",
-        "solver",
-        "tree",
-        "samples",
-        "samples/s",
-        "certified",
-        "open",
-        "nodes/open",
-        "us/node",
-        "vs baseline",
-    ):
+    table = Table(title=f"Certified IFDT, simulated 1 kHz trials ({args.samples:,} samples; ipopt "
+                        f"{args.ipopt_samples:,}; baseline {args.baseline_samples:,})")
+    for column in ("grasp", "solver", "tree", "samples", "samples/s", "certified", "open", "nodes/open",
+                   "us/node", "vs baseline"):
         table.add_column(column, justify="left" if column in ("grasp", "solver", "tree") else "right")
     with tempfile.TemporaryDirectory() as folder:
         baseline = None
         if args.baseline:
             baseline = Path(folder) / "baseline"
-            subprocess.run(
-                f"git -C {ROOT} archive {args.baseline} | tar -x -C {folder} --one-top-level=baseline",
-                shell=True,
-                check=True,
-            )
+            subprocess.run(f"git -C {ROOT} archive {args.baseline} | tar -x -C {folder} --one-top-level=baseline",
+                           shell=True, check=True)
         for grasp in GRASPS:
             forces, positions = trial_forces(grasp, args.samples)
             for solver, count in (("batch", args.samples), ("ipopt", args.ipopt_samples)):
                 mine = ours(forces[:count], positions, solver)
                 rate = count / mine["seconds"]
-                row = [
-                    grasp,
-                    solver,
-                    "this",
-                    f"{count:,}",
-                    f"{rate:,.0f}",
-                    f"{mine['certified']:.2%}",
-                    f"{mine['open']:.1%}",
-                    f"{mine['nodes']:.1f}",
-                    f"{mine['us_node']:.0f}",
-                    "",
-                ]
+                row = [grasp, solver, "this", f"{count:,}", f"{rate:,.0f}", f"{mine['certified']:.2%}",
+                       f"{mine['open']:.1%}", f"{mine['nodes']:.1f}", f"{mine['us_node']:.0f}", ""]
                 if baseline is not None:
                     few = min(count, args.baseline_samples)
                     data = Path(folder) / f"{grasp}.npz"
@@ -163,22 +131,10 @@ def main() -> None:
                     base_rate = few / base["seconds"]
                     row[-1] = f"{rate / base_rate:.1f}x"
                     table.add_row(*row)
-                    worse = np.max(
-                        (np.asarray(base["objective"]) - mine["objective"][:few])
-                        / np.maximum(np.asarray(base["objective"]), 1e-300)
-                    )
-                    table.add_row(
-                        grasp,
-                        solver,
-                        f"{args.baseline}",
-                        f"{few:,}",
-                        f"{base_rate:,.0f}",
-                        f"{base['certified']:.2%}",
-                        "",
-                        "",
-                        "",
-                        f"ours lower by <= {max(worse, 0):.1e}",
-                    )
+                    worse = np.max((np.asarray(base["objective"]) - mine["objective"][:few])
+                                   / np.maximum(np.asarray(base["objective"]), 1e-300))
+                    table.add_row(grasp, solver, f"{args.baseline}", f"{few:,}", f"{base_rate:,.0f}",
+                                  f"{base['certified']:.2%}", "", "", "", f"ours lower by <= {max(worse, 0):.1e}")
                 else:
                     table.add_row(*row)
     Console(width=120).print(table)

@@ -74,11 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     single = first_existing(args.logs, DECOMPOSE_LOGS)
     several = first_existing(args.logs, COMPARE_LOGS)
     if single is None or several is None:
-        print(
-            f"error: no sample logs in {args.logs} (looked for {', '.join(DECOMPOSE_LOGS)}). "
-            "Fix: make them with `make samples`.",
-            file=sys.stderr,
-        )
+        print(f"error: no sample logs in {args.logs} (looked for {', '.join(DECOMPOSE_LOGS)}). "
+              "Fix: make them with `make samples`.", file=sys.stderr)
         return 1
     args.out.mkdir(parents=True, exist_ok=True)
     try:

@@ -28,48 +28,34 @@ class Sample:
 
 
 SAMPLES = (
-    Sample(
-        "tripod_fast.mcap",
-        "tripod-120",
-        "Precision grasp, fast trial (paper Fig. 8a): three pads 120 deg apart, 10 kg, one "
-        "circle per 1.5 s. MCAP, JSON messages {fx, fy, fz}, one topic per pad, own clocks.",
-        dict(duration_s=4.5, rate_hz=200.0, mass_kg=10.0, period_s=1.5, seed=1),
-        dict(encoding="json"),
-    ),
-    Sample(
-        "tripod_slow_ros2.mcap",
-        "tripod-120",
-        "Precision grasp, slow trial (paper Fig. 8b): 5 kg, one circle per 4 s. MCAP, ROS 2 "
-        "CDR geometry_msgs/msg/WrenchStamped.",
-        dict(duration_s=5.0, rate_hz=100.0, mass_kg=5.0, period_s=4.0, seed=2),
-        dict(encoding="ros2"),
-    ),
-    Sample(
-        "dyad.mcap",
-        "dyad-120-60-120-60",
-        "Human-human collaboration (paper Fig. 9): four pads at 120-60-120-60 deg, partner one "
-        "on pads 1-2, partner two on pads 3-4, 10 kg, about two circles; partner one leads "
-        "the first circle, partner two the second. MCAP, JSON messages.",
-        dict(duration_s=5.5, rate_hz=100.0, mass_kg=10.0, period_s=2.5, seed=3),
-        dict(encoding="json"),
-    ),
-    Sample(
-        "dyad.csv",
-        "dyad-120-60-120-60",
-        "The motion and forces of dyad.mcap, recorded by one data-acquisition clock shared "
-        "by all pads (so one dense row per sample), as a wide CSV: time column t in seconds, "
-        "forces to 1e-6 N; with the sidecar dyad.layout.yaml.",
-        dict(duration_s=5.5, rate_hz=100.0, mass_kg=10.0, period_s=2.5, seed=3, clock_jitter=False),
-        dict(encoding="wide", time_column="t", decimals=6),
-    ),
-    Sample(
-        "tripod_long.csv",
-        "tripod-120",
-        "Precision grasp, 5 kg, one circle per 2.5 s, as a long CSV (t_ns, pad, fx, fy, fz): "
-        "each pad on its own clock; with the sidecar tripod_long.layout.yaml.",
-        dict(duration_s=4.0, rate_hz=100.0, mass_kg=5.0, period_s=2.5, seed=4),
-        dict(encoding="long", decimals=6),
-    ),
+    Sample("tripod_fast.mcap", "tripod-120",
+           "Precision grasp, fast trial (paper Fig. 8a): three pads 120 deg apart, 10 kg, one "
+           "circle per 1.5 s. MCAP, JSON messages {fx, fy, fz}, one topic per pad, own clocks.",
+           dict(duration_s=4.5, rate_hz=200.0, mass_kg=10.0, period_s=1.5, seed=1),
+           dict(encoding="json")),
+    Sample("tripod_slow_ros2.mcap", "tripod-120",
+           "Precision grasp, slow trial (paper Fig. 8b): 5 kg, one circle per 4 s. MCAP, ROS 2 "
+           "CDR geometry_msgs/msg/WrenchStamped.",
+           dict(duration_s=5.0, rate_hz=100.0, mass_kg=5.0, period_s=4.0, seed=2),
+           dict(encoding="ros2")),
+    Sample("dyad.mcap", "dyad-120-60-120-60",
+           "Human-human collaboration (paper Fig. 9): four pads at 120-60-120-60 deg, partner one "
+           "on pads 1-2, partner two on pads 3-4, 10 kg, about two circles; partner one leads "
+           "the first circle, partner two the second. MCAP, JSON messages.",
+           dict(duration_s=5.5, rate_hz=100.0, mass_kg=10.0, period_s=2.5, seed=3),
+           dict(encoding="json")),
+    Sample("dyad.csv", "dyad-120-60-120-60",
+           "The motion and forces of dyad.mcap, recorded by one data-acquisition clock shared "
+           "by all pads (so one dense row per sample), as a wide CSV: time column t in seconds, "
+           "forces to 1e-6 N; with the sidecar dyad.layout.yaml.",
+           dict(duration_s=5.5, rate_hz=100.0, mass_kg=10.0, period_s=2.5, seed=3,
+                clock_jitter=False),
+           dict(encoding="wide", time_column="t", decimals=6)),
+    Sample("tripod_long.csv", "tripod-120",
+           "Precision grasp, 5 kg, one circle per 2.5 s, as a long CSV (t_ns, pad, fx, fy, fz): "
+           "each pad on its own clock; with the sidecar tripod_long.layout.yaml.",
+           dict(duration_s=4.0, rate_hz=100.0, mass_kg=5.0, period_s=2.5, seed=4),
+           dict(encoding="long", decimals=6)),
 )
 
 
@@ -115,28 +101,20 @@ def readme_text() -> str:
     lines += ["", "Each file is, in Python:", ""]
     for s in SAMPLES:
         layout = f"load_layout({s.layout!r})"
-        lines.append(
-            f"- `{s.file}`: `write_log('sample_logs/{s.file}', simulate_trial({layout}"
-            f"{_args(s.simulation)}), {layout}{_args(s.writer)})`"
-        )
-    lines += [
-        "",
-        "with `from ifdt_cli.layout import load_layout`, `from ifdt_cli.simulate import "
-        "simulate_trial`, `from ifdt_cli.io import write_log`. Other settings are the "
-        "defaults of `simulate_trial` (circle_radius_m=0.1, grip_n=2.0, noise_n=0.02, "
-        "clock_jitter=True).",
-        "",
-    ]
+        lines.append(f"- `{s.file}`: `write_log('sample_logs/{s.file}', simulate_trial({layout}"
+                     f"{_args(s.simulation)}), {layout}{_args(s.writer)})`")
+    lines += ["", "with `from ifdt_cli.layout import load_layout`, `from ifdt_cli.simulate import "
+              "simulate_trial`, `from ifdt_cli.io import write_log`. Other settings are the "
+              "defaults of `simulate_trial` (circle_radius_m=0.1, grip_n=2.0, noise_n=0.02, "
+              "clock_jitter=True).", ""]
     return "\n".join(lines)
 
 
 def main(argv: list[str]) -> None:
     folder = Path(argv[1]) if len(argv) > 1 else ROOT / "sample_logs"
     for path in make(folder):
-        print(
-            f"{path.relative_to(folder.parent) if folder.parent in path.parents else path}  "
-            f"{path.stat().st_size / 1024:.0f} KiB"
-        )
+        print(f"{path.relative_to(folder.parent) if folder.parent in path.parents else path}  "
+              f"{path.stat().st_size / 1024:.0f} KiB")
 
 
 if __name__ == "__main__":

@@ -7,13 +7,8 @@ from pathlib import Path
 from mcap.writer import Writer as McapWriter
 
 
-def bare_mcap(
-    path: Path,
-    topics: dict[str, list[bytes]],
-    encoding: str = "json",
-    schema: tuple[str, str, bytes] | None = None,
-    metadata: dict | None = None,
-) -> Path:
+def bare_mcap(path: Path, topics: dict[str, list[bytes]], encoding: str = "json",
+              schema: tuple[str, str, bytes] | None = None, metadata: dict | None = None) -> Path:
     """An MCAP with the given raw messages per topic (and optional metadata records), no layout
     unless one is passed as metadata. Message j of topic k is logged at 1000 j + k ns."""
     with path.open("wb") as f:

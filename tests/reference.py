@@ -25,36 +25,17 @@ def multistart_ifdt(forces: np.ndarray, positions: np.ndarray, starts: int = 40,
     f = forces.ravel()
     scale = max(np.max(np.linalg.norm(forces, axis=1)), 1e-300)
     rng = np.random.default_rng(seed)
-    cons = [
-        {"type": "eq", "fun": lambda x: w @ x, "jac": lambda x: w},
-        {
-            "type": "ineq",
-            "fun": lambda x: np.array(
-                [
-                    x[i * d : (i + 1) * d] @ (f[i * d : (i + 1) * d] / scale)
-                    - x[i * d : (i + 1) * d] @ x[i * d : (i + 1) * d]
-                    for i in range(n)
-                ]
-            ),
-        },
-    ]
+    cons = [{"type": "eq", "fun": lambda x: w @ x, "jac": lambda x: w},
+            {"type": "ineq", "fun": lambda x: np.array([x[i*d:(i+1)*d] @ (f[i*d:(i+1)*d] / scale) - x[i*d:(i+1)*d] @ x[i*d:(i+1)*d]
+                                                        for i in range(n)])}]
     best = 0.0
     for _ in range(starts):
         x0 = (f / scale) * rng.uniform(0, 1, size=n * d) + 0.3 * rng.normal(size=n * d)
-        res = minimize(
-            lambda x: -x @ x,
-            x0,
-            jac=lambda x: -2 * x,
-            constraints=cons,
-            method="SLSQP",
-            options={"maxiter": 300, "ftol": 1e-12},
-        )
+        res = minimize(lambda x: -x @ x, x0, jac=lambda x: -2 * x, constraints=cons, method="SLSQP",
+                       options={"maxiter": 300, "ftol": 1e-12})
         x = res.x
-        feasible = np.max(np.abs(w @ x)) < 1e-8 and all(
-            x[i * d : (i + 1) * d] @ x[i * d : (i + 1) * d]
-            <= x[i * d : (i + 1) * d] @ (f[i * d : (i + 1) * d] / scale) + 1e-8
-            for i in range(n)
-        )
+        feasible = (np.max(np.abs(w @ x)) < 1e-8 and
+                    all(x[i*d:(i+1)*d] @ x[i*d:(i+1)*d] <= x[i*d:(i+1)*d] @ (f[i*d:(i+1)*d] / scale) + 1e-8 for i in range(n)))
         if feasible:
             best = max(best, float(x @ x))
     return best * scale**2
@@ -68,9 +49,8 @@ def random_case(rng: np.random.Generator, n: int, d: int, squeeze: float = 0.8) 
     return positions, forces
 
 
-def local_maxima(
-    forces: np.ndarray, positions: np.ndarray, starts: int = 60, seed: int = 0, tolerance: float = 1e-3
-) -> list[tuple[float, np.ndarray]]:
+def local_maxima(forces: np.ndarray, positions: np.ndarray, starts: int = 60, seed: int = 0,
+                 tolerance: float = 1e-3) -> list[tuple[float, np.ndarray]]:
     """Distinct local maxima (|f_c|^2 [N^2], f_c (n, d) [N]) found by SLSQP from many random
     starts, best first; two are distinct when their f_c differ by more than `tolerance` of the
     best one's length. Independent of the package: original variables, no null space."""
@@ -80,25 +60,14 @@ def local_maxima(
     rng = np.random.default_rng(seed)
 
     def slack(x):
-        return np.array(
-            [
-                x[i * d : (i + 1) * d] @ f[i * d : (i + 1) * d] - x[i * d : (i + 1) * d] @ x[i * d : (i + 1) * d]
-                for i in range(n)
-            ]
-        )
+        return np.array([x[i*d:(i+1)*d] @ f[i*d:(i+1)*d] - x[i*d:(i+1)*d] @ x[i*d:(i+1)*d] for i in range(n)])
 
     cons = [{"type": "eq", "fun": lambda x: w @ x, "jac": lambda x: w}, {"type": "ineq", "fun": slack}]
     found: list[tuple[float, np.ndarray]] = []
     for _ in range(starts):
         x0 = f * rng.uniform(0, 1, size=n * d) + 0.3 * np.abs(f).max() * rng.normal(size=n * d)
-        res = minimize(
-            lambda x: -x @ x,
-            x0,
-            jac=lambda x: -2 * x,
-            constraints=cons,
-            method="SLSQP",
-            options={"maxiter": 500, "ftol": 1e-14},
-        )
+        res = minimize(lambda x: -x @ x, x0, jac=lambda x: -2 * x, constraints=cons, method="SLSQP",
+                       options={"maxiter": 500, "ftol": 1e-14})
         x = res.x
         if res.success and np.max(np.abs(w @ x)) < 1e-9 and np.min(slack(x)) > -1e-10 and x @ x > 0:
             found.append((float(x @ x), x.reshape(n, d)))

@@ -10,7 +10,7 @@ from ifdt_cli.align import Aligned, StreamAligner, align_streams
 from ifdt_cli.errors import IfdtError
 from ifdt_cli.readers import Stream
 
-SLOPE = np.array([2.0, -1.0, 0.5])  # [N/s]
+SLOPE = np.array([2.0, -1.0, 0.5])      # [N/s]
 INTERCEPT = np.array([1.0, 3.0, -2.0])  # [N]
 
 
@@ -25,7 +25,7 @@ def clock(rate_hz: float, start_ns: int, duration_s: float) -> np.ndarray:
 
 
 def two_rates(base_ns: int = 0):
-    t1 = clock(100.0, base_ns + 2_000_000, 1.0)  # starts 2 ms late
+    t1 = clock(100.0, base_ns + 2_000_000, 1.0)   # starts 2 ms late
     t2 = clock(137.0, base_ns, 1.0)
     return {1: Stream(t1, linear(t1, base_ns)), 2: Stream(t2, 2 * linear(t2, base_ns))}
 
@@ -38,7 +38,8 @@ def test_default_clock_is_first_pad_and_linear_is_exact(base_ns):
     assert out.t_ns.dtype == np.int64 and out.readings.shape == (100, 2, 3)
     np.testing.assert_allclose(out.readings[:, 0], streams[1].values, rtol=0, atol=1e-12)
     inside = out.t_ns <= streams[2].t_ns[-1]
-    np.testing.assert_allclose(out.readings[inside, 1], 2 * linear(out.t_ns[inside], base_ns), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(out.readings[inside, 1], 2 * linear(out.t_ns[inside], base_ns),
+                               rtol=0, atol=1e-9)
     # pad 2 ends 7.3 ms - 2 ms before pad 1; beyond half its period (3.65 ms) it has no reading
     gap = out.t_ns - streams[2].t_ns[-1]
     assert np.all(np.isnan(out.readings[gap > 1e9 / 137 / 2, 1]))
@@ -100,10 +101,8 @@ def test_small_gap_within_tolerance_is_interpolated():
 
 
 def test_single_sample_log():
-    streams = {
-        1: Stream(np.array([5]), np.array([[1.0, 2.0, 3.0]])),
-        2: Stream(np.array([5]), np.array([[4.0, 5.0, 6.0]])),
-    }
+    streams = {1: Stream(np.array([5]), np.array([[1.0, 2.0, 3.0]])),
+               2: Stream(np.array([5]), np.array([[4.0, 5.0, 6.0]]))}
     for rate in (None, 100.0):
         out = align_streams(streams, [1, 2], rate_hz=rate)
         np.testing.assert_array_equal(out.t_ns, [5])
@@ -133,12 +132,8 @@ def _blocks(streams: dict[int, Stream], cuts: int, rng) -> list[dict[int, Stream
     edges = np.sort(np.concatenate([span, rng.integers(span[0], span[1], cuts - 1)]))
     out = []
     for lo, hi in zip(edges[:-1], edges[1:]):
-        out.append(
-            {
-                p: Stream(s.t_ns[(s.t_ns >= lo) & (s.t_ns < hi)], s.values[(s.t_ns >= lo) & (s.t_ns < hi)])
-                for p, s in streams.items()
-            }
-        )
+        out.append({p: Stream(s.t_ns[(s.t_ns >= lo) & (s.t_ns < hi)], s.values[(s.t_ns >= lo) & (s.t_ns < hi)])
+                    for p, s in streams.items()})
     return out
 
 
@@ -148,7 +143,7 @@ def test_streaming_does_not_depend_on_the_blocks(rate_hz, cuts):
     rng = np.random.default_rng(cuts)
     t1 = clock(1000.0, 2_000_000, 6.0)
     t2 = np.sort(clock(977.0, 0, 6.0) + rng.integers(-50_000, 50_000, int(6.0 * 977)))
-    t2 = np.delete(t2, np.arange(3000, 3040))  # a gap longer than the tolerance
+    t2 = np.delete(t2, np.arange(3000, 3040))          # a gap longer than the tolerance
     streams = {1: Stream(t1, linear(t1)), 2: Stream(t2, 2 * linear(t2))}
     whole = align_streams(streams, [1, 2], rate_hz=rate_hz)
     aligner = StreamAligner([1, 2], rate_hz=rate_hz)
@@ -156,4 +151,4 @@ def test_streaming_does_not_depend_on_the_blocks(rate_hz, cuts):
     joined = Aligned.concatenate([p for p in parts if p.t_ns.size])
     np.testing.assert_array_equal(joined.t_ns, whole.t_ns)
     np.testing.assert_array_equal(joined.readings, whole.readings)
-    assert whole.missing.sum() >= 30 * (rate_hz or 1000) / 1000 - 1  # the 41 ms gap, in both
+    assert whole.missing.sum() >= 30 * (rate_hz or 1000) / 1000 - 1   # the 41 ms gap, in both

@@ -42,7 +42,7 @@ def assert_bad_input(result, source, *what: str) -> str:
     assert err.startswith("ifdt: error: ") and err.endswith("\n") and err.count("\n") == 1, err
     assert f"{source}:" in err, err
     fix = err.find(" Fix: ")
-    assert fix > 0 and len(err) - fix > 12, err  # a fix, and not an empty one
+    assert fix > 0 and len(err) - fix > 12, err          # a fix, and not an empty one
     for pattern in what:
         assert re.search(pattern, err), f"{pattern!r} not in {err!r}"
     return err
@@ -60,12 +60,10 @@ def logs(tmp_path_factory):
     tri = simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=1)
     long = simulate_trial(TRIPOD, duration_s=3.0, rate_hz=200.0, seed=5)
     dyad = simulate_trial(DYAD, duration_s=0.3, rate_hz=100.0, seed=2)
-    return {
-        "mcap": write_log(folder / "tri.mcap", tri, TRIPOD),
-        "long": write_log(folder / "long.mcap", long, TRIPOD),
-        "dyad": write_log(folder / "dyad.mcap", dyad, DYAD),
-        "csv": write_log(folder / "tri.csv", tri, TRIPOD),
-    }
+    return {"mcap": write_log(folder / "tri.mcap", tri, TRIPOD),
+            "long": write_log(folder / "long.mcap", long, TRIPOD),
+            "dyad": write_log(folder / "dyad.mcap", dyad, DYAD),
+            "csv": write_log(folder / "tri.csv", tri, TRIPOD)}
 
 
 def write(path: Path, text: str) -> Path:
@@ -78,7 +76,6 @@ GOOD_JSON = b'{"fx": 1, "fy": 2, "fz": 3}'
 
 # --- files that are not there, or not logs -----------------------------------------------
 
-
 @pytest.mark.parametrize("command", ["decompose", "info", "compare"])
 def test_missing_file(tmp_path, command):
     log = tmp_path / "nope.mcap"
@@ -87,12 +84,14 @@ def test_missing_file(tmp_path, command):
 
 def test_folder_without_logs(tmp_path):
     (tmp_path / "empty").mkdir()
-    assert_bad_input(invoke("decompose", tmp_path / "empty"), tmp_path / "empty", r"holds no \.mcap or \.csv logs")
+    assert_bad_input(invoke("decompose", tmp_path / "empty"), tmp_path / "empty",
+                     r"holds no \.mcap or \.csv logs")
 
 
 def test_unknown_suffix(tmp_path):
     log = write(tmp_path / "log.txt", "t,a\n")
-    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log, r"unknown log format '\.txt'")
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"unknown log format '\.txt'")
 
 
 def test_not_an_mcap(tmp_path):
@@ -104,15 +103,11 @@ def test_not_an_mcap(tmp_path):
 
 # --- damaged MCAP -------------------------------------------------------------------------
 
-
 def test_truncated_mcap_with_nothing_readable(tmp_path, logs):
     log = tmp_path / "cut.mcap"
     log.write_bytes(logs["long"].read_bytes()[:200])
-    assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120", "--no-progress"),
-        log,
-        r"no message could be read \(truncated MCAP: read 0 messages, stopped at byte \d+",
-    )
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "--no-progress"), log,
+                     r"no message could be read \(truncated MCAP: read 0 messages, stopped at byte \d+")
     assert no_results(tmp_path)
 
 
@@ -123,15 +118,12 @@ def chunk_offsets(path: Path) -> list[int]:
 
 def test_corrupt_first_chunk(tmp_path, logs):
     data = bytearray(logs["long"].read_bytes())
-    data[chunk_offsets(logs["long"])[0] + 100] ^= 0xFF  # its CRC no longer matches
+    data[chunk_offsets(logs["long"])[0] + 100] ^= 0xFF   # its CRC no longer matches
     log = tmp_path / "corrupt.mcap"
     log.write_bytes(bytes(data))
-    assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120", "--no-progress"),
-        log,
-        r"no message could be read \(damaged MCAP: read 0 messages, stopped at byte \d+ of \d+ "
-        r"\((CRCValidation|Zstd)Error",
-    )
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "--no-progress"), log,
+                     r"no message could be read \(damaged MCAP: read 0 messages, stopped at byte \d+ of \d+ "
+                     r"\((CRCValidation|Zstd)Error")
 
 
 def test_corrupt_later_chunk_keeps_what_comes_before(tmp_path, logs):
@@ -142,11 +134,8 @@ def test_corrupt_later_chunk_keeps_what_comes_before(tmp_path, logs):
     log.write_bytes(bytes(data))
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
     assert result.exit_code == 0 and "Traceback" not in result.output
-    assert re.search(
-        r"warning: damaged MCAP: read \d+ messages, stopped at byte \d+ of \d+ "
-        r"\((CRCValidation|Zstd)Error",
-        result.stderr,
-    ), result.stderr
+    assert re.search(r"warning: damaged MCAP: read \d+ messages, stopped at byte \d+ of \d+ "
+                     r"\((CRCValidation|Zstd)Error", result.stderr), result.stderr
     _, meta = read_results(tmp_path / "corrupt.ifdt.parquet")
     assert meta["ifdt.damage"].startswith("damaged MCAP: read ")
 
@@ -160,7 +149,8 @@ def test_truncated_mcap_keeps_the_samples_before_the_cut(tmp_path, logs):
     result = invoke("decompose", cut, "--no-progress", "--jobs", "1")
     assert result.exit_code == 0, result.output
     assert "Traceback" not in result.output
-    warning = re.search(r"warning: (truncated MCAP: read \d+ messages, stopped at byte \d+ of \d+)", result.stderr)
+    warning = re.search(r"warning: (truncated MCAP: read \d+ messages, stopped at byte \d+ of \d+)",
+                        result.stderr)
     assert warning, result.stderr
     frame, meta = read_results(tmp_path / "cut.ifdt.parquet")
     assert meta["ifdt.damage"] == warning.group(1) + " (the file ends inside a record or before the footer)"
@@ -179,10 +169,8 @@ def test_truncated_mcap_keeps_the_samples_before_the_cut(tmp_path, logs):
 
 
 def test_truncated_csv_keeps_complete_lines(tmp_path):
-    log = write(
-        tmp_path / "t.csv",
-        CSV_HEADER + "\n" + "\n".join(f"{k * 10_000_000},{ROW}" for k in range(5)) + "\n50000000,1.0,1.0",
-    )
+    log = write(tmp_path / "t.csv", CSV_HEADER + "\n" + "\n".join(
+        f"{k * 10_000_000},{ROW}" for k in range(5)) + "\n50000000,1.0,1.0")
     result = invoke("decompose", log, "--layout", "tripod-120", "--no-progress")
     assert result.exit_code == 0, result.output
     assert "warning: truncated CSV: line 7 is incomplete" in result.stderr
@@ -192,154 +180,99 @@ def test_truncated_csv_keeps_complete_lines(tmp_path):
 
 # --- MCAP contents ------------------------------------------------------------------------
 
-
 def test_mcap_without_the_layout_topics_lists_what_it_has(tmp_path, logs):
-    layout = write(
-        tmp_path / "fingers.yaml", layout_to_yaml(TRIPOD).replace("{id: 1,", "{id: 1, topic: /finger1/force,")
-    )
-    assert_bad_input(
-        invoke("decompose", logs["mcap"], "--layout", layout),
-        logs["mcap"],
-        r"the log has no topic /finger1/force \(pad 1\)",
-        r"its topics are: /pad1/force, /pad2/force, /pad3/force",
-    )
+    layout = write(tmp_path / "fingers.yaml", layout_to_yaml(TRIPOD).replace(
+        "{id: 1,", "{id: 1, topic: /finger1/force,"))
+    assert_bad_input(invoke("decompose", logs["mcap"], "--layout", layout), logs["mcap"],
+                     r"the log has no topic /finger1/force \(pad 1\)",
+                     r"its topics are: /pad1/force, /pad2/force, /pad3/force")
 
 
 def test_four_pad_layout_on_a_three_pad_mcap(logs):
-    assert_bad_input(
-        invoke("decompose", logs["mcap"], "--layout", "dyad-120-60-120-60"),
-        logs["mcap"],
-        r"no topic /pad4/force \(pad 4\); its topics are: /pad1/force, /pad2/force, /pad3/force",
-    )
+    assert_bad_input(invoke("decompose", logs["mcap"], "--layout", "dyad-120-60-120-60"), logs["mcap"],
+                     r"no topic /pad4/force \(pad 4\); its topics are: /pad1/force, /pad2/force, /pad3/force")
 
 
 def test_three_pad_layout_on_a_four_pad_mcap_runs_and_info_names_the_rest(tmp_path, logs):
     # Decision (docs/errors.md): a layout pad whose topic is absent is an error; log topics that
     # no pad reads are allowed (a log may carry other topics) and `ifdt info` names them.
-    result = invoke(
-        "decompose", logs["dyad"], "--layout", "tripod-120", "--no-progress", "-o", tmp_path / "sub.parquet"
-    )
+    result = invoke("decompose", logs["dyad"], "--layout", "tripod-120", "--no-progress",
+                    "-o", tmp_path / "sub.parquet")
     assert result.exit_code == 0, result.output
     info = invoke("info", logs["dyad"], "--layout", "tripod-120")
     assert info.exit_code == 0 and "not read with this layout: /pad4/force" in info.stdout
     assert "not read with this layout" not in invoke("info", logs["dyad"]).stdout
 
 
-@pytest.mark.parametrize(
-    "encoding,schema,what",
-    [
-        (
-            "protobuf",
-            ("foo.Force", "protobuf", b"\x00"),
-            r"topic /pad1/force has message encoding "
-            r"'protobuf' with schema 'foo\.Force'",
-        ),
-        (
-            "cdr",
-            ("std_msgs/msg/String", "ros2msg", b"string data\n"),
-            r"topic /pad1/force has message encoding 'cdr' with schema 'std_msgs/msg/String'",
-        ),
-        (
-            "cdr",
-            ("geometry_msgs/msg/WrenchStamped", "ros2msg", b"garbage !!\n"),
-            r"topic /pad1/force has a schema 'geometry_msgs/msg/WrenchStamped' \(ros2msg\) that cannot be parsed",
-        ),
-    ],
-)
+@pytest.mark.parametrize("encoding,schema,what", [
+    ("protobuf", ("foo.Force", "protobuf", b"\x00"), r"topic /pad1/force has message encoding "
+                                                     r"'protobuf' with schema 'foo\.Force'"),
+    ("cdr", ("std_msgs/msg/String", "ros2msg", b"string data\n"),
+     r"topic /pad1/force has message encoding 'cdr' with schema 'std_msgs/msg/String'"),
+    ("cdr", ("geometry_msgs/msg/WrenchStamped", "ros2msg", b"garbage !!\n"),
+     r"topic /pad1/force has a schema 'geometry_msgs/msg/WrenchStamped' \(ros2msg\) that cannot be parsed"),
+])
 def test_topic_with_an_unsupported_schema(tmp_path, encoding, schema, what):
-    log = bare_mcap(
-        tmp_path / "u.mcap", {f"/pad{i}/force": [b"\x00"] for i in (1, 2, 3)}, encoding=encoding, schema=schema
-    )
+    log = bare_mcap(tmp_path / "u.mcap", {f"/pad{i}/force": [b"\x00"] for i in (1, 2, 3)},
+                    encoding=encoding, schema=schema)
     assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log, what)
 
 
-@pytest.mark.parametrize(
-    "payload,what",
-    [
-        (b'{"fx": 1, "fy": 2}', r"lacks field fz"),
-        (b'{"force": {"x": 1, "z": 2}}', r"lacks field force\.y"),
-        (b'{"fx": 1, "fy": "2", "fz": 3}', r"has field fy = '2', not a number"),
-        (b'{"fx": 1, ', r"is not valid JSON"),
-        (b"[" * 100_000, r"is JSON nested too deeply"),
-    ],
-)
+@pytest.mark.parametrize("payload,what", [
+    (b'{"fx": 1, "fy": 2}', r"lacks field fz"),
+    (b'{"force": {"x": 1, "z": 2}}', r"lacks field force\.y"),
+    (b'{"fx": 1, "fy": "2", "fz": 3}', r"has field fy = '2', not a number"),
+    (b'{"fx": 1, ', r"is not valid JSON"),
+    (b"[" * 100_000, r"is JSON nested too deeply"),
+])
 def test_json_message_missing_a_field(tmp_path, payload, what):
-    log = bare_mcap(
-        tmp_path / "j.mcap",
-        {"/pad1/force": [GOOD_JSON] * 2, "/pad2/force": [GOOD_JSON, payload], "/pad3/force": [GOOD_JSON] * 2},
-    )
-    assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120"),
-        log,
-        r"message 1 \(counting from 0\) on topic /pad2/force " + what,
-    )
+    log = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [GOOD_JSON] * 2, "/pad2/force": [GOOD_JSON, payload],
+                                          "/pad3/force": [GOOD_JSON] * 2})
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"message 1 \(counting from 0\) on topic /pad2/force " + what)
 
 
 def test_topic_without_messages(tmp_path):
-    log = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON], "/pad3/force": []})
-    assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120"), log, r"topic /pad3/force \(pad 3\) has no messages"
-    )
+    log = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON],
+                                          "/pad3/force": []})
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"topic /pad3/force \(pad 3\) has no messages")
 
 
 def test_embedded_layout_that_does_not_parse(tmp_path):
-    log = bare_mcap(tmp_path / "m.mcap", {"/pad1/force": [GOOD_JSON]}, metadata={"ifdt.layout": {"yaml": "pads: [\n"}})
-    assert_bad_input(invoke("decompose", log), f"{log} (metadata ifdt.layout)", r"not valid YAML at line 2")
+    log = bare_mcap(tmp_path / "m.mcap", {"/pad1/force": [GOOD_JSON]},
+                    metadata={"ifdt.layout": {"yaml": "pads: [\n"}})
+    assert_bad_input(invoke("decompose", log), f"{log} (metadata ifdt.layout)",
+                     r"not valid YAML at line 2")
 
 
 # --- CSV ----------------------------------------------------------------------------------
 
 CSV_CASES = [
-    (
-        "missing-columns",
-        CSV_HEADER.replace(",pad3_fz", "") + "\n1," + ROW[4:] + "\n",
-        r"missing column pad3_fz; the header is: t_ns, pad1_fx",
-    ),
-    ("non-numeric", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,abc,{ROW[8:]}\n", r"line 3, column pad1_fy: 'abc' is not a number"),
+    ("missing-columns", CSV_HEADER.replace(",pad3_fz", "") + "\n1," + ROW[4:] + "\n",
+     r"missing column pad3_fz; the header is: t_ns, pad1_fx"),
+    ("non-numeric", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,abc,{ROW[8:]}\n",
+     r"line 3, column pad1_fy: 'abc' is not a number"),
     ("empty", "", r"the CSV file is empty"),
     ("only-comments", "# nothing recorded\n\n", r"the CSV file is empty"),
     ("header-only", CSV_HEADER + "\n", r"a header but no data rows"),
-    (
-        "duplicated-time",
-        f"{CSV_HEADER}\n1,{ROW}\n2,{ROW}\n2,{ROW}\n",
-        r"line 4: the time repeats the previous row's \(line 3\)",
-    ),
-    (
-        "decreasing-time",
-        f"{CSV_HEADER}\n1,{ROW}\n3,{ROW}\n2,{ROW}\n",
-        r"line 4: the time goes back from the previous row's \(line 3\)",
-    ),
-    (
-        "no-time-column",
-        CSV_HEADER.replace("t_ns", "time") + f"\n1,{ROW}\n",
-        r"no time column: the header \(time, pad1_fx",
-    ),
-    (
-        "fractional-ns",
-        f"{CSV_HEADER}\n1,{ROW}\n1.5,{ROW}\n",
-        r"line 3, column t_ns: '1\.5' is not an integer number of nanoseconds",
-    ),
-    (
-        "huge-exponent",
-        f"t,{CSV_HEADER[5:]}\n1e999999999,{ROW}\n",
-        r"line 2, column t: '1e999999999' is not a number of seconds",
-    ),
+    ("duplicated-time", f"{CSV_HEADER}\n1,{ROW}\n2,{ROW}\n2,{ROW}\n",
+     r"line 4: the time repeats the previous row's \(line 3\)"),
+    ("decreasing-time", f"{CSV_HEADER}\n1,{ROW}\n3,{ROW}\n2,{ROW}\n",
+     r"line 4: the time goes back from the previous row's \(line 3\)"),
+    ("no-time-column", CSV_HEADER.replace("t_ns", "time") + f"\n1,{ROW}\n",
+     r"no time column: the header \(time, pad1_fx"),
+    ("fractional-ns", f"{CSV_HEADER}\n1,{ROW}\n1.5,{ROW}\n",
+     r"line 3, column t_ns: '1\.5' is not an integer number of nanoseconds"),
+    ("huge-exponent", f"t,{CSV_HEADER[5:]}\n1e999999999,{ROW}\n",
+     r"line 2, column t: '1e999999999' is not a number of seconds"),
     ("short-row", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,1.0\n3,{ROW}\n", r"line 3 has 3 fields but the header has 10"),
-    (
-        "half-empty-pad",
-        f"{CSV_HEADER}\n1,{ROW}\n2,1.0,,1.0,{ROW[12:]}\n",
-        r"line 3, column pad1_fy: empty, while the other columns of pad 1 have values",
-    ),
-    (
-        "long-unknown-pad",
-        "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n1,3,0,0,0\n2,4,0,0,0\n",
-        r"line 5: pad 4 is not in the layout tripod-120 \(its pads: 1, 2, 3\)",
-    ),
-    (
-        "long-pad-not-an-id",
-        "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,99999999999999999999999,0,0,0\n",
-        r"line 3, column pad: '9+' is not a pad id",
-    ),
+    ("half-empty-pad", f"{CSV_HEADER}\n1,{ROW}\n2,1.0,,1.0,{ROW[12:]}\n",
+     r"line 3, column pad1_fy: empty, while the other columns of pad 1 have values"),
+    ("long-unknown-pad", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n1,3,0,0,0\n2,4,0,0,0\n",
+     r"line 5: pad 4 is not in the layout tripod-120 \(its pads: 1, 2, 3\)"),
+    ("long-pad-not-an-id", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,99999999999999999999999,0,0,0\n",
+     r"line 3, column pad: '9+' is not a pad id"),
     ("long-missing-pad", "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n", r"no rows for pad 3 of the layout tripod-120"),
 ]
 
@@ -354,17 +287,13 @@ def test_csv(tmp_path, name, text, what):
 def test_csv_that_is_not_text(tmp_path):
     log = tmp_path / "bin.csv"
     log.write_bytes(b"t_ns,pad1_fx\n\xff\xfe\x00\x01\n")
-    assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120"), log, r"not a UTF-8 text file \(byte 13 cannot be decoded\)"
-    )
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120"), log,
+                     r"not a UTF-8 text file \(byte 13 cannot be decoded\)")
 
 
 def test_four_pad_layout_on_a_three_pad_csv(logs):
-    assert_bad_input(
-        invoke("decompose", logs["csv"], "--layout", "dyad-120-60-120-60"),
-        logs["csv"],
-        r"missing columns pad4_fx, pad4_fy, pad4_fz; the header is: t_ns, pad1_fx",
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", "dyad-120-60-120-60"), logs["csv"],
+                     r"missing columns pad4_fx, pad4_fy, pad4_fz; the header is: t_ns, pad1_fx")
 
 
 def test_csv_without_any_layout_lists_the_presets(tmp_path):
@@ -379,59 +308,28 @@ PADS = "object: {radius_m: 0.025}\npads:\n"
 LAYOUT_CASES = [
     ("not-yaml", "name: x\npads: [\n  {id: 1\n", r"not valid YAML at line \d+, column \d+"),
     ("not-a-mapping", "- 1\n- 2\n", r"must be a YAML mapping"),
-    (
-        "unknown-top-field",
-        PADS.replace("pads:", "padz:") + "  - {id: 1, angle_deg: 0}\n",
-        r"unknown field 'padz'\. Fix: did you mean 'pads'\?",
-    ),
-    (
-        "unknown-pad-field",
-        PADS + "  - {id: 1, angle_deg: 0, gian: 2}\n  - {id: 2, angle_deg: 90}\n",
-        r"unknown field 'pads\[0\]\.gian'\. Fix: did you mean 'gain'\?",
-    ),
+    ("unknown-top-field", PADS.replace("pads:", "padz:") + "  - {id: 1, angle_deg: 0}\n",
+     r"unknown field 'padz'\. Fix: did you mean 'pads'\?"),
+    ("unknown-pad-field", PADS + "  - {id: 1, angle_deg: 0, gian: 2}\n  - {id: 2, angle_deg: 90}\n",
+     r"unknown field 'pads\[0\]\.gian'\. Fix: did you mean 'gain'\?"),
     ("one-pad", PADS + "  - {id: 1, angle_deg: 0}\n", r"field 'pads' must list at least 2 pads, found 1"),
-    (
-        "duplicate-ids",
-        PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 1, angle_deg: 90}\n",
-        r"duplicate pad id 1 in 'pads'",
-    ),
-    (
-        "same-position",
-        PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 360}\n",
-        r"pads 1 and 2 are at the same position",
-    ),
-    (
-        "zero-normal",
-        "pads:\n  - {id: 1, position_m: [0, 0, 0], normal: [0, 0, 0]}\n"
-        "  - {id: 2, position_m: [1, 0, 0], normal: [-1, 0, 0]}\n",
-        r"pads\[0\] \(id 1\)\.normal is zero",
-    ),
-    (
-        "bad-dims",
-        "dims: 2.0\n" + PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
-        r"field 'dims' must be 2 or 3, got 2\.0",
-    ),
-    (
-        "negative-saturation",
-        PADS + "  - {id: 1, angle_deg: 0, saturation_n: -5}\n  - {id: 2, angle_deg: 90}\n",
-        r"field 'pads\[0\] \(id 1\)\.saturation_n' must be positive",
-    ),
-    (
-        "too-far",
-        "object: {radius_m: 25}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n"
-        "  - {id: 3, position_m: [2000, 0, 0], normal: [-1, 0, 0]}\n",
-        r"pads\[2\] \(id 3\) has a coordinate of 2e\+03 m, beyond \+-1000 m",
-    ),
-    (
-        "no-radius",
-        "pads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
-        r"pads\[0\] \(id 1\) uses angle_deg but object\.radius_m is missing",
-    ),
-    (
-        "not-a-number",
-        PADS + "  - {id: 1, angle_deg: ninety}\n  - {id: 2, angle_deg: 90}\n",
-        r"field 'pads\[0\] \(id 1\)\.angle_deg' must be a number, got 'ninety'",
-    ),
+    ("duplicate-ids", PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 1, angle_deg: 90}\n",
+     r"duplicate pad id 1 in 'pads'"),
+    ("same-position", PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 360}\n",
+     r"pads 1 and 2 are at the same position"),
+    ("zero-normal", "pads:\n  - {id: 1, position_m: [0, 0, 0], normal: [0, 0, 0]}\n"
+                    "  - {id: 2, position_m: [1, 0, 0], normal: [-1, 0, 0]}\n", r"pads\[0\] \(id 1\)\.normal is zero"),
+    ("bad-dims", "dims: 2.0\n" + PADS + "  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'dims' must be 2 or 3, got 2\.0"),
+    ("negative-saturation", PADS + "  - {id: 1, angle_deg: 0, saturation_n: -5}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'pads\[0\] \(id 1\)\.saturation_n' must be positive"),
+    ("too-far", "object: {radius_m: 25}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n"
+                "  - {id: 3, position_m: [2000, 0, 0], normal: [-1, 0, 0]}\n",
+     r"pads\[2\] \(id 3\) has a coordinate of 2e\+03 m, beyond \+-1000 m"),
+    ("no-radius", "pads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\] \(id 1\) uses angle_deg but object\.radius_m is missing"),
+    ("not-a-number", PADS + "  - {id: 1, angle_deg: ninety}\n  - {id: 2, angle_deg: 90}\n",
+     r"field 'pads\[0\] \(id 1\)\.angle_deg' must be a number, got 'ninety'"),
 ]
 
 
@@ -444,40 +342,31 @@ def test_layout(tmp_path, logs, name, text, what):
 
 
 def test_unknown_preset_suggests_the_nearest(logs):
-    err = assert_bad_input(
-        invoke("decompose", logs["csv"], "--layout", "tripod-12"), "tripod-12", r"no such layout file or preset"
-    )
+    err = assert_bad_input(invoke("decompose", logs["csv"], "--layout", "tripod-12"), "tripod-12",
+                           r"no such layout file or preset")
     assert "did you mean the preset 'tripod-120'?" in err
 
 
 def test_layout_that_is_a_folder(tmp_path, logs):
-    assert_bad_input(invoke("decompose", logs["csv"], "--layout", tmp_path), tmp_path, r"cannot read the layout")
+    assert_bad_input(invoke("decompose", logs["csv"], "--layout", tmp_path), tmp_path,
+                     r"cannot read the layout")
 
 
 # --- options and outputs ------------------------------------------------------------------
 
-
-@pytest.mark.parametrize(
-    "rate,what",
-    [
-        ("0", r"--rate must be a positive number of Hz, got 0"),
-        ("-5", r"--rate must be a positive number of Hz, got -5"),
-        ("1e6", r"--rate 1e\+06 Hz would make \d+ samples"),
-    ],
-)
+@pytest.mark.parametrize("rate,what", [("0", r"--rate must be a positive number of Hz, got 0"),
+                                       ("-5", r"--rate must be a positive number of Hz, got -5"),
+                                       ("1e6", r"--rate 1e\+06 Hz would make \d+ samples")])
 def test_bad_rate(logs, rate, what):
     assert_bad_input(invoke("decompose", logs["csv"], "--rate", rate, "--no-progress"), logs["csv"], what)
 
 
-@pytest.mark.parametrize(
-    "args,what",
-    [
-        (["--method", "foo"], r"unknown method 'foo'"),
-        (["--solver", "magic"], r"--solver magic is not an IFDT solver"),
-        (["--method", "vl", "--mu", "0.5"], r"--mu does not apply to the method 'vl'"),
-        (["--method", "two-finger"], r"method 'two-finger' needs exactly 2 contacts, the layout has 3"),
-    ],
-)
+@pytest.mark.parametrize("args,what", [
+    (["--method", "foo"], r"unknown method 'foo'"),
+    (["--solver", "magic"], r"--solver magic is not an IFDT solver"),
+    (["--method", "vl", "--mu", "0.5"], r"--mu does not apply to the method 'vl'"),
+    (["--method", "two-finger"], r"method 'two-finger' needs exactly 2 contacts, the layout has 3"),
+])
 def test_bad_method_options(logs, args, what):
     # not about a file: the message names the option instead
     result = invoke("decompose", logs["csv"], *args, "--no-progress", "--jobs", "1")
@@ -489,25 +378,20 @@ def test_bad_method_options(logs, args, what):
 def test_output_whose_folder_is_a_file(tmp_path, logs):
     blocker = write(tmp_path / "afile", "x")
     out = blocker / "x.parquet"
-    assert_bad_input(
-        invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out, r"afile is a file, not a folder"
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out,
+                     r"afile is a file, not a folder")
 
 
 def test_output_folder_missing(tmp_path, logs):
     out = tmp_path / "nodir" / "x.parquet"
-    assert_bad_input(
-        invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out, r"the output folder does not exist"
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out,
+                     r"the output folder does not exist")
     # compare's -o is a folder and, as for decompose with several logs, is created when missing
     created = invoke("compare", logs["csv"], "-o", tmp_path / "newdir", "--no-progress", "--no-plot")
     assert created.exit_code == 0 and (tmp_path / "newdir").is_dir()
     blocker = write(tmp_path / "afile2", "x")
-    assert_bad_input(
-        invoke("compare", logs["csv"], "-o", blocker / "sub", "--no-progress"),
-        blocker / "sub",
-        r"cannot create the output folder",
-    )
+    assert_bad_input(invoke("compare", logs["csv"], "-o", blocker / "sub", "--no-progress"),
+                     blocker / "sub", r"cannot create the output folder")
 
 
 @pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs a read-only /proc (Linux)")
@@ -519,17 +403,11 @@ def test_output_that_cannot_be_written(logs):
 
 def test_output_file_for_several_logs(tmp_path, logs):
     blocker = write(tmp_path / "results", "x")
-    assert_bad_input(
-        invoke("decompose", logs["csv"], logs["mcap"], "-o", blocker, "--no-progress"),
-        blocker,
-        r"cannot create the output folder for 2 logs \(a file of that name exists\)",
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], logs["mcap"], "-o", blocker, "--no-progress"),
+                     blocker, r"cannot create the output folder for 2 logs \(a file of that name exists\)")
     out = tmp_path / "one.parquet"
-    assert_bad_input(
-        invoke("decompose", logs["csv"], logs["mcap"], "-o", out, "--no-progress"),
-        out,
-        r"-o names one file but 2 logs were given",
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], logs["mcap"], "-o", out, "--no-progress"),
+                     out, r"-o names one file but 2 logs were given")
 
 
 def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
@@ -540,11 +418,8 @@ def test_unwritable_output_fails_before_the_work(tmp_path, logs, monkeypatch):
 
     monkeypatch.setattr(METHODS["ifdt"], "solve", never)
     out = tmp_path / "nodir" / "x.parquet"
-    assert_bad_input(
-        invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"),
-        out,
-        r"the output folder does not exist",
-    )
+    assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress", "--jobs", "1"), out,
+                     r"the output folder does not exist")
 
 
 def test_plot_of_a_file_that_is_not_a_result(tmp_path, logs):
@@ -562,9 +437,8 @@ def test_debug_shows_the_traceback(tmp_path):
 
 def test_batch_goes_on_past_a_bad_log(tmp_path, logs):
     bad = write(tmp_path / "bad.csv", "")
-    result = invoke(
-        "decompose", logs["csv"], bad, "--layout", "tripod-120", "-o", tmp_path / "out", "--no-progress", "--jobs", "1"
-    )
+    result = invoke("decompose", logs["csv"], bad, "--layout", "tripod-120", "-o", tmp_path / "out",
+                    "--no-progress", "--jobs", "1")
     assert result.exit_code == 2
     assert f"ifdt: error: {bad}: the CSV file is empty" in result.stderr
     assert (tmp_path / "out" / "tri.ifdt.parquet").exists()
@@ -588,67 +462,36 @@ TRI = "object: {radius_m: 0.025}\npads:\n"
 
 def tri_pads(*extra: str) -> str:
     """The tripod's three pads, each with its own extra fields ('' for none)."""
-    return TRI + "".join(
-        f"  - {{id: {k + 1}, angle_deg: {90 + 120 * k}{', ' + e if e else ''}}}\n" for k, e in enumerate(extra)
-    )
+    return TRI + "".join(f"  - {{id: {k + 1}, angle_deg: {90 + 120 * k}{', ' + e if e else ''}}}\n"
+                         for k, e in enumerate(extra))
 
 
 MEANING_CASES = [
     ("gain-zero", tri_pads("gain: 0", "", ""), r"field 'pads\[0\] \(id 1\)\.gain' must be positive, got 0"),
     ("gain-negative", tri_pads("", "gain: -1", ""), r"field 'pads\[1\] \(id 2\)\.gain' must be positive, got -1"),
-    (
-        "gain-axis-zero",
-        tri_pads("", "", "gain: [1, 1, 0]"),
-        r"field 'pads\[2\] \(id 3\)\.gain\[2\] \(z\)' must be positive, got 0",
-    ),
+    ("gain-axis-zero", tri_pads("", "", "gain: [1, 1, 0]"),
+     r"field 'pads\[2\] \(id 3\)\.gain\[2\] \(z\)' must be positive, got 0"),
     ("saturation-zero", "saturation_n: 0\n" + tri_pads("", "", ""), r"field 'saturation_n' must be positive"),
-    (
-        "normal-not-unit",
-        TRI + "  - {id: 1, position_m: [0.025, 0, 0], normal: [-2, 0, 0]}\n"
-        "  - {id: 2, angle_deg: 120}\n  - {id: 3, angle_deg: 240}\n",
-        r"pads\[0\] \(id 1\)\.normal has length 2, not 1\. Fix: give the inward unit normal, e\.g\. normal: \[-1, 0, 0\]",
-    ),
-    (
-        "normal-not-unit-planar",
-        "dims: 2\n" + tri_pads("normal: [0, -0.6, 0.8]", "", ""),
-        r"pads\[0\] \(id 1\)\.normal has length 0\.6 \(of x and y; dims: 2\), not 1",
-    ),
-    (
-        "id-beyond-int64",
-        TRI + "  - {id: 100000000000000000000000000000, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
-        r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer",
-    ),
-    (
-        "too-many-pads",
-        TRI + "".join(f"  - {{id: {k}, angle_deg: {k}}}\n" for k in range(1, 66)),
-        r"field 'pads' lists 65 pads, more than the 64 the methods can decompose\. Fix: use at most 64 pads",
-    ),
-    (
-        "shared-topic",
-        tri_pads("topic: /force", "topic: /force", ""),
-        r"pads\[1\] \(id 2\)\.topic /force is also the topic of pad 1",
-    ),
-    (
-        "shared-column",
-        tri_pads("", "columns: [pad1_fx, pad2_fy, pad2_fz]", ""),
-        r"pads\[1\] \(id 2\)\.columns names 'pad1_fx', which pad 1 reads already",
-    ),
-    (
-        "one-column-thrice",
-        tri_pads("columns: [f, f, f]", "", ""),
-        r"pads\[0\] \(id 1\)\.columns names 'f', which this pad reads already",
-    ),
-    (
-        "time-column",
-        tri_pads("columns: [t_ns, t_ns, t_ns]", "", ""),
-        r"pads\[0\] \(id 1\)\.columns names the time column 't_ns'",
-    ),
+    ("normal-not-unit", TRI + "  - {id: 1, position_m: [0.025, 0, 0], normal: [-2, 0, 0]}\n"
+                              "  - {id: 2, angle_deg: 120}\n  - {id: 3, angle_deg: 240}\n",
+     r"pads\[0\] \(id 1\)\.normal has length 2, not 1\. Fix: give the inward unit normal, e\.g\. normal: \[-1, 0, 0\]"),
+    ("normal-not-unit-planar", "dims: 2\n" + tri_pads("normal: [0, -0.6, 0.8]", "", ""),
+     r"pads\[0\] \(id 1\)\.normal has length 0\.6 \(of x and y; dims: 2\), not 1"),
+    ("id-beyond-int64", TRI + "  - {id: 100000000000000000000000000000, angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer"),
+    ("too-many-pads", TRI + "".join(f"  - {{id: {k}, angle_deg: {k}}}\n" for k in range(1, 66)),
+     r"field 'pads' lists 65 pads, more than the 64 the methods can decompose\. Fix: use at most 64 pads"),
+    ("shared-topic", tri_pads("topic: /force", "topic: /force", ""),
+     r"pads\[1\] \(id 2\)\.topic /force is also the topic of pad 1"),
+    ("shared-column", tri_pads("", "columns: [pad1_fx, pad2_fy, pad2_fz]", ""),
+     r"pads\[1\] \(id 2\)\.columns names 'pad1_fx', which pad 1 reads already"),
+    ("one-column-thrice", tri_pads("columns: [f, f, f]", "", ""),
+     r"pads\[0\] \(id 1\)\.columns names 'f', which this pad reads already"),
+    ("time-column", tri_pads("columns: [t_ns, t_ns, t_ns]", "", ""),
+     r"pads\[0\] \(id 1\)\.columns names the time column 't_ns'"),
     ("name-not-text", "name: [a, b]\n" + tri_pads("", "", ""), r"field 'name' must be a text"),
-    (
-        "integer-beyond-float",
-        tri_pads("height_m: 1" + "0" * 400, "", ""),
-        r"field 'pads\[0\] \(id 1\)\.height_m' must be a number, got 10{99}…\. Fix",
-    ),
+    ("integer-beyond-float", tri_pads("height_m: 1" + "0" * 400, "", ""),
+     r"field 'pads\[0\] \(id 1\)\.height_m' must be a number, got 10{99}…\. Fix"),
 ]
 
 
@@ -656,24 +499,16 @@ MEANING_CASES = [
 def test_layout_field_without_meaning(tmp_path, logs, name, text, what):
     layout = write(tmp_path / "bad.layout.yaml", text)
     for command in ("decompose", "compare"):
-        assert_bad_input(
-            invoke(command, logs["csv"], "--layout", layout, "-m" if command == "decompose" else "--methods", "vl"),
-            layout,
-            what,
-        )
+        assert_bad_input(invoke(command, logs["csv"], "--layout", layout, "-m" if command == "decompose"
+                                else "--methods", "vl"), layout, what)
     assert no_results(tmp_path) and no_results(logs["csv"].parent)
 
 
 def test_rounded_unit_normals_are_accepted(tmp_path, logs):
-    layout = write(
-        tmp_path / "rounded.yaml",
-        TRI + "  - {id: 1, position_m: [0, 0.025, 0], normal: [0, -1, 0]}\n"
-        "  - {id: 2, angle_deg: 210, normal: [0.866, 0.5, 0]}\n"
-        "  - {id: 3, angle_deg: 330, normal: [-0.866, 0.5, 0]}\n",
-    )
-    result = invoke(
-        "decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress", "-o", tmp_path / "r.parquet"
-    )
+    layout = write(tmp_path / "rounded.yaml", TRI + "  - {id: 1, position_m: [0, 0.025, 0], normal: [0, -1, 0]}\n"
+                   "  - {id: 2, angle_deg: 210, normal: [0.866, 0.5, 0]}\n"
+                   "  - {id: 3, angle_deg: 330, normal: [-0.866, 0.5, 0]}\n")
+    result = invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress", "-o", tmp_path / "r.parquet")
     assert result.exit_code == 0, result.output
     normals = load_layout(layout).inward_normals
     assert np.allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-15)
@@ -686,30 +521,24 @@ def test_collinear_pads_are_accepted_with_one_warning(tmp_path, logs):
     refused = write(tmp_path / "refused.yaml", text + "partners: {a: [9]}\n")
     assert_bad_input(invoke("decompose", logs["csv"], "--layout", refused, "-m", "vl"), refused, r"names pad 9")
     layout = write(tmp_path / "line.yaml", text)
-    result = invoke(
-        "decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress", "-o", tmp_path / "line.parquet"
-    )
+    result = invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl", "--no-progress",
+                    "-o", tmp_path / "line.parquet")
     assert result.exit_code == 0, result.output
     warnings = [line for line in result.stderr.splitlines() if line.startswith("warning:")]
     assert len(warnings) == 1, result.stderr
-    assert re.search(
-        rf"warning: {re.escape(str(layout))}: pads 1, 2, 3 lie on one line \(direction \[0, 0, 1\] "
-        r"through \[0\.02165, 0\.0125, 0\.02\] m\): the torque about that line cannot be recovered "
-        r".*Fix: add a pad off that line",
-        warnings[0],
-    ), warnings[0]
+    assert re.search(rf"warning: {re.escape(str(layout))}: pads 1, 2, 3 lie on one line \(direction \[0, 0, 1\] "
+                     r"through \[0\.02165, 0\.0125, 0\.02\] m\): the torque about that line cannot be recovered "
+                     r".*Fix: add a pad off that line", warnings[0]), warnings[0]
     assert (tmp_path / "line.parquet").exists()
 
 
 def test_layout_off_a_line_gives_no_warning(tmp_path, logs):
-    result = invoke(
-        "decompose", logs["csv"], "--layout", "tripod-120", "-m", "vl", "--no-progress", "-o", tmp_path / "tri.parquet"
-    )
+    result = invoke("decompose", logs["csv"], "--layout", "tripod-120", "-m", "vl", "--no-progress",
+                    "-o", tmp_path / "tri.parquet")
     assert result.exit_code == 0 and "warning:" not in result.stderr, result.output
 
 
 # --- partners (issue 13, point 3) ---------------------------------------------------------
-
 
 def test_dyad_preset_names_its_partners_and_keeps_them_in_its_yaml():
     assert DYAD.partners == {"partner1": (1, 2), "partner2": (3, 4)}
@@ -724,12 +553,8 @@ def test_partners_keep_the_order_written():
 
 
 PARTNER_CASES = [
-    (
-        "unknown-pad",
-        "{a: [1, 7]}",
-        r"field 'partners\.a' names pad 7, which the layout does not have\. "
-        r"Fix: use ids of 'pads' \(1, 2, 3\)",
-    ),
+    ("unknown-pad", "{a: [1, 7]}", r"field 'partners\.a' names pad 7, which the layout does not have\. "
+                                   r"Fix: use ids of 'pads' \(1, 2, 3\)"),
     ("pad-in-two", "{a: [1, 2], b: [2, 3]}", r"field 'partners\.b' names pad 2 also in partners\.a"),
     ("pad-twice", "{a: [1, 1]}", r"field 'partners\.a' names pad 1 twice"),
     ("empty-list", "{a: []}", r"field 'partners\.a' must be a non-empty list of pad ids"),

@@ -43,7 +43,7 @@ def test_decompose_each_sample_log_with_no_other_argument(sample_copies, name):
     assert result.stdout.startswith(f"{sample_copies / name}: {samples} samples: ")
     assert result.stdout.count("\n") == 1
     assert f"wrote {out}" in result.stderr and "wall" in result.stderr and "CPU" in result.stderr
-    assert len(frame) == samples * frame["contact"].nunique()  # every sample has its rows
+    assert len(frame) == samples * frame["contact"].nunique()          # every sample has its rows
     assert set(frame.status) <= {"ok", "missing"}
     ok = frame[frame.status == "ok"]
     # every ok row is feasible: W f_c = 0 per sample, and the bounding constraint per contact
@@ -62,7 +62,7 @@ def test_decompose_json_is_one_document_and_nothing_else(sample_copies, tmp_path
     out = tmp_path / "dyad.parquet"
     result = invoke("decompose", sample_copies / "dyad.mcap", "-o", out, "--format", "json", "--no-progress")
     assert result.exit_code == 0, result.output
-    document = json.loads(result.stdout)  # the whole of stdout parses
+    document = json.loads(result.stdout)                 # the whole of stdout parses
     (log,) = document["logs"]
     frame, _ = read_results(out)
     per_sample = frame.groupby("sample").first()
@@ -101,49 +101,17 @@ def test_several_logs_print_a_table_that_fits_80_columns(sample_copies, tmp_path
 
 def test_decompose_schema_and_options(sample_copies, tmp_path):
     out = tmp_path / "vl.parquet"
-    result = invoke(
-        "decompose",
-        sample_copies / "tripod_fast.mcap",
-        "--method",
-        "vl",
-        "-o",
-        out,
-        "--rate",
-        "150",
-        "--layout",
-        "tripod-120",
-        "--no-progress",
-    )
+    result = invoke("decompose", sample_copies / "tripod_fast.mcap", "--method", "vl", "-o", out,
+                    "--rate", "150", "--layout", "tripod-120", "--no-progress")
     assert result.exit_code == 0, result.output
     frame, _ = read_results(out)
-    expected = [
-        "sample",
-        "t",
-        "t_ns",
-        "method",
-        "contact",
-        "r_x",
-        "r_y",
-        "r_z",
-        "f_x",
-        "f_y",
-        "f_z",
-        "fc_x",
-        "fc_y",
-        "fc_z",
-        "fm_x",
-        "fm_y",
-        "fm_z",
-        "status",
-        "objective",
-        "bound_violation",
-        "iterations",
-        "solve_us",
-    ]
+    expected = ["sample", "t", "t_ns", "method", "contact", "r_x", "r_y", "r_z", "f_x", "f_y", "f_z",
+                "fc_x", "fc_y", "fc_z", "fm_x", "fm_y", "fm_z", "status", "objective", "bound_violation",
+                "iterations", "solve_us"]
     assert list(frame.columns[: len(expected)]) == expected
     assert frame["sample"].dtype == np.int64 and frame["t_ns"].dtype == np.int64
     t = frame.groupby("sample").t.first().to_numpy()
-    np.testing.assert_allclose(np.diff(t), 1 / 150, rtol=1e-6)  # --rate resampled
+    np.testing.assert_allclose(np.diff(t), 1 / 150, rtol=1e-6)             # --rate resampled
     assert set(frame.method) == {"vl"}
 
 
@@ -151,12 +119,8 @@ def test_decompose_ipopt_matches_batch(sample_copies, tmp_path):
     runs = {}
     for solver in ("batch", "ipopt"):
         out = tmp_path / f"{solver}.parquet"
-        assert (
-            invoke(
-                "decompose", sample_copies / "tripod_slow_ros2.mcap", "--solver", solver, "-o", out, "--no-progress"
-            ).exit_code
-            == 0
-        )
+        assert invoke("decompose", sample_copies / "tripod_slow_ros2.mcap", "--solver", solver, "-o", out,
+                      "--no-progress").exit_code == 0
         runs[solver] = read_results(out)[0].groupby("sample").first()
     both = runs["batch"].certified & runs["ipopt"].certified
     assert both.mean() > 0.99
@@ -168,12 +132,9 @@ def test_compare_prints_one_column_per_method_and_writes_file(sample_copies, tmp
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert max(len(line) for line in lines) <= 80
-    assert any(line.split() == ["vl", "yn", "ifdt"] for line in lines)  # one column per method
-    rows = {
-        line.rsplit(None, 3)[0].strip(): line.split()[-3:]
-        for line in lines
-        if len(line.split()) > 3 and line.split()[0] in ("samples", "decomposed", "virtual", "time")
-    }
+    assert any(line.split() == ["vl", "yn", "ifdt"] for line in lines)      # one column per method
+    rows = {line.rsplit(None, 3)[0].strip(): line.split()[-3:] for line in lines
+            if len(line.split()) > 3 and line.split()[0] in ("samples", "decomposed", "virtual", "time")}
     assert rows["samples"] == ["916"] * 3
     assert set(rows) == {"samples", "decomposed", "virtual forces", "time per sample [us]"}
     out = tmp_path / "tripod_fast.compare.parquet"
@@ -181,26 +142,17 @@ def test_compare_prints_one_column_per_method_and_writes_file(sample_copies, tmp
     frame, _ = read_results(out)
     assert set(frame.method) == {"vl", "yn", "ifdt"}
     assert out.with_suffix(".png").stat().st_size > 10_000
-    as_json = invoke(
-        "compare",
-        sample_copies / "tripod_fast.mcap",
-        "-o",
-        tmp_path,
-        "--format",
-        "json",
-        "--no-plot",
-        "--methods",
-        "vl,ifdt",
-        "--no-progress",
-    )
+    as_json = invoke("compare", sample_copies / "tripod_fast.mcap", "-o", tmp_path, "--format", "json",
+                     "--no-plot", "--methods", "vl,ifdt", "--no-progress")
     by_method = {row["method"]: row for row in json.loads(as_json.stdout)}
     assert by_method["vl"]["virtual"] > 0.5 and by_method["ifdt"]["virtual"] == 0.0
 
 
 def test_compare_output_is_a_file_for_one_log(sample_copies, tmp_path):
     out = tmp_path / "mine.parquet"
-    result = invoke("compare", sample_copies / "dyad.mcap", "-o", out, "--methods", "vl,two-finger", "--no-progress")
-    assert result.exit_code == 2 and "two-finger" in result.stderr  # 4 pads: not for two-finger
+    result = invoke("compare", sample_copies / "dyad.mcap", "-o", out, "--methods", "vl,two-finger",
+                    "--no-progress")
+    assert result.exit_code == 2 and "two-finger" in result.stderr     # 4 pads: not for two-finger
     result = invoke("compare", sample_copies / "dyad.mcap", "-o", out, "--methods", "vl", "--no-progress")
     assert result.exit_code == 0, result.output
     assert set(read_results(out)[0].method) == {"vl"} and out.with_suffix(".png").exists()
@@ -220,21 +172,8 @@ def test_info_layouts_simulate_plot(tmp_path, sample_copies):
     pads = {line.split()[0]: line for line in layouts.stdout.splitlines() if line.split()}
     assert pads["tripod-120"].split()[1:4] == ["3", "0.9", "1"] and "dyad-120-60-120-60" in pads
     log = tmp_path / "sim.mcap"
-    sim = invoke(
-        "simulate",
-        "--layout",
-        "dyad-120-60-120-60",
-        "--duration",
-        "0.5",
-        "--rate",
-        "200",
-        "--mass",
-        "10",
-        "-o",
-        log,
-        "--encoding",
-        "ros2",
-    )
+    sim = invoke("simulate", "--layout", "dyad-120-60-120-60", "--duration", "0.5", "--rate", "200",
+                 "--mass", "10", "-o", log, "--encoding", "ros2")
     assert sim.exit_code == 0, sim.output
     assert sim.stdout == "" and sim.stderr.startswith(f"wrote {log}")
     assert invoke("decompose", log, "--no-progress").exit_code == 0
@@ -249,9 +188,8 @@ def test_info_layouts_simulate_plot(tmp_path, sample_copies):
 
 def test_one_sample_log_is_valid(tmp_path):
     log = tmp_path / "one.csv"
-    log.write_text(
-        "t,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz,pad3_fx,pad3_fy,pad3_fz\n0.0,0,0,2,0,0,2,0.5,0,2\n"
-    )
+    log.write_text("t,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz,pad3_fx,pad3_fy,pad3_fz\n"
+                   "0.0,0,0,2,0,0,2,0.5,0,2\n")
     result = invoke("decompose", log, "--layout", "tripod-120", "--no-progress")
     assert result.exit_code == 0, result.output
     frame, _ = read_results(tmp_path / "one.ifdt.parquet")
@@ -263,15 +201,10 @@ def test_help_has_an_example_and_the_options(command):
     result = invoke(command, "--help")
     assert result.exit_code == 0
     text = result.stdout
-    assert "Example" in text and f"  ifdt {command}" in text  # an example of this very command
-    for option in {
-        "decompose": ["--layout", "--method", "--output", "--format", "--quiet", "--jobs"],
-        "compare": ["--methods", "--output", "--format"],
-        "plot": ["--contacts", "--start"],
-        "info": ["--layout"],
-        "simulate": ["--encoding", "--mass"],
-        "layouts": [],
-    }[command]:
+    assert "Example" in text and f"  ifdt {command}" in text        # an example of this very command
+    for option in {"decompose": ["--layout", "--method", "--output", "--format", "--quiet", "--jobs"],
+                   "compare": ["--methods", "--output", "--format"], "plot": ["--contacts", "--start"],
+                   "info": ["--layout"], "simulate": ["--encoding", "--mass"], "layouts": []}[command]:
         assert option in text
     if command == "decompose":
         assert "ifdt|vl|yn|two-finger" in text and "text|json|csv" in text and "batch|ipopt" in text
@@ -292,19 +225,11 @@ def test_choices_match_the_library():
     assert [f.value for f in Format] == ["text", "json", "csv"]
 
 
-@pytest.mark.parametrize(
-    "words,expected",
-    [
-        ("ifdt decompose x.mcap --method ", ["ifdt", "vl", "yn", "two-finger"]),
-        ("ifdt decompose x.mcap --layout tri", ["tripod-120"]),
-        ("ifdt compare x.mcap --format ", ["text", "json", "csv"]),
-    ],
-)
+@pytest.mark.parametrize("words,expected", [("ifdt decompose x.mcap --method ", ["ifdt", "vl", "yn", "two-finger"]),
+                                            ("ifdt decompose x.mcap --layout tri", ["tripod-120"]),
+                                            ("ifdt compare x.mcap --format ", ["text", "json", "csv"])])
 def test_shell_completion(words, expected):
-    env = {
-        "_IFDT_COMPLETE": "complete_bash",
-        "COMP_WORDS": words,
-        "COMP_CWORD": str(len(words.split()) - (not words.endswith(" "))),
-    }
+    env = {"_IFDT_COMPLETE": "complete_bash", "COMP_WORDS": words, "COMP_CWORD": str(len(words.split()) - (not words.endswith(" ")))}
     result = CliRunner().invoke(app, [], prog_name="ifdt", env=env)
     assert result.exit_code == 0 and result.stdout.split() == expected
+

@@ -93,7 +93,6 @@ def with_values(streams: dict[int, Stream], pad: int, index, value: float) -> di
 
 # --- bad samples inside a good file --------------------------------------------------------
 
-
 @pytest.mark.parametrize("name", ["log.csv", "log.mcap"])
 def test_nan_and_inf_readings_are_missing_and_the_rest_is_decomposed(tmp_path, sim, name):
     streams = with_values(sim.streams, 2, 30, np.nan)
@@ -104,12 +103,12 @@ def test_nan_and_inf_readings_are_missing_and_the_rest_is_decomposed(tmp_path, s
     assert_rows_consistent(frame)
     status, t = statuses(frame), seconds(frame)
     t_ns = frame.groupby("sample")["t_ns"].first().to_numpy()
-    near = np.zeros(len(t_ns), dtype=bool)  # samples interpolated from a bad reading
+    near = np.zeros(len(t_ns), dtype=bool)       # samples interpolated from a bad reading
     for pad, k in ((2, 30), (3, 60), (1, 80)):
         stamps = streams[pad].t_ns
         near |= (t_ns > stamps[k - 1]) & (t_ns < stamps[k + 1])
     assert set(status[near]) == {"missing"} and 3 <= np.sum(status == "missing") <= 9
-    assert set(status[~near][1:-1]) == {"ok"}  # ends: the pads' clocks differ
+    assert set(status[~near][1:-1]) == {"ok"}                # ends: the pads' clocks differ
     assert len(t) > 90
     # the measured force of the pads that did read is kept on the missing sample's rows
     rows = frame[(frame["sample"] == np.flatnonzero(near)[0]) & (frame["contact"] != 2)]
@@ -133,7 +132,7 @@ def test_saturated_sensor(tmp_path, sim):
     log = write_log(tmp_path / "sat.mcap", sim, TRIPOD)
     plain = load_trial(log)
     rotation = np.array([p.rotation for p in TRIPOD.pads])
-    raw = np.einsum("nji,snj->sni", rotation, plain.forces)  # back to the pad frames
+    raw = np.einsum("nji,snj->sni", rotation, plain.forces)          # back to the pad frames
     limit = float(np.quantile(np.abs(raw).max(axis=(1, 2)), 0.8))
     layout = tmp_path / "sat.yaml"
     layout.write_text(TRIPOD.yaml_text.replace("dims: 3", f"dims: 3\nsaturation_n: {limit!r}"))
@@ -155,7 +154,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     # start cold (no multipliers), never from the failed point.
     calls: list[bool] = []
     real = engine.solve_local
-    proposing: list[bool] = []  # set while the IPOPT proposer runs
+    proposing: list[bool] = []                          # set while the IPOPT proposer runs
     propose_ipopt = engine.SOLVERS["ipopt"]
 
     def tracked(*args):
@@ -168,16 +167,11 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     def flaky(forces, basis, z0, lam_g0=None):
         local = real(forces, basis, z0, lam_g0)
         if not proposing:
-            return local  # a local solve of the global search
+            return local                                # a local solve of the global search
         calls.append(lam_g0 is not None)
-        if len(calls) == 6:  # the 6th sample fails, with garbage
-            return LocalSolution(
-                z=np.full_like(local.z, np.nan),
-                lam_g=np.full_like(local.lam_g, 1e300),
-                status="failed",
-                iterations=200,
-                seconds=0.0,
-            )
+        if len(calls) == 6:                             # the 6th sample fails, with garbage
+            return LocalSolution(z=np.full_like(local.z, np.nan), lam_g=np.full_like(local.lam_g, 1e300),
+                                 status="failed", iterations=200, seconds=0.0)
         return local
 
     monkeypatch.setitem(engine.SOLVERS, "ipopt", tracked)
@@ -185,7 +179,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     log = write_log(tmp_path / "f.mcap", sim, TRIPOD)
     frame = decompose_cli(log, tmp_path / "f.parquet", "--solver", "ipopt")
     assert len(calls) >= 50
-    assert calls[4] and not calls[6] and calls[7]  # warm before, cold right after, warm again
+    assert calls[4] and not calls[6] and calls[7]      # warm before, cold right after, warm again
     # The engine keeps the relaxation's (feasible) candidate for the failed sample and certifies
     # it where the bound is met, so the sample is not lost; every row stays feasible.
     assert_rows_consistent(frame)
@@ -201,7 +195,7 @@ def test_a_sample_without_a_finite_solution_is_failed_and_the_rest_stand(tmp_pat
 
     def broken(forces, *args, **kwargs):
         out = real(forces, *args, **kwargs)
-        out.compensating[10] = np.nan  # sample 10 of the valid ones has no solution
+        out.compensating[10] = np.nan                  # sample 10 of the valid ones has no solution
         return out
 
     monkeypatch.setattr(ifdt_method, "solve_ifdt", broken)
@@ -239,7 +233,7 @@ def test_decompose_hides_non_finite_samples_from_the_method_and_restarts_after_t
 @pytest.mark.parametrize("magnitude", [1e150, 1e-150, 1e-300, 5e-324, 1e300])
 def test_extreme_magnitudes_stay_feasible_without_warnings(sim, magnitude):
     forces = np.array([sim.truth["pad_force"][k] for k in range(0, 100, 20)]) * magnitude
-    with np.errstate(over="raise", invalid="raise", divide="raise"):  # no warning anywhere
+    with np.errstate(over="raise", invalid="raise", divide="raise"):   # no warning anywhere
         result = decompose(forces, TRIPOD.contact_positions, "ifdt")
     assert (result.status == "ok").all()
     scale = np.abs(forces).max(axis=(1, 2))[:, None, None]
@@ -249,7 +243,7 @@ def test_extreme_magnitudes_stay_feasible_without_warnings(sim, magnitude):
     assert np.abs(fc.reshape(len(fc), -1) @ w.T).max() <= 1e-9
     assert (np.sum(fc * fc, axis=2) - np.sum(f * fc, axis=2)).max() <= 1e-9
     assert not np.isnan(result.diagnostics["gap"]).any()
-    if magnitude >= 1e-300:  # subnormal forces are zero: f_c = 0 exactly
+    if magnitude >= 1e-300:                        # subnormal forces are zero: f_c = 0 exactly
         reference = decompose(forces / magnitude, TRIPOD.contact_positions, "ifdt")
         np.testing.assert_allclose(fc, reference.compensating / (scale / magnitude), atol=1e-7)
         np.testing.assert_allclose(result.diagnostics["gap"], reference.diagnostics["gap"], atol=1e-6)
@@ -258,7 +252,6 @@ def test_extreme_magnitudes_stay_feasible_without_warnings(sim, magnitude):
 
 
 # --- nothing half-written --------------------------------------------------------------------
-
 
 def no_temporaries(folder: Path) -> bool:
     return not list(folder.glob(".*.part"))
@@ -293,8 +286,8 @@ def test_fault_while_writing_leaves_the_earlier_result_untouched(tmp_path, sim, 
     real = results.ResultSink.close
 
     def half(sink, *args, **kwargs):
-        real(sink, *args, **kwargs)  # a temporary file that is not the result...
-        raise fault  # ...and then the fault
+        real(sink, *args, **kwargs)                 # a temporary file that is not the result...
+        raise fault                                 # ...and then the fault
 
     monkeypatch.setattr(results.ResultSink, "close", half)
     result = invoke("decompose", log, "--no-progress", "--jobs", "1")
@@ -302,10 +295,8 @@ def test_fault_while_writing_leaves_the_earlier_result_untouched(tmp_path, sim, 
         assert result.exit_code == 130 and "interrupted; no result was written" in result.stderr
     else:
         assert result.exit_code == 2
-        assert result.stderr == (
-            f"ifdt: error: {out}: cannot write the result (No space left on device). "
-            "Fix: choose a writable output location with -o.\n"
-        )
+        assert result.stderr == (f"ifdt: error: {out}: cannot write the result (No space left on device). "
+                                 "Fix: choose a writable output location with -o.\n")
     assert out.read_bytes() == before and no_temporaries(tmp_path)
 
 
@@ -339,25 +330,9 @@ def run_and_kill(tmp_path: Path, log: Path, where: str, sig: int) -> tuple[int, 
     """Start `ifdt decompose` in a process that stalls at `where`, send it `sig` there."""
     flag = tmp_path / f"flag-{where}-{sig}"
     out = tmp_path / "killed.parquet"
-    child = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            CHILD,
-            str(flag),
-            where,
-            "decompose",
-            str(log),
-            "-o",
-            str(out),
-            "--no-progress",
-            "--jobs",
-            "1",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    child = subprocess.Popen([sys.executable, "-c", CHILD, str(flag), where, "decompose", str(log),
+                              "-o", str(out), "--no-progress", "--jobs", "1"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
         while not flag.exists():
@@ -396,7 +371,6 @@ def test_kill_during_the_write_leaves_nothing_under_the_final_name(tmp_path, sim
 
 # --- the same input gives the same data -----------------------------------------------------
 
-
 @pytest.mark.parametrize("solver", ["batch", "ipopt"])
 def test_two_runs_give_identical_data(tmp_path, solver):
     trial = simulate_trial(load_layout("dyad-120-60-120-60"), duration_s=0.6, rate_hz=100.0, seed=11)
@@ -407,7 +381,7 @@ def test_two_runs_give_identical_data(tmp_path, solver):
         assert invoke("decompose", log, "-o", out, "--no-progress", "--jobs", "1", "--solver", solver).exit_code == 0
         runs.append(read_results(out))
     (first, meta1), (second, meta2) = runs
-    timing = ["solve_us"]  # a measurement, not data
+    timing = ["solve_us"]                      # a measurement, not data
     pd.testing.assert_frame_equal(first.drop(columns=timing), second.drop(columns=timing), check_exact=True)
     assert meta1 == meta2
 

@@ -37,19 +37,15 @@ SCALE = float(os.environ.get("IFDT_FUZZ", "1"))
 
 
 def fuzz(examples: int):
-    return settings(
-        max_examples=max(1, int(examples * SCALE)),
-        deadline=None,
-        derandomize=True,
-        database=None,
-        suppress_health_check=list(HealthCheck),
-    )
+    return settings(max_examples=max(1, int(examples * SCALE)), deadline=None, derandomize=True,
+                    database=None, suppress_health_check=list(HealthCheck))
 
 
 TOL = 1e-9
 
 #: magnitudes [N] from the ordinary to the extreme: huge, tiny, the smallest normal and denormals
-MAGNITUDE = st.sampled_from([1.0, 1.0, 1.0, 1e3, 1e-3, 1e150, 1e-150, 1e300, 1e-300, 2.3e-308, 1e-310, 5e-324, 0.0])
+MAGNITUDE = st.sampled_from([1.0, 1.0, 1.0, 1e3, 1e-3, 1e150, 1e-150, 1e300, 1e-300, 2.3e-308, 1e-310,
+                             5e-324, 0.0])
 UNIT = st.floats(-2.0, 2.0, allow_nan=False)
 
 
@@ -64,7 +60,7 @@ def assert_ifdt_feasible(result, positions: np.ndarray) -> None:
     f, fc = result.forces[ok] / scale, result.compensating[ok] / scale
     centred = positions - positions.mean(axis=0)
     spread = max(float(np.max(np.linalg.norm(centred, axis=1))), 1e-300)
-    w = grasp_matrix(centred / spread)  # torque rows in units of the spread
+    w = grasp_matrix(centred / spread)               # torque rows in units of the spread
     residual = np.abs(fc.reshape(len(fc), -1) @ w.T).max()
     excess = (np.sum(fc * fc, axis=2) - np.sum(f * fc, axis=2)).max()
     assert residual <= TOL, f"W f_c = {residual:g} relative"
@@ -80,7 +76,6 @@ def assert_missing_where_not_finite(result) -> None:
 
 
 # --- forces ----------------------------------------------------------------------------------
-
 
 @st.composite
 def geometry(draw):
@@ -110,8 +105,7 @@ def force_samples(draw, n: int, d: int):
             forces[k, draw(st.integers(0, n - 1))] = 0.0
         if draw(st.integers(0, 6)) == 0:
             forces[k, draw(st.integers(0, n - 1)), draw(st.integers(0, d - 1))] = draw(
-                st.sampled_from([np.nan, np.inf, -np.inf])
-            )
+                st.sampled_from([np.nan, np.inf, -np.inf]))
     return forces
 
 
@@ -136,7 +130,7 @@ def test_other_methods_do_not_crash(data, method):
     n, d = positions.shape
     assume(method != "two-finger" or n == 2)
     forces = data.draw(force_samples(n, d))
-    with np.errstate(all="ignore"):  # vl and yn may overflow in |f|^2 beyond 1e154 N: inf, not a crash
+    with np.errstate(all="ignore"):     # vl and yn may overflow in |f|^2 beyond 1e154 N: inf, not a crash
         result = decompose(forces, positions, method)
     assert_missing_where_not_finite(result)
     assert set(result.status) <= {"ok", "empty", "missing"}
@@ -146,21 +140,10 @@ def test_other_methods_do_not_crash(data, method):
 
 # --- layouts ---------------------------------------------------------------------------------
 
-NUMBER = st.one_of(
-    st.floats(-1e3, 1e3, allow_nan=False),
-    st.integers(-400, 400),
-    st.sampled_from([0.0, 1e-300, 5e-324, 1e300, 1e-12, 1e12, -1.0, 2.0, 3.0, 1e-9, 1e6]),
-)
-WILD = st.one_of(
-    st.none(),
-    st.booleans(),
-    st.integers(-(10**30), 10**30),
-    st.floats(),
-    st.text(max_size=5),
-    st.lists(NUMBER, max_size=4),
-    st.just({}),
-    st.just([[1, 2]]),
-)
+NUMBER = st.one_of(st.floats(-1e3, 1e3, allow_nan=False), st.integers(-400, 400),
+                   st.sampled_from([0.0, 1e-300, 5e-324, 1e300, 1e-12, 1e12, -1.0, 2.0, 3.0, 1e-9, 1e6]))
+WILD = st.one_of(st.none(), st.booleans(), st.integers(-10**30, 10**30), st.floats(), st.text(max_size=5),
+                 st.lists(NUMBER, max_size=4), st.just({}), st.just([[1, 2]]))
 VECTOR = st.lists(NUMBER, min_size=2, max_size=3)
 
 
@@ -175,21 +158,15 @@ def layout_documents(draw):
                 pad["height_m"] = draw(NUMBER)
         else:
             pad = {"id": k + 1, "position_m": draw(VECTOR), "normal": draw(VECTOR)}
-        for key, values in (
-            ("frame", st.sampled_from(["pad", "object"])),
-            ("saturation_n", NUMBER),
-            ("gain", st.one_of(NUMBER, st.lists(NUMBER, min_size=3, max_size=3))),
-            ("offset", st.lists(NUMBER, min_size=3, max_size=3)),
-        ):
+        for key, values in (("frame", st.sampled_from(["pad", "object"])), ("saturation_n", NUMBER),
+                            ("gain", st.one_of(NUMBER, st.lists(NUMBER, min_size=3, max_size=3))),
+                            ("offset", st.lists(NUMBER, min_size=3, max_size=3))):
             if draw(st.integers(0, 4)) == 0:
                 pad[key] = draw(values)
         pads.append(pad)
-    doc = {
-        "name": "fuzz",
-        "dims": draw(st.sampled_from([2, 3, 3])),
-        "object": {"shape": "cylinder", "radius_m": draw(st.one_of(st.just(0.025), st.just(0.025), NUMBER))},
-        "pads": pads,
-    }
+    doc = {"name": "fuzz", "dims": draw(st.sampled_from([2, 3, 3])),
+           "object": {"shape": "cylinder", "radius_m": draw(st.one_of(st.just(0.025), st.just(0.025), NUMBER))},
+           "pads": pads}
     for _ in range(draw(st.sampled_from([0, 0, 1, 2]))):
         place = draw(st.sampled_from(["top", "object", "pad"]))
         target = doc if place == "top" else doc.get("object") if place == "object" else draw(st.sampled_from(pads))
@@ -238,31 +215,9 @@ def test_any_text_is_a_layout_or_a_layout_error(text):
 
 # --- CSV tables ------------------------------------------------------------------------------
 
-BAD_CELLS = st.sampled_from(
-    [
-        "",
-        "nan",
-        "inf",
-        "-inf",
-        "NaN",
-        "Infinity",
-        "1e999999999",
-        "1e-400",
-        "0x10",
-        "1_0",
-        "abc",
-        "-",
-        "+3",
-        "１",
-        "\x00",
-        " ",
-        "1e",
-        "--1",
-        "1..2",
-        "sNaN",
-        "99999999999999999999999",
-    ]
-)
+BAD_CELLS = st.sampled_from(["", "nan", "inf", "-inf", "NaN", "Infinity", "1e999999999", "1e-400", "0x10",
+                             "1_0", "abc", "-", "+3", "１", "\x00", " ", "1e", "--1", "1..2", "sNaN",
+                             "99999999999999999999999"])
 
 
 @st.composite
@@ -273,7 +228,7 @@ def csv_tables(draw):
     long = draw(st.booleans())
     time_column = draw(st.sampled_from(["t", "t_ns"]))
     n = draw(st.integers(1, 10))
-    steps = draw(st.lists(st.sampled_from([10**7] * 6 + [1, 0, -(10**7), 10**9]), min_size=n, max_size=n))
+    steps = draw(st.lists(st.sampled_from([10**7] * 6 + [1, 0, -10**7, 10**9]), min_size=n, max_size=n))
     t_ns = np.cumsum([draw(st.integers(0, 10**12))] + steps[1:])
     magnitude = draw(MAGNITUDE)
 
@@ -293,15 +248,14 @@ def csv_tables(draw):
         if not rows:
             break
         r = draw(st.integers(0, len(rows) - 1))
-        kind = draw(
-            st.sampled_from(["cell", "dropout", "delrow", "delcol", "rename", "swap", "dup", "short", "comment"])
-        )
+        kind = draw(st.sampled_from(["cell", "dropout", "delrow", "delcol", "rename", "swap", "dup",
+                                     "short", "comment"]))
         if kind == "cell" and rows[r]:
             rows[r][draw(st.integers(0, len(rows[r]) - 1))] = draw(BAD_CELLS)
         elif kind == "dropout" and not long:
             pad = draw(st.integers(0, 2))
             for k in range(r, min(len(rows), r + draw(st.integers(1, 5)))):
-                rows[k][1 + 3 * pad : 4 + 3 * pad] = ["", "", ""]
+                rows[k][1 + 3 * pad: 4 + 3 * pad] = ["", "", ""]
         elif kind == "delrow":
             rows.pop(r)
         elif kind == "delcol" and header:
@@ -311,9 +265,7 @@ def csv_tables(draw):
                 if len(row) > c:
                     row.pop(c)
         elif kind == "rename" and header:
-            header[draw(st.integers(0, len(header) - 1))] = draw(
-                st.sampled_from(["x", "t", "pad", "pad4_fx", "t_ns", ""])
-            )
+            header[draw(st.integers(0, len(header) - 1))] = draw(st.sampled_from(["x", "t", "pad", "pad4_fx", "t_ns", ""]))
         elif kind == "swap":
             rows[0], rows[-1] = rows[-1], rows[0]
         elif kind == "dup":
@@ -350,15 +302,12 @@ def test_csv_tables_load_or_fail_clearly(tmp_path_factory, text, rate):
 
 # --- MCAP bytes and JSON messages --------------------------------------------------------------
 
-
 @pytest.fixture(scope="module")
 def good_mcaps(tmp_path_factory):
     folder = tmp_path_factory.mktemp("mcap")
     trial = simulate_trial(TRIPOD, duration_s=0.5, rate_hz=100.0, seed=1)
-    return {
-        enc: write_log(folder / f"{enc}.mcap", trial, TRIPOD, encoding=enc).read_bytes()
-        for enc in ("json", "json-nested", "ros2", "ros2-vector3")
-    }
+    return {enc: write_log(folder / f"{enc}.mcap", trial, TRIPOD, encoding=enc).read_bytes()
+            for enc in ("json", "json-nested", "ros2", "ros2-vector3")}
 
 
 @fuzz(120)
@@ -374,35 +323,29 @@ def test_damaged_mcap_is_read_up_to_the_damage_or_fails_clearly(tmp_path_factory
         raw = raw[: data.draw(st.integers(0, len(raw)))]
     path = tmp_path_factory.mktemp("mcap", numbered=True) / "fuzz.mcap"
     path.write_bytes(bytes(raw))
-    for read in (lambda: read_streams(path, TRIPOD), lambda: describe_log(path), lambda: embedded_layout_text(path)):
+    for read in (lambda: read_streams(path, TRIPOD), lambda: describe_log(path),
+                 lambda: embedded_layout_text(path)):
         try:
             out = read()
         except IfdtError as err:
             assert isinstance(err, (InputError, LayoutError)) and str(err).startswith(f"{path}") and err.fix
             continue
         event("read" + (" (damaged)" if getattr(out, "damage", None) else ""))
-        if hasattr(out, "streams") and isinstance(out.streams, dict):  # read_streams
+        if hasattr(out, "streams") and isinstance(out.streams, dict):   # read_streams
             assert sorted(out.streams) == TRIPOD.pad_ids and all(len(s) > 0 for s in out.streams.values())
 
 
-JSON = st.recursive(
-    st.one_of(st.none(), st.booleans(), st.integers(-(10**400), 10**400), st.floats(), st.text(max_size=3)),
-    lambda inner: st.one_of(
-        st.lists(inner, max_size=3),
-        st.dictionaries(st.sampled_from(["fx", "fy", "fz", "force", "x", "y", "z", "t"]), inner, max_size=4),
-    ),
-    max_leaves=8,
-)
+JSON = st.recursive(st.one_of(st.none(), st.booleans(), st.integers(-10**400, 10**400), st.floats(),
+                              st.text(max_size=3)),
+                    lambda inner: st.one_of(st.lists(inner, max_size=3),
+                                            st.dictionaries(st.sampled_from(["fx", "fy", "fz", "force", "x", "y", "z", "t"]),
+                                                            inner, max_size=4)),
+                    max_leaves=8)
 
 
 @fuzz(300)
-@given(
-    st.one_of(
-        JSON.map(lambda v: json.dumps(v).encode()),
-        st.binary(max_size=40),
-        st.fixed_dictionaries({"fx": JSON, "fy": JSON, "fz": JSON}).map(lambda v: json.dumps(v).encode()),
-    )
-)
+@given(st.one_of(JSON.map(lambda v: json.dumps(v).encode()), st.binary(max_size=40),
+                 st.fixed_dictionaries({"fx": JSON, "fy": JSON, "fz": JSON}).map(lambda v: json.dumps(v).encode())))
 def test_json_messages_decode_or_fail_clearly(payload):
     try:
         force = decode_json_force(payload)

@@ -30,12 +30,10 @@ from test_bad_input import GOOD_JSON, assert_bad_input
 
 #: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs"), as the
 #: name of an otherwise valid layout, so that a loader that expands it is taken down by str(name)
-ALIAS_BOMB = (
-    "name:\n  - &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n"
-    + "".join(f"  - &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
+ALIAS_BOMB = ("name:\n  - &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + "".join(
+    f"  - &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
     + "object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
-    "  - {id: 3, angle_deg: 330}\n"
-)
+    "  - {id: 3, angle_deg: 330}\n")
 #: a terminal title change and a screen clear
 ESCAPES = "\x1b]0;PWNED\x07\x1b[2J"
 
@@ -62,27 +60,23 @@ def tripod_mcap(path: Path, topics: dict[str, list[bytes]] | None = None, **kwar
 def pads_yaml(count: int) -> str:
     """A layout of `count` pads around a cylinder."""
     return "object: {radius_m: 0.025}\npads:\n" + "".join(
-        f"  - {{id: {k + 1}, angle_deg: {k * 360 / count}}}\n" for k in range(count)
-    )
+        f"  - {{id: {k + 1}, angle_deg: {k * 360 / count}}}\n" for k in range(count))
 
 
 # --- YAML that would take the loader down ---------------------------------------------------
 
-
 def test_alias_bomb_in_a_layout_file(tmp_path):
     layout = tmp_path / "bomb.yaml"
     layout.write_text(ALIAS_BOMB)
-    err = assert_bad_input(
-        decompose_with(layout), layout, r"the layout uses a YAML anchor or alias \(&name / \*name\) at line 2, column 5"
-    )
+    err = assert_bad_input(decompose_with(layout), layout,
+                           r"the layout uses a YAML anchor or alias \(&name / \*name\) at line 2, column 5")
     assert "write every value out in full" in err
 
 
 def test_alias_bomb_in_the_layout_record_of_an_mcap(tmp_path):
     log = tripod_mcap(tmp_path / "m.mcap", metadata={"ifdt.layout": {"yaml": ALIAS_BOMB}})
-    assert_bad_input(
-        invoke_fast("decompose", log, "-m", "vl"), f"{log} (metadata ifdt.layout)", r"uses a YAML anchor or alias"
-    )
+    assert_bad_input(invoke_fast("decompose", log, "-m", "vl"), f"{log} (metadata ifdt.layout)",
+                     r"uses a YAML anchor or alias")
     info = invoke_fast("info", log)
     assert info.exit_code == 0 and "uses a YAML anchor or alias" in info.stdout
     assert len(info.stdout) < 5_000
@@ -95,28 +89,21 @@ def test_alias_bomb_in_the_metadata_of_a_results_file(tmp_path):
     result = tmp_path / "m.parquet"
     assert invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "-o", result, "--no-progress").exit_code == 0
     table = pq.read_table(result)
-    pq.write_table(
-        table.replace_schema_metadata({**table.schema.metadata, b"ifdt.layout": ALIAS_BOMB.encode()}), result
-    )
+    pq.write_table(table.replace_schema_metadata({**table.schema.metadata, b"ifdt.layout": ALIAS_BOMB.encode()}),
+                   result)
     # the figure is drawn from the position columns, without the layout's top view
     plotted = invoke_fast("plot", result, "-o", tmp_path / "m.png", seconds=60)
     assert plotted.exit_code == 0, plotted.output
     assert (tmp_path / "m.png").stat().st_size > 0
 
 
-@pytest.mark.parametrize(
-    "text,what",
-    [
-        ("pads: " + "[" * 100_000, r"(not valid YAML|nests lists or mappings more than 50 levels deep)"),
-        ("pads:\n  - {id: " + "9" * 5000 + ", angle_deg: 0}\n", r"holds a number with too many digits"),
-        (
-            "pads:\n  - {id: 10" + "0" * 28 + ", angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
-            r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer",
-        ),
-        ("name: x\nmade: 2024-13-45\n", r"holds a value that cannot be converted \(month must be in 1\.\.12\)"),
-    ],
-    ids=["nested-100k-deep", "5000-digit-id", "id-1e29", "impossible-date"],
-)
+@pytest.mark.parametrize("text,what", [
+    ("pads: " + "[" * 100_000, r"(not valid YAML|nests lists or mappings more than 50 levels deep)"),
+    ("pads:\n  - {id: " + "9" * 5000 + ", angle_deg: 0}\n", r"holds a number with too many digits"),
+    ("pads:\n  - {id: 10" + "0" * 28 + ", angle_deg: 0}\n  - {id: 2, angle_deg: 90}\n",
+     r"pads\[0\]\.id 10{29} is beyond the range of a 64-bit integer"),
+    ("name: x\nmade: 2024-13-45\n", r"holds a value that cannot be converted \(month must be in 1\.\.12\)"),
+], ids=["nested-100k-deep", "5000-digit-id", "id-1e29", "impossible-date"])
 def test_yaml_beyond_every_range(tmp_path, text, what):
     layout = tmp_path / "deep.yaml"
     layout.write_text("object: {radius_m: 0.025}\n" + text)
@@ -126,7 +113,7 @@ def test_yaml_beyond_every_range(tmp_path, text, what):
 def test_yaml_written_by_ifdt_reads_back_without_aliases():
     from ifdt_cli.yamlsafe import dump_yaml, load_yaml
 
-    shared = [0.0, 0.0, 1.0]  # PyYAML's own dumper would write &id001 / *id001 here
+    shared = [0.0, 0.0, 1.0]          # PyYAML's own dumper would write &id001 / *id001 here
     data = {"pads": [{"id": 1, "normal": shared}, {"id": 2, "normal": shared}]}
     text = dump_yaml(data)
     assert "&" not in text and "*" not in text and load_yaml(text) == data
@@ -135,7 +122,7 @@ def test_yaml_written_by_ifdt_reads_back_without_aliases():
 def test_huge_layout_file_is_not_read(tmp_path):
     layout = tmp_path / "huge.yaml"
     with layout.open("wb") as f:
-        f.truncate(8 << 30)  # 8 GiB, sparse: reading it whole would exhaust the memory
+        f.truncate(8 << 30)          # 8 GiB, sparse: reading it whole would exhaust the memory
     assert_bad_input(decompose_with(layout), layout, r"the layout file is larger than 4,194,304 bytes")
 
 
@@ -150,11 +137,8 @@ def test_layout_that_is_a_fifo_does_not_block(tmp_path):
 def test_layout_with_too_many_pads(tmp_path, count):
     layout = tmp_path / "many.yaml"
     layout.write_text(pads_yaml(count))
-    assert_bad_input(
-        decompose_with(layout, seconds=20),
-        layout,
-        rf"field 'pads' lists {count:,} pads, more than the 64 the methods can decompose",
-    )
+    assert_bad_input(decompose_with(layout, seconds=20), layout,
+                     rf"field 'pads' lists {count:,} pads, more than the 64 the methods can decompose")
 
 
 def test_largest_layout_is_validated_quickly(tmp_path):
@@ -168,11 +152,9 @@ def test_largest_layout_is_validated_quickly(tmp_path):
 
 # --- names that would drive the terminal, lines that would grow with the input -------------
 
-
 def test_escape_codes_in_a_topic_name_are_shown_escaped(tmp_path):
-    log = tripod_mcap(
-        tmp_path / "esc.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON], ESCAPES: [GOOD_JSON]}
-    )
+    log = tripod_mcap(tmp_path / "esc.mcap", {"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON],
+                                              ESCAPES: [GOOD_JSON]})
     err = assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log, r"no topic /pad3/force")
     assert "\x1b" not in err and "\x07" not in err and r"\x1b]0;PWNED\x07\x1b[2J" in err
     info = invoke("info", log, "--layout", "tripod-120")
@@ -193,12 +175,9 @@ def test_error_line_for_a_log_of_10000_topics_stays_short(tmp_path):
     topics = {f"/sensor{k:05d}/force": [GOOD_JSON] for k in range(10_000)}
     topics.update({"/pad1/force": [GOOD_JSON], "/pad2/force": [GOOD_JSON]})
     log = bare_mcap(tmp_path / "wide.mcap", topics)
-    err = assert_bad_input(
-        invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"),
-        log,
-        r"no topic /pad3/force \(pad 3\); its topics are: (/\w+/force, ){10}"
-        r"\.\.\. and 9,992 more\. Fix: ",
-    )
+    err = assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                           r"no topic /pad3/force \(pad 3\); its topics are: (/\w+/force, ){10}"
+                           r"\.\.\. and 9,992 more\. Fix: ")
     assert len(err) < MAX_MESSAGE + 100
 
 
@@ -208,25 +187,21 @@ def test_error_line_for_a_huge_csv_header_stays_short(tmp_path):
     log = tmp_path / "wide.csv"
     header = ["t_ns", *(f"column{k}" for k in range(3_000)), "x" * 100_000]
     log.write_text(",".join(header) + "\n" + ",".join(["1"] * len(header)) + "\n")
-    err = assert_bad_input(
-        invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"),
-        log,
-        r"missing columns pad1_fx, .*pad3_fz; the header is: t_ns, column0, column1, "
-        r".*column9, \.\.\. and 2,991 more\. Fix: set each pad's `columns`",
-    )
+    err = assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                           r"missing columns pad1_fx, .*pad3_fz; the header is: t_ns, column0, column1, "
+                           r".*column9, \.\.\. and 2,991 more\. Fix: set each pad's `columns`")
     assert len(err) < MAX_MESSAGE + 100 and "x" * 200 not in err
 
 
 def test_any_message_is_printed_short_and_inert():
     from ifdt_cli.printable import printable
 
-    items = ", ".join(f"c{k}" for k in range(5_000_000))  # a 50 MB header
+    items = ", ".join(f"c{k}" for k in range(5_000_000))          # a 50 MB header
     start = time.monotonic()
     line = printable(f"x.csv: the header is: {items}. Fix: list them, or not")
     assert time.monotonic() - start < 5
-    assert line == (
-        "x.csv: the header is: c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, ... and 4,999,990 more. Fix: list them, or not"
-    )
+    assert line == ("x.csv: the header is: c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, ... and 4,999,990 more. "
+                    "Fix: list them, or not")
     assert printable("a\x1b[2Jb\u202ec\udcff\nd") == r"a\x1b[2Jb\u202ec\udcff\nd"
     assert printable("line 3, column t: 'x' is bad. Fix: a, b") == "line 3, column t: 'x' is bad. Fix: a, b"
     long = printable("value " + "v" * 10_000_000 + ". Fix: shorten it")
@@ -235,7 +210,6 @@ def test_any_message_is_printed_short_and_inert():
 
 # --- a read-only install --------------------------------------------------------------------
 
-
 @pytest.fixture
 def read_only_kernel_folders(tmp_path, monkeypatch):
     """numba's own cache places unwritable (as in a read-only install), a private temp dir."""
@@ -243,10 +217,10 @@ def read_only_kernel_folders(tmp_path, monkeypatch):
     writable = numba_cache._writable
     monkeypatch.setattr(numba_cache, "_writable", lambda folder: folder not in places and writable(folder))
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setenv("NUMBA_CACHE_DIR", "")  # so that the original state is restored after
+    monkeypatch.setenv("NUMBA_CACHE_DIR", "")      # so that the original state is restored after
     monkeypatch.delenv("NUMBA_CACHE_DIR")
     numba = sys.modules.get("numba")
-    if numba is not None:  # this process's numba is left as it was
+    if numba is not None:                           # this process's numba is left as it was
         monkeypatch.setattr(numba.config, "CACHE_DIR", numba.config.CACHE_DIR)
     return tmp_path
 
@@ -299,7 +273,8 @@ def _read_only_runner(probe: Path) -> list[str]:
         if setpriv is None:
             pytest.skip("running as root, and no setpriv to drop the permission override")
         prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
-    touched = subprocess.run([*prefix, sys.executable, "-c", f"open({str(probe)!r}, 'w')"], capture_output=True)
+    touched = subprocess.run([*prefix, sys.executable, "-c", f"open({str(probe)!r}, 'w')"],
+                             capture_output=True)
     if touched.returncode == 0:
         pytest.skip("files without write permission can be written here")
     return prefix
@@ -313,41 +288,20 @@ def test_read_only_install_decomposes_the_dyad(tmp_path):
     shutil.copytree(repo / "ifdt_cli", source / "ifdt_cli", ignore=shutil.ignore_patterns("__pycache__"))
     for name in ("pyproject.toml", "README.md"):
         shutil.copy(repo / name, source / name)
-    built = subprocess.run(
-        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(source), "-w", str(tmp_path / "dist")],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", str(source), "-w",
+                            str(tmp_path / "dist")], capture_output=True, text=True, timeout=300)
     wheels = list((tmp_path / "dist").glob("ifdt_cli-*.whl"))
     if built.returncode != 0 or not wheels:
         pytest.skip(f"the wheel cannot be built offline: {built.stderr.strip()[-300:]}")
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     python = venv / "bin" / "python"
-    subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "--python",
-            str(python),
-            "install",
-            "-q",
-            "--no-deps",
-            "--no-index",
-            str(wheels[0]),
-        ],
-        check=True,
-        timeout=300,
-    )
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+                    "--no-index", str(wheels[0])], check=True, timeout=300)
     # the dependencies come from this environment (a path in a .pth file; its own .pth files,
     # such as an editable install of ifdt, are not read from there)
-    target = Path(
-        subprocess.run(
-            [python, "-c", "import site; print(site.getsitepackages()[0])"], capture_output=True, text=True, check=True
-        ).stdout.strip()
-    )
+    target = Path(subprocess.run([python, "-c", "import site; print(site.getsitepackages()[0])"],
+                                 capture_output=True, text=True, check=True).stdout.strip())
     (target / "deps.pth").write_text("\n".join(_site_packages()) + "\n")
     home, scratch, out = tmp_path / "home", tmp_path / "tmp", tmp_path / "out"
     for folder in (home, scratch, out):
@@ -355,38 +309,15 @@ def test_read_only_install_decomposes_the_dyad(tmp_path):
     try:
         subprocess.run(["chmod", "-R", "a-w", str(venv), str(home)], check=True)
         prefix = _read_only_runner(target / "probe")
-        env = {
-            "PATH": os.environ.get("PATH", "/usr/bin:/bin"),
-            "HOME": str(home),
-            "TMPDIR": str(scratch),
-            "LANG": "C.UTF-8",
-        }
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(home), "TMPDIR": str(scratch),
+               "LANG": "C.UTF-8"}
         # run from the output folder: `python -c` puts the working folder (here: this tree) first
-        where = subprocess.run(
-            [*prefix, python, "-c", "import ifdt_cli; print(ifdt_cli.__file__)"],
-            env=env,
-            cwd=out,
-            capture_output=True,
-            text=True,
-            check=True,
-        ).stdout
-        assert where.startswith(str(venv)), where  # the installed wheel, not this tree
-        run = subprocess.run(
-            [
-                *prefix,
-                venv / "bin" / "ifdt",
-                "decompose",
-                SAMPLES / "dyad.mcap",
-                "-o",
-                out / "x.parquet",
-                "--no-progress",
-            ],
-            env=env,
-            cwd=out,
-            capture_output=True,
-            text=True,
-            timeout=400,
-        )
+        where = subprocess.run([*prefix, python, "-c", "import ifdt_cli; print(ifdt_cli.__file__)"],
+                               env=env, cwd=out, capture_output=True, text=True, check=True).stdout
+        assert where.startswith(str(venv)), where       # the installed wheel, not this tree
+        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", SAMPLES / "dyad.mcap", "-o",
+                              out / "x.parquet", "--no-progress"], env=env, cwd=out, capture_output=True,
+                             text=True, timeout=400)
     finally:
         subprocess.run(["chmod", "-R", "u+w", str(venv), str(home)], check=True)
     assert run.returncode == 0, run.stderr

@@ -78,7 +78,7 @@ def test_certificate_never_claimed_against_a_better_point():
         result = decompose(forces, positions, "ifdt")
         upper = result.diagnostics["upper_bound"][0]
         reference = multistart_ifdt(forces, positions, starts=20, seed=1)
-        assert reference <= upper * (1 + 1e-7) + 1e-12  # the bound is a bound
+        assert reference <= upper * (1 + 1e-7) + 1e-12        # the bound is a bound
         if result.diagnostics["certified"][0]:
             checked += 1
             assert reference <= result.objective[0] * (1 + 1e-6) + 1e-12
@@ -101,9 +101,7 @@ def warm_started_path(forces, positions):
     z, values = None, []
     for k in range(len(forces)):
         if z is None:
-            z = ray_to_boundary(group.blocks, group.forces[k : k + 1], (group.basis.T @ group.forces[k].ravel())[None])[
-                0
-            ]
+            z = ray_to_boundary(group.blocks, group.forces[k:k + 1], (group.basis.T @ group.forces[k].ravel())[None])[0]
         z = solve_local(group.forces[k], group.basis, z).z
         values.append(z @ z * group.scale[k] ** 2)
     return np.array(values)
@@ -115,9 +113,9 @@ def test_wrong_branch_trajectory_still_global():
     plain = warm_started_path(forces, JUMP_POSITIONS)
     for solver in SOLVERS:
         result = decompose(forces, JUMP_POSITIONS, "ifdt", solver=solver)
-        assert np.max(1 - plain / result.objective) > 0.1  # the trap is real
+        assert np.max(1 - plain / result.objective) > 0.1       # the trap is real
         assert np.all(result.diagnostics["certified"])
-        for k in (26, 27, 28, 29, 30):  # around the jump
+        for k in (26, 27, 28, 29, 30):                           # around the jump
             reference = multistart_ifdt(forces[k], JUMP_POSITIONS, starts=30)
             assert result.objective[k] >= reference * (1 - 1e-6)
 
@@ -162,13 +160,12 @@ def test_batch_and_ipopt_agree():
 
 
 # A smooth 3D trajectory of four contacts along which two local maxima cross (found by search).
-CROSS_POSITIONS = np.array(
-    [[0.955, 0.011, 0.336], [-0.17, -0.1, -1.307], [0.878, 0.599, 1.434], [-0.575, 0.145, -0.876]]
-)
-CROSS_START = np.array([[-0.501, -0.108, 0.411], [-0.017, 0.705, 0.336], [0.205, -0.54, -1.045], [0.542, 0.27, -0.682]])
-CROSS_END = np.array(
-    [[-1.369, 0.016, 0.392], [-1.186, -0.271, -0.096], [0.405, -0.407, -0.445], [1.237, 1.662, -1.505]]
-)
+CROSS_POSITIONS = np.array([[0.955, 0.011, 0.336], [-0.17, -0.1, -1.307], [0.878, 0.599, 1.434],
+                            [-0.575, 0.145, -0.876]])
+CROSS_START = np.array([[-0.501, -0.108, 0.411], [-0.017, 0.705, 0.336], [0.205, -0.54, -1.045],
+                        [0.542, 0.27, -0.682]])
+CROSS_END = np.array([[-1.369, 0.016, 0.392], [-1.186, -0.271, -0.096], [0.405, -0.407, -0.445],
+                      [1.237, 1.662, -1.505]])
 
 
 def test_runner_up_and_switch_where_two_local_maxima_cross():

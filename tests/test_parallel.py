@@ -84,9 +84,8 @@ def test_dask_cluster_gives_the_local_result(trials, tmp_path):
     logs = [trials / "dyad.mcap", trials / "tripod_long.csv"]
     local = batch(logs, tmp_path / "local", jobs=1)
     (tmp_path / "dask").mkdir()
-    with distributed.LocalCluster(
-        n_workers=1, threads_per_worker=1, processes=False, protocol="tcp", host="127.0.0.1", dashboard_address=None
-    ) as cluster:
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, protocol="tcp",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
         remote = frames(run_on_dask(cluster.scheduler_address, logs, RunPlan(output_dir=tmp_path / "dask")))
     for name in local:
         pd.testing.assert_frame_equal(local[name].drop(columns="solve_us"), remote[name].drop(columns="solve_us"))

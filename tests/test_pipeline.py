@@ -20,7 +20,7 @@ from conftest import SAMPLES
 
 def test_readme_api_example():
     forces = np.array([[[1, 2], [0, -1], [0, -1]]], float)
-    positions = np.array([[0, -2], [3**0.5, 1], [-(3**0.5), 1]])
+    positions = np.array([[0, -2], [3**.5, 1], [-3**.5, 1]])
     result = ifdt_cli.decompose(forces, positions, method="ifdt")
     np.testing.assert_allclose(result.compensating[0], [[0, 2], [0, -1], [0, -1]], atol=1e-7)
 
@@ -30,7 +30,7 @@ def test_layout_resolution_order(tmp_path):
     layout, origin = resolve_layout(tmp_path / "dyad.mcap")
     assert origin == "embedded in the log" and layout.name == "dyad-120-60-120-60"
     shutil.copy(SAMPLES / "dyad.csv", tmp_path / "trial.csv")
-    with pytest.raises(LayoutError, match="tripod-120"):  # no layout: the presets are listed
+    with pytest.raises(LayoutError, match="tripod-120"):            # no layout: the presets are listed
         resolve_layout(tmp_path / "trial.csv")
     shutil.copy(SAMPLES / "dyad.layout.yaml", tmp_path / "trial.layout.yaml")
     assert resolve_layout(tmp_path / "trial.csv")[1] == "sidecar trial.layout.yaml"
@@ -69,7 +69,7 @@ def test_missing_samples_are_kept_not_dropped(tmp_path):
     layout = load_layout("tripod-120")
     sim = simulate_trial(layout, duration_s=1.0, rate_hz=100, seed=2)
     stream = sim.streams[2]
-    keep = (stream.t_ns < 0.3e9) | (stream.t_ns > 0.6e9)  # pad 2 drops out for 0.3 s
+    keep = (stream.t_ns < 0.3e9) | (stream.t_ns > 0.6e9)            # pad 2 drops out for 0.3 s
     streams = {**sim.streams, 2: stream.__class__(t_ns=stream.t_ns[keep], values=stream.values[keep])}
     write_log(tmp_path / "gap.mcap", streams, layout)
     trial = load_trial(tmp_path / "gap.mcap")
@@ -107,10 +107,9 @@ def test_a_saturated_reading_is_never_interpolated_into_a_sample(tmp_path):
     log = tmp_path / "s.csv"
     log.write_text(text)
     layout = tmp_path / "s.layout.yaml"
-    layout.write_text(
-        "object: {radius_m: 0.025}\nsaturation_n: 20\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 180}\n"
-    )
-    trial = load_trial(log, rate_hz=200)  # samples between the 20 N and the 10 N reading
+    layout.write_text("object: {radius_m: 0.025}\nsaturation_n: 20\npads:\n  - {id: 1, angle_deg: 0}\n"
+                      "  - {id: 2, angle_deg: 180}\n")
+    trial = load_trial(log, rate_hz=200)          # samples between the 20 N and the 10 N reading
     t = (trial.t_ns - trial.t_ns[0]) / 1e9
     missing = ~np.all(np.isfinite(trial.forces), axis=(1, 2))
     assert np.all(missing[(t > 0.0) & (t < 0.02)])

@@ -29,7 +29,7 @@ from ifdt_cli.results import Provenance, to_frame, write_results
 
 SAMPLES = 240
 RATE_HZ = 60.0
-GAP = slice(60, 66)  # samples with no reading: status `missing`
+GAP = slice(60, 66)          # samples with no reading: status `missing`
 
 
 def synthetic_forces(layout: Layout, samples: int = SAMPLES) -> np.ndarray:
@@ -50,15 +50,8 @@ def synthetic_forces(layout: Layout, samples: int = SAMPLES) -> np.ndarray:
 def table_of(layout: Layout, forces: np.ndarray, methods: tuple[str, ...] = ("vl",)) -> pd.DataFrame:
     """The results table of these methods on forces (S, N, dims) [N], sampled at RATE_HZ."""
     t_ns = (np.arange(len(forces)) * 1e9 / RATE_HZ).astype(np.int64) + 1_700_000_000_000_000_000
-    frames = [
-        to_frame(
-            decompose(forces, layout.contact_positions, m, **method_options(m, layout)),
-            t_ns,
-            layout.pad_ids,
-            layout.contact_positions,
-        )
-        for m in methods
-    ]
+    frames = [to_frame(decompose(forces, layout.contact_positions, m, **method_options(m, layout)),
+                       t_ns, layout.pad_ids, layout.contact_positions) for m in methods]
     return pd.concat(frames, ignore_index=True)
 
 
@@ -84,11 +77,8 @@ def table(tripod: Layout) -> pd.DataFrame:
 
 @pytest.fixture()
 def results_file(tmp_path: Path, tripod: Layout, table: pd.DataFrame) -> Path:
-    provenance = Provenance(
-        layout_yaml=layout_to_yaml(tripod),
-        settings={"methods": ["vl", "yn", "ifdt"]},
-        source=tmp_path / "synthetic.mcap",
-    )
+    provenance = Provenance(layout_yaml=layout_to_yaml(tripod), settings={"methods": ["vl", "yn", "ifdt"]},
+                            source=tmp_path / "synthetic.mcap")
     return write_results(tmp_path / "synthetic.compare.parquet", table, provenance)
 
 
@@ -96,7 +86,7 @@ def assert_png(path: Path) -> None:
     image = mpimg.imread(path)
     height, width = image.shape[:2]
     assert 500 <= width <= 4000 and 300 <= height <= 4000
-    assert image.std() > 0.05  # not a blank canvas
+    assert image.std() > 0.05          # not a blank canvas
 
 
 def test_plot_results_png_from_file(results_file: Path, tmp_path: Path):
@@ -120,17 +110,15 @@ def test_pdf_and_svg_by_suffix(results_file: Path, tmp_path: Path):
 def test_compare_with_yn_gaps(table: pd.DataFrame, tripod: Layout, tmp_path: Path):
     yn = table[table["method"] == "yn"].drop_duplicates("sample")["status"].to_numpy()
     empty = int(np.sum(yn == "empty"))
-    assert 0 < empty < SAMPLES - 10  # the synthetic data give yn both solutions and gaps
+    assert 0 < empty < SAMPLES - 10           # the synthetic data give yn both solutions and gaps
     out = plot_compare(table, tmp_path / "compare.png", methods=["vl", "yn", "ifdt"], layout=tripod)
     assert_png(out)
     # the column title of each method counts what it left out
     titles = [ax.get_title().replace("\n", " ") for ax in compare_figure(table, layout=tripod).axes if ax.get_title()]
     missing = GAP.stop - GAP.start
-    assert titles == [
-        f"Virtual Linkage (vl) {missing} missing of {SAMPLES} samples",
-        f"Yoshikawa-Nagai (yn) {empty} empty, {missing} missing of {SAMPLES} samples",
-        f"IFDT (ifdt) {missing} missing of {SAMPLES} samples",
-    ]
+    assert titles == [f"Virtual Linkage (vl) {missing} missing of {SAMPLES} samples",
+                      f"Yoshikawa-Nagai (yn) {empty} empty, {missing} missing of {SAMPLES} samples",
+                      f"IFDT (ifdt) {missing} missing of {SAMPLES} samples"]
     complete = table[~table["sample"].between(GAP.start, GAP.stop - 1)]
     titles = [ax.get_title() for ax in compare_figure(complete, methods=["ifdt"]).axes if ax.get_title()]
     assert titles == [f"IFDT (ifdt)\nall {SAMPLES - missing} samples decomposed"]
@@ -145,7 +133,7 @@ def test_input_table_is_not_modified(table: pd.DataFrame, tmp_path: Path):
 
 def test_table_without_layout_and_planar_custom_layout(tmp_path: Path, dyad: Layout):
     frame = results_table(dyad, ("vl",))
-    assert_png(plot_results(frame, tmp_path / "dyad.png"))  # pads from r_x, r_y
+    assert_png(plot_results(frame, tmp_path / "dyad.png"))     # pads from r_x, r_y
     planar = parse_layout("""
 name: planar-square
 object: {shape: custom}
@@ -156,12 +144,8 @@ pads:
   - {id: 3, position_m: [-0.02, 0.0], normal: [1, 0]}
 """)
     forces = synthetic_forces(planar)
-    frame = to_frame(
-        decompose(forces, planar.contact_positions, "vl"),
-        np.arange(SAMPLES) * 10_000_000,
-        planar.pad_ids,
-        planar.contact_positions,
-    )
+    frame = to_frame(decompose(forces, planar.contact_positions, "vl"),
+                     np.arange(SAMPLES) * 10_000_000, planar.pad_ids, planar.contact_positions)
     assert_png(plot_results(frame, tmp_path / "planar.png", layout=planar))
     # the outline of a custom shape is the pads' convex hull
     outline = [p for ax in results_figure(frame, layout=planar).axes for p in ax.patches if isinstance(p, Polygon)]
@@ -170,12 +154,8 @@ pads:
     assert corners == {(0.02, 0.0), (0.0, 0.03), (-0.02, 0.0)}
     # pads in a row enclose nothing: the outline is the segment between the outer ones
     row = parse_layout(PLANAR_ROW)
-    frame = to_frame(
-        decompose(synthetic_forces(row), row.contact_positions, "vl"),
-        np.arange(SAMPLES) * 10_000_000,
-        row.pad_ids,
-        row.contact_positions,
-    )
+    frame = to_frame(decompose(synthetic_forces(row), row.contact_positions, "vl"),
+                     np.arange(SAMPLES) * 10_000_000, row.pad_ids, row.contact_positions)
     axes = results_figure(frame, layout=row).axes
     assert not any(isinstance(p, Polygon) for ax in axes for p in ax.patches)
     segment = [line.get_xydata() for line in axes[0].get_lines() if len(line.get_xydata()) == 2]
@@ -203,14 +183,14 @@ def test_decimate_keeps_extremes_gaps_and_order():
     n = 200_000
     t = np.arange(n) / 1000.0
     y = np.sin(t) + 0.05 * rng.normal(size=n)
-    y[12_345] = 40.0  # one-sample spikes, both ways
+    y[12_345] = 40.0                  # one-sample spikes, both ways
     y[150_001] = -25.0
-    y[90_000:90_003] = np.nan  # a short dropout
+    y[90_000:90_003] = np.nan         # a short dropout
     tx, yx = decimate(t, y, max_points=4000)
     assert yx.size <= 4000
     assert np.nanmax(yx) == 40.0 and np.nanmin(yx) == -25.0
-    assert np.all(np.diff(tx) > 0)  # time order, no duplicates
-    assert np.isin(tx, t).all()  # only the series' own samples
+    assert np.all(np.diff(tx) > 0)                       # time order, no duplicates
+    assert np.isin(tx, t).all()                          # only the series' own samples
     assert np.isnan(yx).any() and np.isnan(yx[(tx >= 89.9) & (tx <= 90.1)]).any()
     short_t, short_y = decimate(t[:500], y[:500])
     assert short_t is not None and np.array_equal(short_y, y[:500])
@@ -220,10 +200,9 @@ def test_force_axis_from_zero_fits_small_forces(tripod: Layout):
     # the instant markers sit at y = 1 in axes units and must not stretch a 0.2 N axis to 1 N
     small = table_of(tripod, synthetic_forces(tripod)[:3] * 0.0 + np.array([0.1, 0.0, 0.0]))
     figure = results_figure(small, contacts=[1])
-    panel = figure.axes[2]  # top view, key, then the time panel of pad 1
-    measured = max(
-        float(np.nanmax(line.get_ydata())) for line in panel.get_lines() if line.get_transform() == panel.transData
-    )
+    panel = figure.axes[2]                       # top view, key, then the time panel of pad 1
+    measured = max(float(np.nanmax(line.get_ydata())) for line in panel.get_lines()
+                   if line.get_transform() == panel.transData)
     assert measured == pytest.approx(0.1)
     assert panel.get_ylim() == pytest.approx((0.0, 0.106))
     step = 1 / RATE_HZ
@@ -237,15 +216,12 @@ def test_no_pyplot_and_no_backend_switch(table: pd.DataFrame):
     assert matplotlib.get_backend() == backend
 
 
-@pytest.mark.parametrize(
-    "kwargs, pattern, fix",
-    [
-        ({"method": "two-finger"}, "method two-finger is not in the results", "vl, yn, ifdt"),
-        ({"contacts": [1, 7]}, "contact 7 is not in the results", "1, 2, 3"),
-        ({"start": 100.0}, "no samples between 100 s and end", "0 s to 3.98"),
-        ({"start": 2.0, "end": 1.0}, "no samples between 2 s and 1 s", "start <= end"),
-    ],
-)
+@pytest.mark.parametrize("kwargs, pattern, fix", [
+    ({"method": "two-finger"}, "method two-finger is not in the results", "vl, yn, ifdt"),
+    ({"contacts": [1, 7]}, "contact 7 is not in the results", "1, 2, 3"),
+    ({"start": 100.0}, "no samples between 100 s and end", "0 s to 3.98"),
+    ({"start": 2.0, "end": 1.0}, "no samples between 2 s and 1 s", "start <= end"),
+])
 def test_plot_results_errors(results_file: Path, tmp_path: Path, kwargs: dict, pattern: str, fix: str):
     with pytest.raises(OutputError, match=pattern) as err:
         plot_results(results_file, tmp_path / "x.png", **kwargs)

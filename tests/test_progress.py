@@ -32,16 +32,16 @@ def test_time_left_comes_from_the_average_rate_since_the_start():
     bar = Progress(console=Console(file=io.StringIO()), get_time=clock, auto_refresh=False)
     reporter = Reporter(bar)
     task = bar.tasks[0]
-    assert RemainingColumn().render(task).plain == "-:--:--"  # nothing known yet
+    assert RemainingColumn().render(task).plain == "-:--:--"        # nothing known yet
     reporter.set_total(1000)
-    assert task.total is None and CountColumn().render(task).plain == "0/1000"  # pulsing, expected known
+    assert task.total is None and CountColumn().render(task).plain == "0/1000"   # pulsing, expected known
     clock.now = 10.0
-    reporter(100)  # a burst of 100 after 10 s ...
+    reporter(100)                  # a burst of 100 after 10 s ...
     assert task.total == 1000 and CountColumn().render(task).plain == "100/1000"
     clock.now = 11.0
-    reporter(150)  # ... and one of 150 a second later: 250 in 11 s on average
+    reporter(150)                  # ... and one of 150 a second later: 250 in 11 s on average
     assert AverageRateColumn().render(task).plain == "23 samples/s"
-    assert RemainingColumn().render(task).plain == "0:00:33 left"  # 750 / (250 / 11)
+    assert RemainingColumn().render(task).plain == "0:00:33 left"   # 750 / (250 / 11)
 
 
 def test_reporter_without_a_bar_does_nothing():
@@ -52,7 +52,7 @@ def test_reporter_without_a_bar_does_nothing():
 
 def test_run_clock_separates_wall_and_cpu_time():
     clock = RunClock()
-    time.sleep(0.2)  # wall time, no CPU
+    time.sleep(0.2)                                   # wall time, no CPU
     timing = clock.stop()
     assert timing.wall >= 0.2 and timing.cpu < 0.15
     assert timing.line() == f"wall {timing.wall:.2f} s, CPU {timing.cpu:.2f} s"
@@ -64,18 +64,18 @@ def test_compiling_notice_only_when_numba_compiles():
     said: list[str] = []
     compiling_notice(lambda: None, said.append)
     assert said == []
-    compiled = njit(lambda x: x + 1)  # a new function: numba compiles it on the first call
+    compiled = njit(lambda x: x + 1)        # a new function: numba compiles it on the first call
     compiling_notice(lambda: compiled(1), said.append)
     assert said[0] == "compiling the solver (first run only) ..." and said[1].startswith("compiled the solver in")
     said.clear()
-    compiling_notice(lambda: compiled(2), said.append)  # compiled already: nothing to say
+    compiling_notice(lambda: compiled(2), said.append)    # compiled already: nothing to say
     assert said == []
 
 
 def test_output_rule(tmp_path):
     assert output_target(None, 3) == Target()
     assert output_target(tmp_path / "r.parquet", 1) == Target(file=tmp_path / "r.parquet")
-    assert output_target(tmp_path, 1) == Target(folder=tmp_path)  # an existing folder
+    assert output_target(tmp_path, 1) == Target(folder=tmp_path)                 # an existing folder
     assert output_target(tmp_path / "new", 1) == Target(folder=tmp_path / "new")  # no suffix: a folder
     assert (tmp_path / "new").is_dir()
     assert output_target(tmp_path / "many.d", 2) == Target(folder=tmp_path / "many.d")
@@ -88,16 +88,8 @@ def test_output_rule(tmp_path):
 
 
 def test_records_as_json_and_csv():
-    done = LogRecord(
-        path="a.mcap",
-        output="a.ifdt.parquet",
-        method="ifdt",
-        samples=10,
-        statuses={"ok": 9, "missing": 1},
-        certified=9,
-        wall_s=1.5,
-        method_s=2.5,
-    )
+    done = LogRecord(path="a.mcap", output="a.ifdt.parquet", method="ifdt", samples=10,
+                     statuses={"ok": 9, "missing": 1}, certified=9, wall_s=1.5, method_s=2.5)
     failed = LogRecord(path="b.csv", error="b.csv: the CSV file is empty. Fix: ...")
     timing = RunClock().stop()
     document = json.loads(render_json([done, failed], timing))

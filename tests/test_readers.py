@@ -11,7 +11,8 @@ import pytest
 
 from ifdt_cli.errors import InputError, LayoutError, OutputError
 from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
-from ifdt_cli.readers import LogStreams, Stream, describe_log, embedded_layout_text, read_streams, sidecar_layout_path
+from ifdt_cli.readers import (LogStreams, Stream, describe_log, embedded_layout_text, read_streams,
+                              sidecar_layout_path)
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.io import write_log
 from ifdt_cli.io.mcap import ROS2_MSGDEFS
@@ -29,14 +30,8 @@ def dyad_trial():
     return simulate_trial(DYAD, duration_s=0.5, rate_hz=100.0, seed=4)
 
 
-FORMATS = [
-    ("log.mcap", "json"),
-    ("log.mcap", "json-nested"),
-    ("log.mcap", "ros2"),
-    ("log.mcap", "ros2-vector3"),
-    ("log.csv", "wide"),
-    ("log.csv", "long"),
-]
+FORMATS = [("log.mcap", "json"), ("log.mcap", "json-nested"), ("log.mcap", "ros2"),
+           ("log.mcap", "ros2-vector3"), ("log.csv", "wide"), ("log.csv", "long")]
 
 
 @pytest.mark.parametrize("name,encoding", FORMATS)
@@ -53,11 +48,8 @@ def test_round_trip_every_format(tmp_path, trial, name, encoding):
 
 
 def test_round_trip_dyad_mcap_and_seconds_csv(tmp_path, dyad_trial):
-    for path, kwargs in [
-        (tmp_path / "d.mcap", {}),
-        (tmp_path / "d.csv", {"time_column": "t"}),
-        (tmp_path / "r.csv", {"decimals": 6}),
-    ]:
+    for path, kwargs in [(tmp_path / "d.mcap", {}), (tmp_path / "d.csv", {"time_column": "t"}),
+                         (tmp_path / "r.csv", {"decimals": 6})]:
         write_log(path, dyad_trial, DYAD, **kwargs)
         logs = read_streams(path, DYAD)
         tol = 5.1e-7 if "decimals" in kwargs else 1e-12
@@ -111,16 +103,12 @@ def test_wide_csv_with_pads_on_own_clocks_leaves_cells_empty(tmp_path, trial):
 def test_two_column_pads_read_z_zero(tmp_path):
     # two columns only for forces already in the object frame: in the pad frame fz is the squeeze
     with pytest.raises(LayoutError, match=r"pads\[0\].*columns has 2 names"):
-        parse_layout(
-            "name: planar\ndims: 2\npads:\n"
-            "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], columns: [a_x, a_y]}\n"
-            "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], columns: [b_x, b_y]}\n"
-        )
-    layout = parse_layout(
-        "name: planar\ndims: 2\npads:\n"
-        "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], frame: object, columns: [a_x, a_y]}\n"
-        "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], frame: object, columns: [b_x, b_y]}\n"
-    )
+        parse_layout("name: planar\ndims: 2\npads:\n"
+                     "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], columns: [a_x, a_y]}\n"
+                     "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], columns: [b_x, b_y]}\n")
+    layout = parse_layout("name: planar\ndims: 2\npads:\n"
+                          "  - {id: 1, position_m: [0.1, 0], normal: [-1, 0], frame: object, columns: [a_x, a_y]}\n"
+                          "  - {id: 2, position_m: [-0.1, 0], normal: [1, 0], frame: object, columns: [b_x, b_y]}\n")
     path = _write(tmp_path / "p.csv", "t,a_x,a_y,b_x,b_y\n0.0,1,2,3,4\n0.01,5,6,7,8\n")
     logs = read_streams(path, layout)
     np.testing.assert_array_equal(logs.streams[1].values, [[1, 2, 0], [5, 6, 0]])
@@ -129,11 +117,8 @@ def test_two_column_pads_read_z_zero(tmp_path):
 
 def test_extra_columns_and_comments_are_fine(tmp_path):
     layout = _pads_layout(2)
-    path = _write(
-        tmp_path / "x.csv",
-        "# recorded by hand\nt_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,"
-        "pad2_fy,pad2_fz,pad9_fx,temp\n\n10,1,2,3,4,5,6,7,20\n# pause\n20,1,2,3,4,5,6,,21\n",
-    )
+    path = _write(tmp_path / "x.csv", "# recorded by hand\nt_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,"
+                  "pad2_fy,pad2_fz,pad9_fx,temp\n\n10,1,2,3,4,5,6,7,20\n# pause\n20,1,2,3,4,5,6,,21\n")
     logs = read_streams(path, layout)
     np.testing.assert_array_equal(logs.streams[2].t_ns, [10, 20])
     # line numbers in errors count the comment and blank lines
@@ -149,10 +134,8 @@ def test_truncated_csv_keeps_complete_lines(tmp_path):
     np.testing.assert_array_equal(logs.streams[2].t_ns, [1])
 
 
-@pytest.mark.parametrize(
-    "name,pads",
-    [("tripod_fast.mcap", 3), ("tripod_slow_ros2.mcap", 3), ("dyad.mcap", 4), ("dyad.csv", 4), ("tripod_long.csv", 3)],
-)
+@pytest.mark.parametrize("name,pads", [("tripod_fast.mcap", 3), ("tripod_slow_ros2.mcap", 3),
+                                       ("dyad.mcap", 4), ("dyad.csv", 4), ("tripod_long.csv", 3)])
 def test_bundled_samples_read_with_their_own_layout(name, pads):
     path = SAMPLES / name
     text = embedded_layout_text(path)
@@ -164,7 +147,6 @@ def test_bundled_samples_read_with_their_own_layout(name, pads):
 
 
 # --- errors -------------------------------------------------------------------------------
-
 
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="no such file"):
@@ -180,7 +162,8 @@ def test_unknown_suffix(tmp_path):
 
 def test_not_an_mcap(tmp_path):
     path = _write(tmp_path / "fake.mcap", "t_ns,pad1_fx\n1,2\n")
-    for call in (lambda: read_streams(path, TRIPOD), lambda: embedded_layout_text(path), lambda: describe_log(path)):
+    for call in (lambda: read_streams(path, TRIPOD), lambda: embedded_layout_text(path),
+                 lambda: describe_log(path)):
         with pytest.raises(InputError, match="not an MCAP file") as err:
             call()
         assert err.value.source == str(path) and err.value.fix
@@ -213,80 +196,59 @@ def test_truncated_mcap_with_nothing_readable(tmp_path, trial):
 def test_mcap_lacking_a_layout_topic(tmp_path, trial):
     path = write_log(tmp_path / "log.mcap", trial, TRIPOD)
     layout = parse_layout(layout_to_yaml(TRIPOD).replace("{id: 3,", "{id: 3, topic: /finger3,"))
-    with pytest.raises(
-        InputError,
-        match=r"no topic /finger3 \(pad 3\); its topics are: "
-        r"/pad1/force, /pad2/force, /pad3/force",
-    ):
+    with pytest.raises(InputError, match=r"no topic /finger3 \(pad 3\); its topics are: "
+                                         r"/pad1/force, /pad2/force, /pad3/force"):
         read_streams(path, layout)
 
 
 def test_mcap_topic_without_messages(tmp_path):
-    path = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}'], "/pad2/force": []})
+    path = bare_mcap(tmp_path / "e.mcap", {"/pad1/force": [b'{"fx":1,"fy":2,"fz":3}'],
+                                           "/pad2/force": []})
     with pytest.raises(InputError, match=r"topic /pad2/force \(pad 2\) has no messages"):
         read_streams(path, _pads_layout(2))
 
 
-@pytest.mark.parametrize(
-    "encoding,schema",
-    [
-        ("protobuf", ("foo.Force", "protobuf", b"\x00")),
-        ("cdr", ("std_msgs/msg/String", "ros2msg", b"string data\n")),
-    ],
-)
+@pytest.mark.parametrize("encoding,schema", [
+    ("protobuf", ("foo.Force", "protobuf", b"\x00")),
+    ("cdr", ("std_msgs/msg/String", "ros2msg", b"string data\n")),
+])
 def test_mcap_unsupported_schema(tmp_path, encoding, schema):
-    path = bare_mcap(
-        tmp_path / "u.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]}, encoding=encoding, schema=schema
-    )
-    with pytest.raises(
-        InputError,
-        match=rf"topic /pad1/force has message encoding '{encoding}' "
-        rf"with schema '{schema[0]}'.*WrenchStamped",
-    ):
+    path = bare_mcap(tmp_path / "u.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
+                     encoding=encoding, schema=schema)
+    with pytest.raises(InputError, match=rf"topic /pad1/force has message encoding '{encoding}' "
+                                         rf"with schema '{schema[0]}'.*WrenchStamped"):
         read_streams(path, _pads_layout(2))
 
 
 def test_mcap_schema_that_does_not_parse(tmp_path, capsys):
     schema = ("geometry_msgs/msg/WrenchStamped", "ros2msg", b"garbage !!\n")
-    path = bare_mcap(
-        tmp_path / "s.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]}, encoding="cdr", schema=schema
-    )
-    with pytest.raises(
-        InputError,
-        match="topic /pad1/force has a schema 'geometry_msgs/msg/WrenchStamped' .ros2msg. that cannot be parsed",
-    ):
+    path = bare_mcap(tmp_path / "s.mcap", {"/pad1/force": [b"\x00"], "/pad2/force": [b"\x00"]},
+                      encoding="cdr", schema=schema)
+    with pytest.raises(InputError, match="topic /pad1/force has a schema 'geometry_msgs/msg/"
+                                         "WrenchStamped' .ros2msg. that cannot be parsed"):
         read_streams(path, _pads_layout(2))
     assert capsys.readouterr().out == ""
 
 
 def test_ros2_message_that_does_not_fit_its_schema(tmp_path, trial):
     good = write_log(tmp_path / "good.mcap", trial, TRIPOD, encoding="ros2")
-    schema = ("geometry_msgs/msg/WrenchStamped", "ros2msg", ROS2_MSGDEFS["geometry_msgs/msg/WrenchStamped"].encode())
-    path = bare_mcap(
-        tmp_path / "r.mcap",
-        {"/pad1/force": [b"\x00\x01\x00\x00\x01"], "/pad2/force": [b"\x00"]},
-        encoding="cdr",
-        schema=schema,
-    )
-    with pytest.raises(
-        InputError,
-        match=r"message 0 \(counting from 0\) on topic /pad1/force is "
-        "not a valid geometry_msgs/msg/WrenchStamped",
-    ):
+    schema = ("geometry_msgs/msg/WrenchStamped", "ros2msg",
+              ROS2_MSGDEFS["geometry_msgs/msg/WrenchStamped"].encode())
+    path = bare_mcap(tmp_path / "r.mcap", {"/pad1/force": [b"\x00\x01\x00\x00\x01"],
+                                            "/pad2/force": [b"\x00"]}, encoding="cdr", schema=schema)
+    with pytest.raises(InputError, match=r"message 0 \(counting from 0\) on topic /pad1/force is "
+                                         "not a valid geometry_msgs/msg/WrenchStamped"):
         read_streams(path, _pads_layout(2))
     assert read_streams(good, TRIPOD).damage is None
 
 
-@pytest.mark.parametrize(
-    "payload,what",
-    [
-        (b'{"fx": 1, "fy": 2}', "lacks field fz .expected fx, fy, fz or force.x, force.y, force.z"),
-        (b'{"force": {"x": 1, "z": 2}}', "lacks field force.y"),
-        (b'{"fx": 1, "fy": "2", "fz": 3}', "has field fy = '2', not a number"),
-        (b'{"fx": 1, ', "is not valid JSON"),
-        (b"[1, 2, 3]", "is a JSON list, not an object"),
-    ],
-)
+@pytest.mark.parametrize("payload,what", [
+    (b'{"fx": 1, "fy": 2}', "lacks field fz .expected fx, fy, fz or force.x, force.y, force.z"),
+    (b'{"force": {"x": 1, "z": 2}}', "lacks field force.y"),
+    (b'{"fx": 1, "fy": "2", "fz": 3}', "has field fy = '2', not a number"),
+    (b'{"fx": 1, ', "is not valid JSON"),
+    (b'[1, 2, 3]', "is a JSON list, not an object"),
+])
 def test_json_message_missing_a_field(tmp_path, payload, what):
     good = b'{"fx": 1, "fy": 2, "fz": 3}'
     path = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [good, good], "/pad2/force": [good, payload]})
@@ -298,47 +260,28 @@ CSV_ERRORS = [
     ("", "the CSV file is empty"),
     ("\n# only a comment\n", "the CSV file is empty"),
     ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n", "a header but no data rows"),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx\n1,0,0,0,0\n",
-        r"missing columns pad2_fy, pad2_fz; the header is: t_ns, pad1_fx, pad1_fy, pad1_fz, pad2_fx",
-    ),
-    (
-        "time,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n",
-        "no time column: the header .time, pad1_fx",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,abc,0,0,0\n",
-        "line 3, column pad1_fz: 'abc' is not a number",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n1.5,0,0,0,0,0,0\n",
-        "line 3, column t_ns: '1.5' is not an integer number of nanoseconds",
-    ),
-    (
-        "t,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n0.1,0,0,0,0,0,0\nsoon,0,0,0,0,0,0\n",
-        "line 3, column t: 'soon' is not a number of seconds",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,0,0,0\n",
-        "line 3 has 6 fields but the header has 7",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,0,0,0,0\n2,0,0,0,0,0,0\n",
-        "line 4: the time repeats the previous row's .line 3.",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n3,0,0,0,0,0,0\n2,0,0,0,0,0,0\n",
-        "line 4: the time goes back from the previous row's .line 3.",
-    ),
-    (
-        "t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,,0,0,0,0\n",
-        "line 3, column pad1_fy: empty, while the other columns of pad 1 have values",
-    ),
-    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,,,\n2,0,0,0,,,\n", "pad 2 has no readings"),
-    (
-        "t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n2,7,0,0,0\n",
-        r"line 4: pad 7 is not in the layout two \(its pads: 1, 2\)",
-    ),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx\n1,0,0,0,0\n",
+     r"missing columns pad2_fy, pad2_fz; the header is: t_ns, pad1_fx, pad1_fy, pad1_fz, pad2_fx"),
+    ("time,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n",
+     "no time column: the header .time, pad1_fx"),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,abc,0,0,0\n",
+     "line 3, column pad1_fz: 'abc' is not a number"),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n1.5,0,0,0,0,0,0\n",
+     "line 3, column t_ns: '1.5' is not an integer number of nanoseconds"),
+    ("t,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n0.1,0,0,0,0,0,0\nsoon,0,0,0,0,0,0\n",
+     "line 3, column t: 'soon' is not a number of seconds"),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,0,0,0\n",
+     "line 3 has 6 fields but the header has 7"),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,0,0,0,0,0\n"
+     "2,0,0,0,0,0,0\n", "line 4: the time repeats the previous row's .line 3."),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n3,0,0,0,0,0,0\n"
+     "2,0,0,0,0,0,0\n", "line 4: the time goes back from the previous row's .line 3."),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,0,0,0\n2,0,,0,0,0,0\n",
+     "line 3, column pad1_fy: empty, while the other columns of pad 1 have values"),
+    ("t_ns,pad1_fx,pad1_fy,pad1_fz,pad2_fx,pad2_fy,pad2_fz\n1,0,0,0,,,\n2,0,0,0,,,\n",
+     "pad 2 has no readings"),
+    ("t_ns,pad,fx,fy,fz\n1,1,0,0,0\n1,2,0,0,0\n2,7,0,0,0\n",
+     r"line 4: pad 7 is not in the layout two \(its pads: 1, 2\)"),
     ("t_ns,pad,fx,fy,fz\n1,1,0,0,0\n2,1,0,0,0\n", "no rows for pad 2 of the layout two"),
     ("t_ns,pad,fx,fy,fz\n1,1,0,0,0\n2,one,0,0,0\n", "line 3, column pad: 'one' is not a pad id"),
     ("t_ns,pad,fx,fz\n1,1,0,0\n", "missing column fy of a long CSV"),
@@ -368,7 +311,6 @@ def test_writer_errors(tmp_path, trial):
 
 
 # --- helpers ------------------------------------------------------------------------------
-
 
 def _pads_layout(n: int):
     pads = "".join(f"  - {{id: {i}, angle_deg: {360 * i / n}}}\n" for i in range(1, n + 1))

@@ -13,7 +13,6 @@ from ifdt_cli.layout import load_layout, parse_layout
 from ifdt_cli.simulate import circle_motion, simulate_trial
 
 from conftest import TRIPOD
-
 DYAD = load_layout("dyad-120-60-120-60")
 
 
@@ -26,7 +25,8 @@ def object_forces(trial) -> np.ndarray:
 @pytest.fixture(scope="module", params=["tripod", "dyad"])
 def clean(request):
     layout = TRIPOD if request.param == "tripod" else DYAD
-    return simulate_trial(layout, duration_s=5.5, rate_hz=100.0, mass_kg=10.0, noise_n=0.0, clock_jitter=False, seed=1)
+    return simulate_trial(layout, duration_s=5.5, rate_hz=100.0, mass_kg=10.0, noise_n=0.0,
+                          clock_jitter=False, seed=1)
 
 
 def test_forces_sum_to_mass_times_acceleration(clean):
@@ -50,7 +50,8 @@ def test_grip_is_in_the_null_space_and_squeezes(clean):
     np.testing.assert_allclose(np.linalg.norm(grip, axis=2), along, atol=1e-12)
     np.testing.assert_allclose(along, along[:, :1].repeat(along.shape[1], axis=1), atol=1e-12)
     assert along.min() >= 2.0 * 0.8 - 1e-12
-    np.testing.assert_allclose(clean.truth["pad_force"], clean.truth["manipulating_force"] + grip, atol=1e-12)
+    np.testing.assert_allclose(clean.truth["pad_force"],
+                               clean.truth["manipulating_force"] + grip, atol=1e-12)
 
 
 def test_pads_press_within_the_friction_cone(clean):
@@ -66,9 +67,9 @@ def test_shares_are_a_partition(clean):
     shares = clean.truth["manipulating_share"]
     assert shares.min() >= 0.0
     np.testing.assert_allclose(shares.sum(axis=1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(
-        clean.truth["manipulating_force"], shares[:, :, None] * clean.truth["resultant_force"][:, None, :], atol=1e-12
-    )
+    np.testing.assert_allclose(clean.truth["manipulating_force"],
+                               shares[:, :, None] * clean.truth["resultant_force"][:, None, :],
+                               atol=1e-12)
 
 
 def test_dyad_leader_switches_every_circle():
@@ -103,8 +104,7 @@ def test_raw_readings_are_in_pad_frames_with_calibration():
         "name: calibrated\nobject: {shape: cylinder, radius_m: 0.03}\npads:\n"
         "  - {id: 1, angle_deg: 0, gain: [2.0, 0.5, 4.0], offset: [0.1, -0.2, 0.3]}\n"
         "  - {id: 2, angle_deg: 120, frame: object}\n"
-        "  - {id: 3, angle_deg: 240, gain: 0.25}\n"
-    )
+        "  - {id: 3, angle_deg: 240, gain: 0.25}\n")
     trial = simulate_trial(layout, duration_s=1.0, noise_n=0.0, clock_jitter=False, mass_kg=3.0)
     np.testing.assert_allclose(object_forces(trial), trial.truth["pad_force"], atol=1e-12)
     # pad 1 at angle 0: z_pad = -x_obj, so the inward squeeze is a positive raw z
@@ -115,11 +115,9 @@ def test_raw_readings_are_in_pad_frames_with_calibration():
 
 
 def test_planar_layout_has_zero_z():
-    layout = parse_layout(
-        "name: planar\ndims: 2\nobject: {radius_m: 0.025}\npads:\n"
-        "  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
-        "  - {id: 3, angle_deg: 330}\n"
-    )
+    layout = parse_layout("name: planar\ndims: 2\nobject: {radius_m: 0.025}\npads:\n"
+                          "  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
+                          "  - {id: 3, angle_deg: 330}\n")
     trial = simulate_trial(layout, duration_s=2.0, noise_n=0.05, seed=2)
     clean = simulate_trial(layout, duration_s=2.0, noise_n=0.0, clock_jitter=False, mass_kg=5.0)
     f = object_forces(clean)
@@ -159,17 +157,13 @@ def test_saturation_clips_raw_readings():
     trial = simulate_trial(layout, duration_s=2.0, mass_kg=10.0, period_s=1.0, noise_n=0.0)
     raw = np.concatenate([s.values for s in trial.streams.values()])
     assert np.abs(raw).max() == 3.0
-    assert np.isnan(
-        object_forces(
-            simulate_trial(layout, duration_s=2.0, mass_kg=10.0, period_s=1.0, noise_n=0.0, clock_jitter=False)
-        )
-    ).any()
+    assert np.isnan(object_forces(simulate_trial(layout, duration_s=2.0, mass_kg=10.0, period_s=1.0,
+                                                 noise_n=0.0, clock_jitter=False))).any()
 
 
-@pytest.mark.parametrize(
-    "kwargs,name",
-    [({"duration_s": 0.0}, "duration_s"), ({"rate_hz": -5.0}, "rate_hz"), ({"mass_kg": float("nan")}, "mass_kg")],
-)
+@pytest.mark.parametrize("kwargs,name", [({"duration_s": 0.0}, "duration_s"),
+                                         ({"rate_hz": -5.0}, "rate_hz"),
+                                         ({"mass_kg": float("nan")}, "mass_kg")])
 def test_bad_settings(kwargs, name):
     with pytest.raises(IfdtError, match=f"simulation setting {name} must be"):
         simulate_trial(TRIPOD, **kwargs)

@@ -52,7 +52,7 @@ def _without_timing(frame: pd.DataFrame) -> pd.DataFrame:
 def test_results_do_not_depend_on_the_block_size(tmp_path, tripod, name):
     log = write_log(tmp_path / name, tripod, TRIPOD)
     frames = []
-    for readings in (97, 5_000, 10_000_000):  # blocks far smaller and larger than a chunk
+    for readings in (97, 5_000, 10_000_000):        # blocks far smaller and larger than a chunk
         out = process_log(log, RunPlan(method="ifdt", block_readings=readings), tmp_path / f"{readings}.parquet")
         assert out.samples > 4000
         frames.append(read_results(out.output)[0])
@@ -70,9 +70,8 @@ def test_resampled_stream_matches_the_whole_log(tmp_path, tripod):
     log = write_log(tmp_path / "r.csv", tripod, TRIPOD)
     small = process_log(log, RunPlan(method="vl", rate_hz=333.0, block_readings=50), tmp_path / "a.parquet")
     large = process_log(log, RunPlan(method="vl", rate_hz=333.0), tmp_path / "b.parquet")
-    pd.testing.assert_frame_equal(
-        _without_timing(read_results(small.output)[0]), _without_timing(read_results(large.output)[0]), check_exact=True
-    )
+    pd.testing.assert_frame_equal(_without_timing(read_results(small.output)[0]),
+                                  _without_timing(read_results(large.output)[0]), check_exact=True)
 
 
 @pytest.mark.parametrize("encoding", ["json", "json-nested", "ros2", "ros2-vector3"])
@@ -126,9 +125,8 @@ def test_info_of_an_mcap_comes_from_its_index(tmp_path, tripod):
 def test_dyad_decompose_and_tripod_compare_read_as_one_dataset(tmp_path, dyad, tripod):
     (tmp_path / "in").mkdir()
     dyad_log = write_log(tmp_path / "in" / "dyad.mcap", dyad, DYAD)
-    tripod_log = write_log(
-        tmp_path / "in" / "tripod.csv", simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=3), TRIPOD
-    )
+    tripod_log = write_log(tmp_path / "in" / "tripod.csv",
+                           simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=3), TRIPOD)
     process_log(dyad_log, RunPlan(method="vl", output_dir=tmp_path))
     # yn has no solution on the dyad: its string columns are null in every row, and still typed
     run_compare(dyad_log, methods=["vl", "yn"], output_dir=tmp_path, figure=False)
@@ -159,13 +157,13 @@ def pc_equal(table: pa.Table, column: str, value: str) -> pa.Array:
 def test_ros2_bag_is_one_recording(tmp_path, dyad, storage):
     bag = write_log(tmp_path / "session7", dyad, DYAD, encoding=storage)
     assert (bag / "metadata.yaml").is_file()
-    assert expand_inputs([tmp_path]) == [bag]  # one log, not a folder of logs
+    assert expand_inputs([tmp_path]) == [bag]                        # one log, not a folder of logs
     summary = process_log(bag, RunPlan(method="vl"))
     assert summary.output == tmp_path / "session7.ifdt.parquet"
     reference = write_log(tmp_path / "same.mcap", dyad, DYAD, encoding="ros2")
     ours, theirs = read_results(summary.output)[0], read_results(process_log(reference, RunPlan(method="vl")).output)[0]
     pd.testing.assert_frame_equal(_without_timing(ours), _without_timing(theirs), check_exact=True)
-    if storage == "sqlite3":  # the storage file alone is a bag too
+    if storage == "sqlite3":                    # the storage file alone is a bag too
         db3 = next(bag.glob("*.db3"))
         alone = tmp_path / "alone.db3"
         alone.write_bytes(db3.read_bytes())
@@ -178,16 +176,14 @@ def test_ros2_bag_is_one_recording(tmp_path, dyad, storage):
 def test_readings_out_of_order_across_blocks_are_refused(tmp_path, tripod):
     log = write_log(tmp_path / "long.csv", tripod, TRIPOD, encoding="long")
     lines = log.read_text().splitlines(keepends=True)
-    lines.append(lines[1])  # pad 1's first reading again, at the very end
+    lines.append(lines[1])                      # pad 1's first reading again, at the very end
     log.write_text("".join(lines))
     with pytest.raises(IfdtError, match="readings are not in time order"):
         process_log(log, RunPlan(method="vl", block_readings=500), tmp_path / "x.parquet")
 
 
 def test_reading_results_and_logs_loads_no_solver():
-    code = (
-        "import sys, ifdt_cli.results, ifdt_cli.plots, ifdt_cli.readers, ifdt_cli.io, ifdt_cli.methods;"
-        "print(sorted({'casadi', 'numba'} & set(sys.modules)))"
-    )
+    code = ("import sys, ifdt_cli.results, ifdt_cli.plots, ifdt_cli.readers, ifdt_cli.io, ifdt_cli.methods;"
+            "print(sorted({'casadi', 'numba'} & set(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

@@ -24,7 +24,7 @@ from ifdt_cli.io import write_log
 from test_bad_input import assert_bad_input
 
 PARTNERS = {"one": [1, 2], "two": [3, 4]}
-SWITCH_EVERY = 7  # the synthetic `switch` column: every 7th sample from sample 3
+SWITCH_EVERY = 7          # the synthetic `switch` column: every 7th sample from sample 3
 
 
 @pytest.fixture(scope="module")
@@ -35,21 +35,11 @@ def results(tmp_path_factory) -> dict:
     logs = tmp_path_factory.mktemp("logs")
     folder = tmp_path_factory.mktemp("results")
     for name, layout in (("dyad", DYAD), ("tripod", TRIPOD)):
-        trial = simulate_trial(
-            layout,
-            duration_s=0.6,
-            rate_hz=50.0,
-            mass_kg=5.0,
-            period_s=0.5,
-            seed=3,
-            circle_radius_m=0.1,
-            grip_n=2.0,
-            noise_n=0.02,
-            clock_jitter=False,
-        )
+        trial = simulate_trial(layout, duration_s=0.6, rate_hz=50.0, mass_kg=5.0, period_s=0.5, seed=3,
+                               circle_radius_m=0.1, grip_n=2.0, noise_n=0.02, clock_jitter=False)
         streams = dict(trial.streams)
-        if name == "tripod":  # pad 2 silent for 0.2 s: those samples are missing
-            keep = np.r_[0:10, 20 : len(streams[2].t_ns)]
+        if name == "tripod":                 # pad 2 silent for 0.2 s: those samples are missing
+            keep = np.r_[0:10, 20:len(streams[2].t_ns)]
             streams[2] = Stream(t_ns=streams[2].t_ns[keep], values=streams[2].values[keep])
         write_log(logs / f"{name}.mcap", streams, layout)
         out = folder / f"{name}.ifdt.parquet"
@@ -65,7 +55,8 @@ def results(tmp_path_factory) -> dict:
     switch = pa.array((dyad.column("sample").to_numpy() % SWITCH_EVERY) == 3)
     if "switch" in dyad.column_names:
         dyad = dyad.drop_columns(["switch"])
-    pq.write_table(dyad.append_column("switch", switch).replace_schema_metadata(meta), folder / "dyad.ifdt.parquet")
+    pq.write_table(dyad.append_column("switch", switch).replace_schema_metadata(meta),
+                   folder / "dyad.ifdt.parquet")
     # the tripod as written before ifdt had a switch column: switches are null there
     tripod = pq.read_table(folder / "tripod.ifdt.parquet")
     if "switch" in tripod.column_names:
@@ -102,23 +93,13 @@ def expected_rows(path) -> list[dict]:
             m_fc = np.array([[np.linalg.norm(fc[s][idx].sum(axis=0)) for s in ok] for _, _, idx in members])
             top = np.argmax(m_fm, axis=0)
             for k, (_, name, _) in enumerate(members):
-                rows.append(
-                    {
-                        "level": level,
-                        "method": method,
-                        "name": name,
-                        "samples": len(samples),
-                        "ok": len(ok),
-                        "certified": np.mean([certified[s] for s in ok]) if method == "ifdt" else None,
-                        "fm_mean": m_fm[k].mean(),
-                        "fm_p95": np.percentile(m_fm[k], 95),
-                        "fc_mean": m_fc[k].mean(),
-                        "fc_p95": np.percentile(m_fc[k], 95),
-                        "fm_share": m_fm[k].sum() / m_fm.sum(),
-                        "leads": np.mean(top == k),
-                        "switches": sum(switch[s] for s in samples) if switch[samples[0]] is not None else None,
-                    }
-                )
+                rows.append({
+                    "level": level, "method": method, "name": name, "samples": len(samples), "ok": len(ok),
+                    "certified": np.mean([certified[s] for s in ok]) if method == "ifdt" else None,
+                    "fm_mean": m_fm[k].mean(), "fm_p95": np.percentile(m_fm[k], 95),
+                    "fc_mean": m_fc[k].mean(), "fc_p95": np.percentile(m_fc[k], 95),
+                    "fm_share": m_fm[k].sum() / m_fm.sum(), "leads": np.mean(top == k),
+                    "switches": sum(switch[s] for s in samples) if switch[samples[0]] is not None else None})
     return rows
 
 
@@ -151,7 +132,7 @@ def test_a_folder_of_two_results_is_one_table_of_one_schema(results, tmp_path):
     assert table.log.tolist() == ["dyad.mcap"] * 6 + ["tripod.mcap"] * 3
     assert list(table.columns) == list(COLUMNS)
     tripod = table[table.log == "tripod.mcap"]
-    assert 0 < tripod.ok.iloc[0] < tripod.samples.iloc[0]  # the silent pad's samples
+    assert 0 < tripod.ok.iloc[0] < tripod.samples.iloc[0]         # the silent pad's samples
     assert (tripod.level == "contact").all() and tripod.switches.isna().all() and tripod.partner.isna().all()
     for want, row in zip(expected_rows(results["tripod"]), tripod.to_dict("records")):
         assert row["fm_p95"] == pytest.approx(want["fm_p95"], rel=1e-9)
@@ -193,23 +174,13 @@ def test_terminal_table_fits_80_columns(results):
 
 def test_compare_results_have_one_row_per_method_and_contact(tmp_path, results):
     log = tmp_path / "tripod.mcap"
-    trial = simulate_trial(
-        TRIPOD,
-        duration_s=0.3,
-        rate_hz=50.0,
-        mass_kg=5.0,
-        period_s=0.5,
-        seed=1,
-        circle_radius_m=0.1,
-        grip_n=2.0,
-        noise_n=0.02,
-        clock_jitter=False,
-    )
+    trial = simulate_trial(TRIPOD, duration_s=0.3, rate_hz=50.0, mass_kg=5.0, period_s=0.5, seed=1,
+                           circle_radius_m=0.1, grip_n=2.0, noise_n=0.02, clock_jitter=False)
     write_log(log, trial, TRIPOD)
     assert invoke("compare", log, "--methods", "vl,yn", "--no-plot", "--no-progress").exit_code == 0
     table = summary_json(tmp_path / "tripod.compare.parquet")
     assert table.method.tolist() == ["vl"] * 3 + ["yn"] * 3
-    assert table.certified.isna().all()  # only ifdt certifies
+    assert table.certified.isna().all()          # only ifdt certifies
     frame = pd.read_parquet(tmp_path / "tripod.compare.parquet")
     yn = frame[(frame.method == "yn") & (frame.status == "ok")]
     assert table.ok.tolist()[3] == yn["sample"].nunique()
@@ -231,24 +202,16 @@ def test_partners_from_the_layout_text():
 
 
 def test_no_partners_without_rows_for_them():
-    frame = pd.DataFrame(
-        {
-            "sample": [0, 0],
-            "method": "vl",
-            "contact": [1, 2],
-            "status": "ok",
-            **{f"{p}_{a}": [1.0, 0.0] for p in ("fm", "fc") for a in "xyz"},
-        }
-    )
+    frame = pd.DataFrame({"sample": [0, 0], "method": "vl", "contact": [1, 2], "status": "ok",
+                          **{f"{p}_{a}": [1.0, 0.0] for p in ("fm", "fc") for a in "xyz"}})
     table = summarise(frame, {}, results="r", log="l")
     assert table.level.tolist() == ["contact", "contact"]
     assert table.leads.tolist() == [1.0, 0.0] and table.fm_share.tolist() == [1.0, 0.0]
 
 
 def test_the_module_needs_no_solver():
-    code = (
-        "import sys, ifdt_cli.summary; sys.exit(any(m in sys.modules for m in ('casadi', 'numba', 'ifdt_cli.methods')))"
-    )
+    code = ("import sys, ifdt_cli.summary; "
+            "sys.exit(any(m in sys.modules for m in ('casadi', 'numba', 'ifdt_cli.methods')))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
@@ -262,12 +225,10 @@ def test_bad_input_names_the_file_and_the_fix(tmp_path, results):
     empty = tmp_path / "empty"
     empty.mkdir()
     assert_bad_input(invoke("summary", empty), empty, "no .parquet results")
-    assert_bad_input(
-        invoke("summary", results["dyad"], "-o", tmp_path / "t.txt"), tmp_path / "t.txt", r"\.csv, \.json or \.parquet"
-    )
-    assert_bad_input(
-        invoke("summary", results["dyad"], "-o", results["dyad"]), results["dyad"], "replace one of the results"
-    )
+    assert_bad_input(invoke("summary", results["dyad"], "-o", tmp_path / "t.txt"), tmp_path / "t.txt",
+                     r"\.csv, \.json or \.parquet")
+    assert_bad_input(invoke("summary", results["dyad"], "-o", results["dyad"]), results["dyad"],
+                     "replace one of the results")
     wrong = tmp_path / "wrong.parquet"
     table = pq.read_table(results["tripod"])
     meta = dict(table.schema.metadata)

@@ -25,13 +25,13 @@ def description_rank(positions: np.ndarray) -> tuple[int, int]:
     r = np.asarray(positions, dtype=float)
     n, d = r.shape
     rows = []
-    for axis in range(d):  # resultant force
+    for axis in range(d):                                    # resultant force
         row = np.zeros((n, d))
         row[:, axis] = 1.0
         rows.append(row.ravel())
-    if d == 2:  # torque about z: x f_y - y f_x
+    if d == 2:                                               # torque about z: x f_y - y f_x
         rows.append(np.column_stack([-r[:, 1], r[:, 0]]).ravel())
-    else:  # (r x f)_k = eps_kij r_i f_j
+    else:                                                    # (r x f)_k = eps_kij r_i f_j
         for k in range(3):
             row = np.zeros((n, 3))
             i, j = (k + 1) % 3, (k + 2) % 3
@@ -46,17 +46,15 @@ def description_rank(positions: np.ndarray) -> tuple[int, int]:
     return int(np.linalg.matrix_rank(np.array(rows), tol=1e-9)), n * d
 
 
-TETRAHEDRON = np.array([[0.025, 0.0, 0.0], [-0.0125, 0.0217, 0.01], [-0.0125, -0.0217, 0.0], [0.0, 0.0, 0.03]])
+TETRAHEDRON = np.array([[0.025, 0.0, 0.0], [-0.0125, 0.0217, 0.01], [-0.0125, -0.0217, 0.0],
+                        [0.0, 0.0, 0.03]])
 
 
-@pytest.mark.parametrize(
-    "positions, singular",
-    [
-        (DYAD.contact_positions, True),  # four coplanar pads: the paper's Fig. 9
-        (TRIPOD.contact_positions, False),
-        (TETRAHEDRON, False),  # four pads not in one plane
-    ],
-)
+@pytest.mark.parametrize("positions, singular", [
+    (DYAD.contact_positions, True),                  # four coplanar pads: the paper's Fig. 9
+    (TRIPOD.contact_positions, False),
+    (TETRAHEDRON, False),                            # four pads not in one plane
+])
 def test_linkage_rank_on_presets_and_four_non_coplanar_pads(positions, singular):
     rank, full = description_rank(positions)
     assert (rank < full) is singular
@@ -70,16 +68,13 @@ def test_dyad_misses_exactly_the_out_of_plane_squeeze():
     assert np.linalg.matrix_rank(pair_tensions(DYAD.contact_positions)) == 5
 
 
-@pytest.mark.parametrize(
-    "positions, singular",
-    [
-        (np.random.default_rng(1).normal(size=(5, 3)), False),  # 10 pairs, 9 needed
-        (np.column_stack([np.random.default_rng(2).normal(size=(5, 2)), np.zeros(5)]), True),
-        (np.array([[0.0, 0.0], [1.0, 0.0], [0.3, 0.8], [-0.4, 0.5]]), False),  # plane: 2N - 3
-        (np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), True),  # collinear
-        (np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), False),  # one squeeze
-    ],
-)
+@pytest.mark.parametrize("positions, singular", [
+    (np.random.default_rng(1).normal(size=(5, 3)), False),                      # 10 pairs, 9 needed
+    (np.column_stack([np.random.default_rng(2).normal(size=(5, 2)), np.zeros(5)]), True),
+    (np.array([[0.0, 0.0], [1.0, 0.0], [0.3, 0.8], [-0.4, 0.5]]), False),      # plane: 2N - 3
+    (np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), True),                     # collinear
+    (np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), False),                      # one squeeze
+])
 def test_linkage_rank_elsewhere(positions, singular):
     rank, full = description_rank(positions)
     assert (rank < full) is singular
@@ -97,9 +92,8 @@ def test_vl_rows_carry_the_flag_per_sample():
 
 
 def compare_json(log, tmp_path, methods="vl,yn"):
-    result = invoke(
-        "compare", log, "-o", tmp_path, "--format", "json", "--methods", methods, "--no-plot", "--no-progress"
-    )
+    result = invoke("compare", log, "-o", tmp_path, "--format", "json", "--methods", methods,
+                    "--no-plot", "--no-progress")
     assert result.exit_code == 0, result.output
     return {row["method"]: row for row in json.loads(result.stdout)}
 
@@ -109,7 +103,7 @@ def test_compare_json_on_the_bundled_dyad_and_tripod(tmp_path):
     assert dyad["vl"]["vl_linkage_singular"] is True and dyad["yn"]["vl_linkage_singular"] is None
     frame, _ = read_results(tmp_path / "dyad.compare.parquet")
     vl = frame[frame.method == "vl"]
-    assert vl.status.eq("ok").all() and vl.vl_linkage_singular.astype(bool).all()  # every sample
+    assert vl.status.eq("ok").all() and vl.vl_linkage_singular.astype(bool).all()   # every sample
     assert frame.loc[frame.method == "yn", "vl_linkage_singular"].isna().all()
     schema = pq.read_schema(tmp_path / "dyad.compare.parquet")
     assert str(schema.field("vl_linkage_singular").type) == "bool"
@@ -119,7 +113,8 @@ def test_compare_json_on_the_bundled_dyad_and_tripod(tmp_path):
 
 
 def test_compare_table_and_figure_state_the_finding(tmp_path):
-    result = invoke("compare", SAMPLES / "dyad.mcap", "-o", tmp_path, "--methods", "vl,yn", "--no-progress")
+    result = invoke("compare", SAMPLES / "dyad.mcap", "-o", tmp_path, "--methods", "vl,yn",
+                    "--no-progress")
     assert result.exit_code == 0, result.output
     lines = result.stdout.splitlines()
     assert max(len(line) for line in lines) <= 80
@@ -133,6 +128,7 @@ def test_compare_table_and_figure_state_the_finding(tmp_path):
 
     (note,) = notes(tmp_path / "dyad.compare.parquet")
     assert " ".join(note.split()).startswith("virtual linkage singular: the paper reports no VL")
-    tripod = invoke("compare", SAMPLES / "tripod_fast.mcap", "-o", tmp_path, "--methods", "vl,yn", "--no-progress")
+    tripod = invoke("compare", SAMPLES / "tripod_fast.mcap", "-o", tmp_path, "--methods", "vl,yn",
+                    "--no-progress")
     assert "linkage singular" in tripod.stdout and "paper reports no VL" not in tripod.stdout
     assert notes(tmp_path / "tripod_fast.compare.parquet") == []

@@ -27,7 +27,8 @@ def paper_forces(eps: np.ndarray | float) -> np.ndarray:
     """f1 = [1, 2], f2 = [-eps, -1], f3 = [eps, -1] (paper section III), shape (S, 3, 2)."""
     eps = np.atleast_1d(np.asarray(eps, dtype=float))
     ones = np.ones_like(eps)
-    return np.stack([np.stack([ones, 2 * ones], 1), np.stack([-eps, -ones], 1), np.stack([eps, -ones], 1)], axis=1)
+    return np.stack([np.stack([ones, 2 * ones], 1), np.stack([-eps, -ones], 1),
+                     np.stack([eps, -ones], 1)], axis=1)
 
 
 def paper_yn(eps: np.ndarray | float) -> Decomposition:
@@ -66,7 +67,7 @@ def assert_yn_conditions(dec: Decomposition, positions: np.ndarray) -> None:
         np.testing.assert_allclose(b1 @ g, fc.ravel(), atol=ATOL * scale)
         assert np.all(alpha * g >= -ATOL * scale), "h = alpha g must be >= 0"
         for p, (i, j) in enumerate(pairs):
-            e = b1[i * d : (i + 1) * d, p]
+            e = b1[i * d:(i + 1) * d, p]
             assert selected[p] in (i, j)
             assert abs(e @ fm[selected[p]]) <= ATOL * scale
             assert alpha[p] * (e @ fm[i]) >= -ATOL * scale
@@ -84,7 +85,6 @@ def random_forces(positions: np.ndarray, count: int, seed: int) -> np.ndarray:
 
 
 # --- the paper's example (section III, Figs. 4-5) ------------------------------------------------
-
 
 def test_pair_order_puts_the_edge_opposite_contact_p_at_p():
     # Fig. 5: alpha = [- + +] stretches the CF between r_2 and r_3, so pair 1 is (2, 3).
@@ -179,12 +179,11 @@ def test_paper_example_at_eps_zero():
     assert dec.status[0] == "ok"
     expected = np.array([[5 / 6, 5 / (6 * SQRT3)], [1 / 6, -1 / (6 * SQRT3)], [0.0, -2 / (3 * SQRT3)]])
     np.testing.assert_allclose(dec.manipulating[0], expected, atol=ATOL)
-    assert dec.bound_violation[0] <= 0  # no virtual forces (eq. 6)
+    assert dec.bound_violation[0] <= 0          # no virtual forces (eq. 6)
     assert_yn_conditions(dec, PAPER_R)
 
 
 # --- two fingers: eq. (7) ------------------------------------------------------------------------
-
 
 @pytest.mark.parametrize("dims", [2, 3])
 def test_two_fingers_reproduce_eq7(dims):
@@ -226,7 +225,6 @@ def test_two_fingers_stretching_where_the_normals_allow_it():
 
 # --- where YN exists -----------------------------------------------------------------------------
 
-
 def test_coplanar_four_contacts_in_space_are_empty():
     # The paper's human-human layout (Fig. 9): YN gives the empty set for every sample.
     layout = load_layout("dyad-120-60-120-60")
@@ -237,40 +235,31 @@ def test_coplanar_four_contacts_in_space_are_empty():
     assert null_space_basis(r).shape[1] == 6
     geometry = grasp_geometry(r, layout.inward_normals, layout.friction_coefficient)
     assert not geometry.exists and "rank 5" in geometry.reason
-    dec = decompose(
-        random_forces(r, 100, seed=1), r, method="yn", mu=layout.friction_coefficient, normals=layout.inward_normals
-    )
+    dec = decompose(random_forces(r, 100, seed=1), r, method="yn",
+                    mu=layout.friction_coefficient, normals=layout.inward_normals)
     assert set(dec.status) == {"empty"}
     assert set(dec.diagnostics["yn_grasp_mode"]) == {None}
     assert set(dec.diagnostics["yn_feasible"]) == {0}
 
 
-@pytest.mark.parametrize(
-    "positions",
-    [
-        np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]),  # 4 in the plane
-        np.vstack([TETRA_R, [[0.0, 0.0, 0.05]]]),  # 5 in space
-        np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]),  # collinear, plane
-        np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [3.0, 3.0, 3.0]]),  # collinear, space
-    ],
-    ids=["4-in-2d", "5-in-3d", "collinear-2d", "collinear-3d"],
-)
+@pytest.mark.parametrize("positions", [
+    np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]]),           # 4 in the plane
+    np.vstack([TETRA_R, [[0.0, 0.0, 0.05]]]),                               # 5 in space
+    np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]]),                         # collinear, plane
+    np.array([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [3.0, 3.0, 3.0]]),          # collinear, space
+], ids=["4-in-2d", "5-in-3d", "collinear-2d", "collinear-3d"])
 def test_layouts_without_a_decomposition_are_empty_not_errors(positions):
     assert not grasp_geometry(positions).exists
     dec = decompose(random_forces(positions, 20, seed=2), positions, method="yn")
     assert set(dec.status) == {"empty"}
 
 
-@pytest.mark.parametrize(
-    "positions, normals",
-    [
-        (PAPER_R, PAPER_NORMALS),
-        (load_layout("tripod-120").contact_positions, load_layout("tripod-120").inward_normals),
-        (TETRA_R, None),
-        (np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.01], [0.0, 0.04, -0.01]]), None),
-    ],
-    ids=["paper-2d", "tripod-3d", "tetrahedron", "triangle-3d"],
-)
+@pytest.mark.parametrize("positions, normals", [
+    (PAPER_R, PAPER_NORMALS),
+    (load_layout("tripod-120").contact_positions, load_layout("tripod-120").inward_normals),
+    (TETRA_R, None),
+    (np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.01], [0.0, 0.04, -0.01]]), None),
+], ids=["paper-2d", "tripod-3d", "tetrahedron", "triangle-3d"])
 def test_ok_results_satisfy_the_yn_conditions(positions, normals):
     dec = decompose(random_forces(positions, 400, seed=4), positions, method="yn", normals=normals)
     ok = dec.status == "ok"
@@ -304,7 +293,6 @@ def test_friction_cone_threshold_in_space(margin, admissible):
 
 
 # --- batching, options and invariance ------------------------------------------------------------
-
 
 def test_batched_results_equal_one_sample_at_a_time():
     forces = random_forces(TETRA_R, 60, seed=5)

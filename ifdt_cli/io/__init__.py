@@ -66,7 +66,8 @@ def open_log(path: str | Path) -> LogReader:
         raise InputError(what, source=str(path), fix=f"give the path of {KINDS}.")
     reader = READERS.get(path.suffix.lower())
     if reader is None:
-        raise InputError(f"unknown log format {path.suffix or '(no suffix)'!r}", source=str(path), fix=f"give {KINDS}.")
+        raise InputError(f"unknown log format {path.suffix or '(no suffix)'!r}", source=str(path),
+                         fix=f"give {KINDS}.")
     return reader(path)
 
 
@@ -92,16 +93,9 @@ def describe_log(path: str | Path) -> LogInfo:
     return open_log(path).describe()
 
 
-def write_log(
-    path: str | Path,
-    streams: Any,
-    layout: Layout,
-    *,
-    encoding: str | None = None,
-    time_column: str = "t_ns",
-    decimals: int | None = None,
-    settings: Mapping[str, Any] | None = None,
-) -> Path:
+def write_log(path: str | Path, streams: Any, layout: Layout, *, encoding: str | None = None,
+              time_column: str = "t_ns", decimals: int | None = None,
+              settings: Mapping[str, Any] | None = None) -> Path:
     """Write readings as a log; the suffix of ``path`` picks the format. Returns the path.
 
     streams: one Stream per layout pad by pad id, or anything holding them as ``.streams``
@@ -117,11 +111,8 @@ def write_log(
         settings = getattr(streams, "settings", None)
     absent = [p.id for p in layout.pads if p.id not in readings]
     if absent:
-        raise OutputError(
-            f"no readings for pad {', '.join(map(str, absent))} of the layout",
-            source=str(path),
-            fix="give one stream per layout pad.",
-        )
+        raise OutputError(f"no readings for pad {', '.join(map(str, absent))} of the layout",
+                          source=str(path), fix="give one stream per layout pad.")
     suffix = path.suffix.lower()
     if suffix == ".mcap":
         return write_mcap(path, readings, layout, encoding or "json", dict(settings) if settings else None)
@@ -129,8 +120,5 @@ def write_log(
         return write_csv(path, readings, layout, encoding or "wide", time_column, decimals)
     if suffix == "":
         return write_rosbag2(path, readings, layout, storage=encoding or "mcap")
-    raise OutputError(
-        f"cannot write a log with suffix {path.suffix!r}",
-        source=str(path),
-        fix="name the output .mcap or .csv, or give a folder name (no suffix) for a ROS 2 bag.",
-    )
+    raise OutputError(f"cannot write a log with suffix {path.suffix!r}", source=str(path),
+                      fix="name the output .mcap or .csv, or give a folder name (no suffix) for a ROS 2 bag.")

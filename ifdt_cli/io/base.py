@@ -58,14 +58,12 @@ class LogReader(ABC):
         for block in self.blocks(layout):
             for pid, stream in block.items():
                 parts[pid].append(stream)
-        return LogStreams(
-            source=self.path, streams={p: Stream.concatenate(v) for p, v in parts.items()}, damage=self.damage
-        )
+        return LogStreams(source=self.path, streams={p: Stream.concatenate(v) for p, v in parts.items()},
+                          damage=self.damage)
 
 
-def messages_in_time_order(
-    batches: Iterable[tuple[dict[int, Stream], int | None]], pad_ids: list[int], readings: int = BLOCK_READINGS
-) -> Iterator[dict[int, Stream]]:
+def messages_in_time_order(batches: Iterable[tuple[dict[int, Stream], int | None]], pad_ids: list[int],
+                           readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
     """Batches of readings to blocks of about ``readings`` readings in time order per pad.
 
     Each batch comes with the time [ns] before which no later batch holds a reading (e.g. the
@@ -97,17 +95,16 @@ def _in_time_order(stream: Stream) -> Stream:
     return Stream(stream.t_ns[order], stream.values[order])
 
 
-def messages_in_write_order(
-    streams: Mapping[int, Stream], layout: Layout
-) -> Iterator[tuple[int, int, tuple[float, float, float]]]:
+def messages_in_write_order(streams: Mapping[int, Stream],
+                            layout: Layout) -> Iterator[tuple[int, int, tuple[float, float, float]]]:
     """For writers: (pad index, time [ns], reading) of every reading in time order (ties: layout
     order)."""
     pad_index = np.concatenate([np.full(len(streams[p.id]), k) for k, p in enumerate(layout.pads)])
     times = np.concatenate([streams[p.id].t_ns for p in layout.pads])
     values = np.concatenate([streams[p.id].values for p in layout.pads])
     order = np.lexsort((pad_index, times))
-    for start in range(0, order.size, BLOCK_READINGS):  # as Python numbers a block at a time
-        piece = order[start : start + BLOCK_READINGS]
+    for start in range(0, order.size, BLOCK_READINGS):   # as Python numbers a block at a time
+        piece = order[start:start + BLOCK_READINGS]
         yield from zip(pad_index[piece].tolist(), times[piece].tolist(), map(tuple, values[piece].tolist()))
 
 
@@ -119,11 +116,10 @@ def written_atomically(path: Path, binary: bool) -> Iterator[IO]:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise OutputError(f"cannot create the folder ({err.strerror or err})", source=str(path), fix=fix) from err
-    with (
-        replaced_atomically(path, "log", fix=fix) as temp,
-        open(temp, "wb") if binary else open(temp, "w", encoding="utf-8", newline="") as f,
-    ):
+    with (replaced_atomically(path, "log", fix=fix) as temp,
+          open(temp, "wb") if binary else open(temp, "w", encoding="utf-8", newline="") as f):
         yield f
+
 
 
 @dataclass(frozen=True)
@@ -203,15 +199,14 @@ class LogInfo:
         out = [f"{self.source.name}: {self.format}, {len(self.streams)} streams, duration {self.duration_s:.3f} s"]
         width = max([len(s.name) for s in self.streams] + [6])
         kind_width = max([len(s.kind) for s in self.streams] + [4])
-        out.append(
-            f"  {'stream':<{width}}  {'kind':<{kind_width}}  {'count':>7}  "
-            f"{'first t_ns':>20}  {'last t_ns':>20}  {'rate Hz':>8}"
-        )
+        out.append(f"  {'stream':<{width}}  {'kind':<{kind_width}}  {'count':>7}  "
+                   f"{'first t_ns':>20}  {'last t_ns':>20}  {'rate Hz':>8}")
         for s in self.streams:
             first = "-" if s.first_ns is None else str(s.first_ns)
             last = "-" if s.last_ns is None else str(s.last_ns)
             rate = "-" if s.rate_hz is None else f"{s.rate_hz:.2f}"
-            out.append(f"  {s.name:<{width}}  {s.kind:<{kind_width}}  {s.count:>7}  {first:>20}  {last:>20}  {rate:>8}")
+            out.append(f"  {s.name:<{width}}  {s.kind:<{kind_width}}  {s.count:>7}  "
+                       f"{first:>20}  {last:>20}  {rate:>8}")
         out.extend(f"  {note}" for note in self.notes)
         if self.damage:
             out.append(f"  damaged: {self.damage}")

@@ -47,9 +47,8 @@ ENCODINGS = ("wide", "long")
 ARROW_BLOCK_BYTES = 1 << 20
 #: a time in seconds pyarrow's output converts exactly: sign, whole seconds, up to 9 decimals
 SECONDS_PATTERN = r"^(?P<sign>-?)(?P<whole>\d{1,10})(?:\.(?P<frac>\d{0,9}))?$"
-NUMBER_FIX = (
-    "write forces as plain numbers in newtons (a wide CSV may leave all cells of a pad empty where it has no reading)."
-)
+NUMBER_FIX = ("write forces as plain numbers in newtons (a wide CSV may leave all cells of a pad "
+              "empty where it has no reading).")
 T = TypeVar("T")
 
 
@@ -144,15 +143,12 @@ class CsvLog(LogReader):
         for name in TIME_COLUMNS:
             if name in header:
                 return name
-        raise self._fail(
-            f"no time column: the header ({', '.join(header)}) has neither 't' nor 't_ns'",
-            fix="name the time column 't' (seconds) or 't_ns' (integer nanoseconds).",
-        )
+        raise self._fail(f"no time column: the header ({', '.join(header)}) has neither 't' nor 't_ns'",
+                         fix="name the time column 't' (seconds) or 't_ns' (integer nanoseconds).")
 
     def _no_rows(self) -> InputError:
-        return self._fail(
-            "the CSV file has a header but no data rows", fix="add one line per reading below the header."
-        )
+        return self._fail("the CSV file has a header but no data rows",
+                          fix="add one line per reading below the header.")
 
     # --- decomposing: streams per pad -----------------------------------------------------------
 
@@ -165,12 +161,10 @@ class CsvLog(LogReader):
         time_name = self._time_column(header)
         missing = [c for p in layout.pads for c in p.columns if c not in header]
         if missing:
-            raise self._fail(
-                f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
-                f"the header is: {', '.join(header)}",
-                fix="set each pad's `columns` in the layout to the names in the header, "
-                "or give the layout that belongs to this log.",
-            )
+            raise self._fail(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)}; "
+                             f"the header is: {', '.join(header)}",
+                             fix="set each pad's `columns` in the layout to the names in the header, "
+                             "or give the layout that belongs to this log.")
         ask = _Ask(time_name, numbers=tuple(c for p in layout.pads for c in p.columns))
         order = _TimeOrder(self, time_name)
         counts = dict.fromkeys(layout.pad_ids, 0)
@@ -184,11 +178,10 @@ class CsvLog(LogReader):
                 if partial.size:
                     k = int(partial[0])
                     col = pad.columns[int(np.argmin(have[k]))]
-                    raise self._fail(
-                        f"line {block.line(k)}, column {col}: empty, while the other "
-                        f"columns of pad {pad.id} have values",
-                        fix="fill the cell, or leave all of the pad's cells empty where it has no reading.",
-                    )
+                    raise self._fail(f"line {block.line(k)}, column {col}: empty, while the other "
+                                     f"columns of pad {pad.id} have values",
+                                     fix="fill the cell, or leave all of the pad's cells empty where "
+                                     "it has no reading.")
                 rows = have[:, 0]
                 values = np.zeros((int(rows.sum()), 3))
                 for j, name in enumerate(pad.columns):
@@ -204,21 +197,19 @@ class CsvLog(LogReader):
             raise self._no_rows()
         for pad in layout.pads:
             if not counts[pad.id]:
-                raise self._fail(
-                    f"pad {pad.id} has no readings: columns {', '.join(pad.columns)} are empty on every line",
-                    fix="check that this pad's sensor was recording, or remove the pad from the layout.",
-                )
+                raise self._fail(f"pad {pad.id} has no readings: columns {', '.join(pad.columns)} "
+                                 "are empty on every line",
+                                 fix="check that this pad's sensor was recording, or remove the pad "
+                                 "from the layout.")
 
     def _long(self, header: list[str], layout: Layout, rows: int) -> Iterator[dict[int, Stream]]:
         time_name = self._time_column(header)
         needed = ["pad", "fx", "fy", "fz"]  # fz is the normal (squeeze) in the pad frame
         missing = [c for c in needed if c not in header]
         if missing:
-            raise self._fail(
-                f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-                f"of a long CSV; the header is: {', '.join(header)}",
-                fix="a long CSV has columns t or t_ns, pad, fx, fy, fz (fz optional).",
-            )
+            raise self._fail(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
+                             f"of a long CSV; the header is: {', '.join(header)}",
+                             fix="a long CSV has columns t or t_ns, pad, fx, fy, fz (fz optional).")
         columns = tuple(c for c in LONG_VALUE_COLUMNS if c in header)
         known = np.array(layout.pad_ids, dtype=np.int64)
         seen: set[int] = set()
@@ -229,11 +220,9 @@ class CsvLog(LogReader):
             alien = np.flatnonzero(~np.isin(pads, known))
             if alien.size:
                 k = int(alien[0])
-                raise self._fail(
-                    f"line {block.line(k)}: pad {pads[k]} is not in the layout "
-                    f"{layout.name} (its pads: {', '.join(map(str, layout.pad_ids))})",
-                    fix="give the layout that belongs to this log, or remove that pad's rows.",
-                )
+                raise self._fail(f"line {block.line(k)}: pad {pads[k]} is not in the layout "
+                                 f"{layout.name} (its pads: {', '.join(map(str, layout.pad_ids))})",
+                                 fix="give the layout that belongs to this log, or remove that pad's rows.")
             values = np.zeros((len(block), 3))
             for j, name in enumerate(columns):
                 values[:, j] = block.values[name]
@@ -246,11 +235,10 @@ class CsvLog(LogReader):
             raise self._no_rows()
         absent = [p for p in layout.pad_ids if p not in seen]
         if absent:
-            raise self._fail(
-                f"no rows for pad{'s' if len(absent) > 1 else ''} "
-                f"{', '.join(map(str, absent))} of the layout {layout.name}",
-                fix="check that every pad's sensor was recording, or remove the pad from the layout.",
-            )
+            raise self._fail(f"no rows for pad{'s' if len(absent) > 1 else ''} "
+                             f"{', '.join(map(str, absent))} of the layout {layout.name}",
+                             fix="check that every pad's sensor was recording, or remove the pad "
+                             "from the layout.")
 
     # --- `ifdt info` ----------------------------------------------------------------------------
 
@@ -261,12 +249,9 @@ class CsvLog(LogReader):
         time_name = self._time_column(header)
         long = "pad" in header
         groups = {} if long else _column_groups([c for c in header if c != time_name])
-        ask = (
-            _Ask(time_name, text=("pad",))
-            if long
-            else _Ask(time_name, present=tuple(c for cols in groups.values() for c in cols))
-        )
-        spans: dict[str, list[int]] = {}  # name -> [count, first, last]
+        ask = (_Ask(time_name, text=("pad",)) if long
+               else _Ask(time_name, present=tuple(c for cols in groups.values() for c in cols)))
+        spans: dict[str, list[int]] = {}    # name -> [count, first, last]
         rows = 0
         for block in self._converted(ask, lambda b: b):
             rows += len(block)
@@ -285,37 +270,20 @@ class CsvLog(LogReader):
             raise self._no_rows()
         if long:
             kind = "long: " + ", ".join(c for c in LONG_VALUE_COLUMNS if c in header)
-            infos = [
-                StreamInfo(
-                    name=f"pad {pad}", kind=kind, count=spans[pad][0], first_ns=spans[pad][1], last_ns=spans[pad][2]
-                )
-                for pad in sorted(spans, key=lambda p: (len(p), p))
-            ]
+            infos = [StreamInfo(name=f"pad {pad}", kind=kind, count=spans[pad][0], first_ns=spans[pad][1],
+                                last_ns=spans[pad][2]) for pad in sorted(spans, key=lambda p: (len(p), p))]
         else:
             infos = []
             for name, cols in groups.items():
                 count, first, last = spans.get(name, [0, None, None])
-                infos.append(
-                    StreamInfo(
-                        name=name,
-                        kind="wide: " + ", ".join(cols),
-                        count=count,
-                        first_ns=first,
-                        last_ns=last,
-                        columns=tuple(cols),
-                    )
-                )
+                infos.append(StreamInfo(name=name, kind="wide: " + ", ".join(cols), count=count,
+                                        first_ns=first, last_ns=last, columns=tuple(cols)))
         notes = [f"{rows} data rows"]
         sidecar = sidecar_layout_path(self.path)
         if sidecar.exists():
             notes.append(f"sidecar layout: {sidecar.name}")
-        return LogInfo(
-            source=self.path,
-            format=f"CSV {'long' if long else 'wide'} ({time_name})",
-            streams=tuple(infos),
-            notes=tuple(notes),
-            damage=self.damage,
-        )
+        return LogInfo(source=self.path, format=f"CSV {'long' if long else 'wide'} ({time_name})",
+                       streams=tuple(infos), notes=tuple(notes), damage=self.damage)
 
 
 class _TimeOrder:
@@ -333,17 +301,15 @@ class _TimeOrder:
         bad = np.flatnonzero(np.diff(joined) <= 0)
         if not bad.size:
             return
-        k = int(bad[0]) + (1 if self.last is None else 0)  # the offending row of the block
+        k = int(bad[0]) + (1 if self.last is None else 0)      # the offending row of the block
         before, line_before = (t[k - 1], block.line(k - 1)) if k > 0 else (self.last, self.last_line)
         if line_before is None:
             raise _HandOver
         word = "repeats" if t[k] == before else "goes back from"
-        raise self.log._fail(
-            f"line {block.line(k)}: the time {word} the previous row's "
-            f"(line {line_before}); {self.name} must increase from row to row",
-            fix="sort the rows by time and merge rows that share a timestamp, or "
-            "write each pad's readings as a long CSV (t_ns, pad, fx, fy, fz).",
-        )
+        raise self.log._fail(f"line {block.line(k)}: the time {word} the previous row's "
+                             f"(line {line_before}); {self.name} must increase from row to row",
+                             fix="sort the rows by time and merge rows that share a timestamp, or "
+                             "write each pad's readings as a long CSV (t_ns, pad, fx, fy, fz).")
 
     def passed(self, block: _Block) -> None:
         if len(block):
@@ -362,7 +328,6 @@ def _column_groups(columns: list[str]) -> dict[str, list[str]]:
 
 # --- the fast path: pyarrow -------------------------------------------------------------------
 
-
 def _arrow_blocks(path: Path, ask: _Ask, rows: int) -> Iterator[_Block]:
     """Blocks of at most ``rows`` rows of a clean CSV through pyarrow; _HandOver at the first
     block that is not clean."""
@@ -370,17 +335,11 @@ def _arrow_blocks(path: Path, ask: _Ask, rows: int) -> Iterator[_Block]:
     types.update({c: pa.float64() for c in ask.numbers + ask.required})
     types.update({c: pa.int64() for c in ask.integers})
     types.update({c: pa.string() for c in ask.present + ask.text})
-    convert = pacsv.ConvertOptions(
-        column_types=types,
-        include_columns=list(types),
-        null_values=[""],
-        strings_can_be_null=True,
-        quoted_strings_can_be_null=True,
-    )
+    convert = pacsv.ConvertOptions(column_types=types, include_columns=list(types), null_values=[""],
+                                   strings_can_be_null=True, quoted_strings_can_be_null=True)
     try:
-        reader = pacsv.open_csv(
-            path, read_options=pacsv.ReadOptions(block_size=ARROW_BLOCK_BYTES), convert_options=convert
-        )
+        reader = pacsv.open_csv(path, read_options=pacsv.ReadOptions(block_size=ARROW_BLOCK_BYTES),
+                                convert_options=convert)
     except (pa.ArrowInvalid, pa.ArrowKeyError, pa.ArrowTypeError, OSError, UnicodeError):
         raise _HandOver from None
     with reader:
@@ -403,9 +362,8 @@ def _typed_batch(batch: pa.RecordBatch, ask: _Ask) -> _Block:
     for name in ask.numbers:
         column = batch.column(name)
         block.values[name] = column.to_numpy(zero_copy_only=False)
-        block.present[name] = (
-            np.ones(len(column), bool) if not column.null_count else ~column.is_null().to_numpy(zero_copy_only=False)
-        )
+        block.present[name] = np.ones(len(column), bool) if not column.null_count else \
+            ~column.is_null().to_numpy(zero_copy_only=False)
     for name in ask.required + ask.integers:
         column = batch.column(name)
         if column.null_count:
@@ -427,17 +385,16 @@ def _seconds_ns(column: pa.Array) -> np.ndarray:
     """Times in seconds written as plain decimals to int64 [ns], exactly (no float rounding)."""
     parts = pc.extract_regex(column, SECONDS_PATTERN)
     if parts.null_count:
-        raise _HandOver  # an exponent, more than 9 decimals, spaces: the csv module decides
+        raise _HandOver       # an exponent, more than 9 decimals, spaces: the csv module decides
     whole = pc.cast(pc.struct_field(parts, "whole"), pa.int64()).to_numpy()
     if whole.size and whole.max() >= (2**63 - 1) // 1_000_000_000:
-        raise _HandOver  # beyond the int64 nanoseconds: the csv module says so
+        raise _HandOver       # beyond the int64 nanoseconds: the csv module says so
     frac = pc.cast(pc.utf8_rpad(pc.struct_field(parts, "frac"), 9, "0"), pa.int64()).to_numpy()
     sign = np.where(pc.equal(pc.struct_field(parts, "sign"), "-").to_numpy(zero_copy_only=False), -1, 1)
     return sign * (whole * 1_000_000_000 + frac)
 
 
 # --- the reference path: the csv module -------------------------------------------------------
-
 
 class _TextRows:
     """A CSV read line by line with the standard library (blank and comment lines skipped)."""
@@ -454,11 +411,8 @@ class _TextRows:
         try:
             f = self.path.open("rb")
         except OSError as err:
-            raise InputError(
-                f"cannot read the log ({err.strerror})",
-                source=str(self.path),
-                fix="check the path and the file permissions.",
-            ) from err
+            raise InputError(f"cannot read the log ({err.strerror})", source=str(self.path),
+                             fix="check the path and the file permissions.") from err
         with f:
             lines = _decoded_lines(f, self.path)
             reader = csv.reader(lines)
@@ -468,11 +422,8 @@ class _TextRows:
                         continue
                     yield reader.line_num, row, lines.cut
             except csv.Error as err:
-                raise InputError(
-                    f"line {reader.line_num} is not valid CSV ({err})",
-                    source=str(self.path),
-                    fix="quote cells that contain commas or line breaks.",
-                ) from err
+                raise InputError(f"line {reader.line_num} is not valid CSV ({err})", source=str(self.path),
+                                 fix="quote cells that contain commas or line breaks.") from err
 
     def header(self) -> list[str]:
         for line, row, _ in self._rows():
@@ -480,17 +431,12 @@ class _TextRows:
             self.header_line, self.header_clean = line, header == row
             dup = sorted({c for c in header if header.count(c) > 1})
             if dup:
-                raise InputError(
-                    f"the header names column {dup[0]!r} more than once",
-                    source=str(self.path),
-                    fix="give every column its own name.",
-                )
+                raise InputError(f"the header names column {dup[0]!r} more than once", source=str(self.path),
+                                 fix="give every column its own name.")
             return header
-        raise InputError(
-            "the CSV file is empty",
-            source=str(self.path),
-            fix="give a CSV with a header line (t or t_ns, then the force columns) and one line per reading.",
-        )
+        raise InputError("the CSV file is empty", source=str(self.path),
+                         fix="give a CSV with a header line (t or t_ns, then the force columns) and one "
+                         "line per reading.")
 
     def blocks(self, ask: _Ask, skip: int = 0, rows_per_block: int = 8192) -> Iterator[_Block]:
         """Blocks of typed data rows after the first ``skip`` ones."""
@@ -503,17 +449,14 @@ class _TextRows:
             if len(row) != len(header):
                 # a last line cut short with no line end: the writer was interrupted; keep the rest
                 if cut and len(row) < len(header):
-                    self.damage = (
-                        f"truncated CSV: line {line} is incomplete ({len(row)} of "
-                        f"{len(header)} fields, no line end); read {data_rows} data rows "
-                        "before it"
-                    )
+                    self.damage = (f"truncated CSV: line {line} is incomplete ({len(row)} of "
+                                   f"{len(header)} fields, no line end); read {data_rows} data rows "
+                                   "before it")
                     break
-                raise InputError(
-                    f"line {line} has {len(row)} fields but the header has {len(header)} ({', '.join(header)})",
-                    source=str(self.path),
-                    fix="give every line one value per header column (empty cells are allowed in a wide CSV).",
-                )
+                raise InputError(f"line {line} has {len(row)} fields but the header has {len(header)} "
+                                 f"({', '.join(header)})", source=str(self.path),
+                                 fix="give every line one value per header column (empty cells are "
+                                 "allowed in a wide CSV).")
             data_rows += 1
             if data_rows <= skip:
                 continue
@@ -555,14 +498,14 @@ class _TextRows:
         for k, cell in enumerate(cells):
             try:
                 value = Decimal(cell).scaleb(scale)
-                ok = value.is_finite() and abs(value) < 2**63 and (scale > 0 or value == value.to_integral_value())
+                ok = (value.is_finite() and abs(value) < 2**63
+                      and (scale > 0 or value == value.to_integral_value()))
             except ArithmeticError:  # InvalidOperation, or Overflow for an exponent like 1e999999999
                 ok = False
             if not ok:
                 what = "an integer number of nanoseconds" if scale == 0 else "a number of seconds"
-                raise self.log._fail(
-                    f"line {lines[k]}, column {name}: {cell!r} is not {what}", fix=f"write column {name} as {what}."
-                )
+                raise self.log._fail(f"line {lines[k]}, column {name}: {cell!r} is not {what}",
+                                     fix=f"write column {name} as {what}.")
             out[k] = int(value.to_integral_value())
         return out
 
@@ -575,12 +518,10 @@ class _TextRows:
                 try:
                     float(cell)
                 except ValueError:
-                    raise self.log._fail(
-                        f"line {lines[k]}, column {name}: {cell!r} is not a number", fix=NUMBER_FIX
-                    ) from None
-            raise self.log._fail(
-                f"column {name} holds values that are not numbers", fix="write forces as plain numbers in newtons."
-            ) from None
+                    raise self.log._fail(f"line {lines[k]}, column {name}: {cell!r} is not a number",
+                                         fix=NUMBER_FIX) from None
+            raise self.log._fail(f"column {name} holds values that are not numbers",
+                                 fix="write forces as plain numbers in newtons.") from None
 
     def _integers(self, name: str, cells: np.ndarray, lines: np.ndarray) -> np.ndarray:
         out = np.empty(cells.shape[0], dtype=np.int64)
@@ -588,10 +529,8 @@ class _TextRows:
             try:
                 out[k] = int(cell)
             except (ValueError, OverflowError):
-                raise self.log._fail(
-                    f"line {lines[k]}, column {name}: {cell!r} is not a pad id",
-                    fix="write the pad id as an integer, as in the layout.",
-                ) from None
+                raise self.log._fail(f"line {lines[k]}, column {name}: {cell!r} is not a pad id",
+                                     fix="write the pad id as an integer, as in the layout.") from None
         return out
 
 
@@ -612,23 +551,16 @@ def _check_utf8(path: Path) -> None:
                 try:
                     decoder.decode(block)
                 except UnicodeDecodeError as err:
-                    raise InputError(
-                        f"not a UTF-8 text file (byte {offset + err.start} cannot be decoded)",
-                        source=str(path),
-                        fix="save the CSV as UTF-8 text.",
-                    ) from err
+                    raise InputError(f"not a UTF-8 text file (byte {offset + err.start} cannot be decoded)",
+                                     source=str(path), fix="save the CSV as UTF-8 text.") from err
                 offset += len(block)
             decoder.decode(b"", final=True)
     except UnicodeDecodeError as err:
-        raise InputError(
-            f"not a UTF-8 text file (byte {offset + err.start} cannot be decoded)",
-            source=str(path),
-            fix="save the CSV as UTF-8 text.",
-        ) from err
+        raise InputError(f"not a UTF-8 text file (byte {offset + err.start} cannot be decoded)",
+                         source=str(path), fix="save the CSV as UTF-8 text.") from err
     except OSError as err:
-        raise InputError(
-            f"cannot read the log ({err.strerror})", source=str(path), fix="check the path and the file permissions."
-        ) from err
+        raise InputError(f"cannot read the log ({err.strerror})", source=str(path),
+                         fix="check the path and the file permissions.") from err
 
 
 class _decoded_lines:
@@ -645,11 +577,8 @@ class _decoded_lines:
             try:
                 text = raw.decode("utf-8")
             except UnicodeDecodeError as err:
-                raise InputError(
-                    f"not a UTF-8 text file (byte {self._offset + err.start} cannot be decoded)",
-                    source=str(self._path),
-                    fix="save the CSV as UTF-8 text.",
-                ) from err
+                raise InputError(f"not a UTF-8 text file (byte {self._offset + err.start} cannot be decoded)",
+                                 source=str(self._path), fix="save the CSV as UTF-8 text.") from err
             if self._offset == 0 and text.startswith("\ufeff"):
                 text = text[1:]
             self._offset += len(raw)
@@ -659,15 +588,8 @@ class _decoded_lines:
 
 # --- writing ----------------------------------------------------------------------------------
 
-
-def write_csv(
-    path: Path,
-    streams: Mapping[int, Stream],
-    layout: Layout,
-    encoding: str = "wide",
-    time_column: str = "t_ns",
-    decimals: int | None = None,
-) -> Path:
+def write_csv(path: Path, streams: Mapping[int, Stream], layout: Layout, encoding: str = "wide",
+              time_column: str = "t_ns", decimals: int | None = None) -> Path:
     """Write the readings as a CSV log plus its sidecar ``<stem>.layout.yaml`` (atomically).
 
     Wide: one row per distinct timestamp of any pad; a pad without a reading at that time has
@@ -677,19 +599,14 @@ def write_csv(
     """
     for name, value, choices in (("encoding", encoding, ENCODINGS), ("time_column", time_column, TIME_COLUMNS)):
         if value not in choices:
-            raise OutputError(
-                f"unknown {name} {value!r} for a {path.suffix} log",
-                source=str(path),
-                fix=f"use one of: {', '.join(choices)}.",
-            )
+            raise OutputError(f"unknown {name} {value!r} for a {path.suffix} log", source=str(path),
+                              fix=f"use one of: {', '.join(choices)}.")
     if encoding == "wide":
         for pad in layout.pads:
             if np.unique(streams[pad.id].t_ns).size != len(streams[pad.id]):
-                raise OutputError(
-                    f"pad {pad.id} has several readings at one timestamp, which a wide CSV cannot hold",
-                    source=str(path),
-                    fix="write a long CSV (encoding 'long') instead.",
-                )
+                raise OutputError(f"pad {pad.id} has several readings at one timestamp, which a wide "
+                                  "CSV cannot hold", source=str(path),
+                                  fix="write a long CSV (encoding 'long') instead.")
     rows = _wide_rows if encoding == "wide" else _long_rows
     with written_atomically(path, binary=False) as f:
         writer = csv.writer(f, lineterminator="\n")
@@ -716,9 +633,8 @@ def _value_text(values: np.ndarray, decimals: int | None) -> list[str]:
     return [repr(v) for v in flat] if decimals is None else [f"{v:.{decimals}f}" for v in flat]
 
 
-def _wide_rows(
-    streams: Mapping[int, Stream], layout: Layout, time_column: str, decimals: int | None
-) -> Iterator[list[list[str]]]:
+def _wide_rows(streams: Mapping[int, Stream], layout: Layout, time_column: str,
+               decimals: int | None) -> Iterator[list[list[str]]]:
     yield [[time_column] + [c for p in layout.pads for c in p.columns]]
     ordered = {}
     for pad in layout.pads:
@@ -728,7 +644,7 @@ def _wide_rows(
     times = np.unique(np.concatenate([streams[p.id].t_ns for p in layout.pads]))
     width = sum(len(p.columns) for p in layout.pads)
     for start in range(0, times.size, WRITE_ROWS):
-        t = times[start : start + WRITE_ROWS]
+        t = times[start:start + WRITE_ROWS]
         cells = np.full((t.size, 1 + width), "", dtype=object)
         cells[:, 0] = _time_text(t, time_column)
         col = 1
@@ -737,24 +653,18 @@ def _wide_rows(
             lo, hi = np.searchsorted(ts, t[0]), np.searchsorted(ts, t[-1], side="right")
             n = len(pad.columns)
             rows = np.searchsorted(t, ts[lo:hi])
-            cells[rows, col : col + n] = np.array(_value_text(vs[lo:hi, :n], decimals), dtype=object).reshape(-1, n)
+            cells[rows, col:col + n] = np.array(_value_text(vs[lo:hi, :n], decimals), dtype=object).reshape(-1, n)
             col += n
         yield cells.tolist()
 
 
-def _long_rows(
-    streams: Mapping[int, Stream], layout: Layout, time_column: str, decimals: int | None
-) -> Iterator[list[list[str]]]:
+def _long_rows(streams: Mapping[int, Stream], layout: Layout, time_column: str,
+               decimals: int | None) -> Iterator[list[list[str]]]:
     yield [[time_column, "pad", "fx", "fy", "fz"]]
     block: list[list[str]] = []
     for k, t, values in messages_in_write_order(streams, layout):
-        block.append(
-            [
-                _time_text(np.array([t]), time_column)[0],
-                str(layout.pads[k].id),
-                *_value_text(np.array(values), decimals),
-            ]
-        )
+        block.append([_time_text(np.array([t]), time_column)[0], str(layout.pads[k].id),
+                      *_value_text(np.array(values), decimals)])
         if len(block) >= WRITE_ROWS:
             yield block
             block = []

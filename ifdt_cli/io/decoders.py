@@ -119,7 +119,7 @@ class JsonForceDecoder(ForceDecoder):
     reference."""
 
     def __init__(self) -> None:
-        self._shape = 0  # the shape the last batch had: a channel keeps one
+        self._shape = 0   # the shape the last batch had: a channel keeps one
 
     def one(self, data: bytes) -> Force:
         return decode_json_force(data)
@@ -158,7 +158,8 @@ def decode_json_force(data: bytes) -> Force:
 def _numbers(obj: dict, keys: tuple[str, str, str], prefix: str) -> Force:
     missing = [prefix + k for k in keys if k not in obj]
     if missing:
-        raise MessageDecodeError(f"lacks field {', '.join(missing)} (expected fx, fy, fz or force.x, force.y, force.z)")
+        raise MessageDecodeError(
+            f"lacks field {', '.join(missing)} (expected fx, fy, fz or force.x, force.y, force.z)")
     values = []
     for k in keys:
         v = obj[k]
@@ -177,7 +178,8 @@ except ImportError:  # pragma: no cover - a future mcap_ros2 may move it
     InvalidSpecification = ValueError
 
 #: what parsing a ros2msg definition raises when the text is malformed
-SCHEMA_ERRORS = (InvalidSpecification, McapError, ValueError, KeyError, IndexError, TypeError, AttributeError)
+SCHEMA_ERRORS = (InvalidSpecification, McapError, ValueError, KeyError, IndexError, TypeError,
+                 AttributeError)
 #: what the pure-Python CDR parser raises on bytes that do not fit the schema
 CDR_ERRORS = (struct.error, IndexError, AttributeError, TypeError, ValueError, UnicodeDecodeError)
 
@@ -217,7 +219,7 @@ class Ros2ForceDecoderFactory(ForceDecoderFactory):
 
 #: bytes after the force vector's x in each fast-decoded type (the torque of a wrench)
 _CDR_TAIL = {"geometry_msgs/msg/WrenchStamped": 48, "geometry_msgs/msg/Vector3Stamped": 24}
-_CDR_LE = (0, 1)  # encapsulation header: plain CDR, little endian
+_CDR_LE = (0, 1)   # encapsulation header: plain CDR, little endian
 
 
 class Ros2ForceDecoder(ForceDecoder):
@@ -242,7 +244,8 @@ class Ros2ForceDecoder(ForceDecoder):
         return self.reference(buffer, starts, ends) if values is None else values
 
 
-def decode_stamped_vectors(buffer: bytes, starts: np.ndarray, ends: np.ndarray, tail: int) -> np.ndarray | None:
+def decode_stamped_vectors(buffer: bytes, starts: np.ndarray, ends: np.ndarray,
+                           tail: int) -> np.ndarray | None:
     """The 3 float64 after a std_msgs/Header in little-endian CDR messages, (n, 3) [N].
 
     Layout after the 4-byte encapsulation header (offsets relative to it, as CDR aligns):

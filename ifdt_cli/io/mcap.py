@@ -79,31 +79,19 @@ except ImportError:  # pragma: no cover - zstandard ships with mcap's usual inst
     ZstdError = McapError
 
 #: what the record parser raises on bytes that are cut short or corrupt
-PARSE_ERRORS = (
-    McapError,
-    struct.error,
-    ValueError,
-    EOFError,
-    RuntimeError,
-    OverflowError,
-    ZstdError,
-    KeyError,
-    IndexError,
-    MemoryError,
-)
+PARSE_ERRORS = (McapError, struct.error, ValueError, EOFError, RuntimeError, OverflowError, ZstdError,
+                KeyError, IndexError, MemoryError)
 
 FORCE_JSON_SCHEMA = {
-    "type": "object",
-    "title": "ifdt force reading [N, pad frame]",
+    "type": "object", "title": "ifdt force reading [N, pad frame]",
     "properties": {k: {"type": "number"} for k in ("fx", "fy", "fz")},
     "required": ["fx", "fy", "fz"],
 }
 NESTED_JSON_SCHEMA = {
-    "type": "object",
-    "title": "ifdt force reading [N, pad frame]",
-    "properties": {
-        "force": {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}, "required": list("xyz")}
-    },
+    "type": "object", "title": "ifdt force reading [N, pad frame]",
+    "properties": {"force": {"type": "object",
+                             "properties": {k: {"type": "number"} for k in "xyz"},
+                             "required": list("xyz")}},
     "required": ["force"],
 }
 
@@ -124,17 +112,15 @@ float64 z
 """
 ROS2_MSGDEFS = {
     "geometry_msgs/msg/WrenchStamped": "std_msgs/Header header\ngeometry_msgs/Wrench wrench\n"
-    + _HEADER_DEFS
-    + "================================================================================\n"
-    "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n" + _VECTOR3_DEF,
-    "geometry_msgs/msg/Vector3Stamped": "std_msgs/Header header\ngeometry_msgs/Vector3 vector\n"
-    + _HEADER_DEFS
+    + _HEADER_DEFS + "================================================================================\n"
+    "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n"
     + _VECTOR3_DEF,
+    "geometry_msgs/msg/Vector3Stamped": "std_msgs/Header header\ngeometry_msgs/Vector3 vector\n"
+    + _HEADER_DEFS + _VECTOR3_DEF,
 }
 
 
 # --- reading ----------------------------------------------------------------------------------
-
 
 class _Bounded:
     """A binary file whose reads never ask for more than what is left: a corrupt length field
@@ -167,7 +153,8 @@ class _Walk:
         self.file.seek(0)
         source = _Bounded(self.file, self.size)
         # a record claiming more bytes than the file has is a cut file, not a reason to read on
-        reader = StreamReader(source, validate_crcs=True, emit_chunks=self.emit_chunks, record_size_limit=self.size)
+        reader = StreamReader(source, validate_crcs=True, emit_chunks=self.emit_chunks,
+                              record_size_limit=self.size)
         try:
             for record in reader.records:
                 self.good_bytes = source.position
@@ -176,7 +163,8 @@ class _Walk:
             self.error = err
             # a record cut short by the end of the file fails in many ways (short read, bad
             # decompression, CRC): that the reader got to the end is what says "truncated"
-            self.truncated = isinstance(err, (EndOfFile, RecordLengthLimitExceeded)) or source.position >= self.size
+            self.truncated = (isinstance(err, (EndOfFile, RecordLengthLimitExceeded))
+                              or source.position >= self.size)
 
     def damage(self, n_messages: int) -> str | None:
         """A sentence saying where reading stopped, None if the file was read to its end."""
@@ -197,17 +185,14 @@ def _open(path: Path) -> IO[bytes]:
     try:
         f = path.open("rb")
     except OSError as err:
-        raise InputError(
-            f"cannot open the log ({err.strerror})", source=str(path), fix="check the path and the file permissions."
-        ) from err
+        raise InputError(f"cannot open the log ({err.strerror})", source=str(path),
+                         fix="check the path and the file permissions.") from err
     if f.read(len(MAGIC)) != MAGIC:
         f.close()
-        raise InputError(
-            "not an MCAP file (it does not start with the MCAP magic bytes)",
-            source=str(path),
-            fix="give an MCAP file (.mcap) or a CSV log (.csv); a file that was "
-            "renamed to .mcap is not converted by that.",
-        )
+        raise InputError("not an MCAP file (it does not start with the MCAP magic bytes)",
+                         source=str(path),
+                         fix="give an MCAP file (.mcap) or a CSV log (.csv); a file that was "
+                         "renamed to .mcap is not converted by that.")
     return f
 
 
@@ -255,17 +240,14 @@ def _indexed_catalog(f: IO[bytes], size: int) -> _Catalog | None:
         chunks = sorted(summary.chunk_indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
         if any(c.chunk_start_offset + c.chunk_length + c.message_index_length > size for c in chunks):
             return None
-        catalog = _Catalog(
-            header=reader.get_header(),
-            schemas=dict(summary.schemas),
-            channels=dict(summary.channels),
-            chunks=chunks,
-            counts={c: summary.statistics.channel_message_counts.get(c, 0) for c in summary.channels},
-        )
+        catalog = _Catalog(header=reader.get_header(), schemas=dict(summary.schemas),
+                           channels=dict(summary.channels), chunks=chunks,
+                           counts={c: summary.statistics.channel_message_counts.get(c, 0)
+                                   for c in summary.channels})
         for record in reader.iter_metadata():
             catalog.metadata.setdefault(record.name, dict(record.metadata))
         return catalog
-    except (*PARSE_ERRORS, OSError):  # no footer, a summary cut or garbled: walk the file instead
+    except (*PARSE_ERRORS, OSError):   # no footer, a summary cut or garbled: walk the file instead
         return None
 
 
@@ -340,7 +322,7 @@ def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
         position = 0
         while position + 15 <= len(data):
             opcode, length, channel, records = struct.unpack_from("<BQHI", data, position)
-            body = data[position + 15 : position + 15 + records]
+            body = data[position + 15: position + 15 + records]
             position += 9 + length
             if opcode != MESSAGE_INDEX_OPCODE or not body:
                 continue
@@ -356,7 +338,7 @@ def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
                 _message_offsets(data, 0, offsets)
                 channel, log_time, _, _ = _message_fields(data, np.array(offsets, dtype=np.int64))
             except PARSE_ERRORS:
-                break  # a damaged chunk: what came before it is what info can say
+                break   # a damaged chunk: what came before it is what info can say
             for c in np.unique(channel).tolist():
                 _widen(catalog, c, log_time[channel == c])
 
@@ -398,11 +380,9 @@ class McapLog(LogReader):
             return None
         if LAYOUT_KEY not in record:
             keys = ", ".join(sorted(record)) or "none"
-            raise InputError(
-                f"metadata record {LAYOUT_RECORD} has no key {LAYOUT_KEY!r} (its keys: {keys})",
-                source=str(self.path),
-                fix="store the layout YAML under the key 'yaml', or give --layout.",
-            )
+            raise InputError(f"metadata record {LAYOUT_RECORD} has no key {LAYOUT_KEY!r} "
+                             f"(its keys: {keys})", source=str(self.path),
+                             fix="store the layout YAML under the key 'yaml', or give --layout.")
         return record[LAYOUT_KEY]
 
     def describe(self) -> LogInfo:
@@ -416,15 +396,9 @@ class McapLog(LogReader):
         for channel in sorted(catalog.channels.values(), key=lambda c: (c.topic, c.id)):
             schema = catalog.schemas.get(channel.schema_id) if channel.schema_id else None
             kind = channel.message_encoding + (f" {schema.name}" if schema and schema.name else "")
-            infos.append(
-                StreamInfo(
-                    name=channel.topic,
-                    kind=kind,
-                    count=catalog.counts.get(channel.id, 0),
-                    first_ns=catalog.firsts.get(channel.id),
-                    last_ns=catalog.lasts.get(channel.id),
-                )
-            )
+            infos.append(StreamInfo(name=channel.topic, kind=kind, count=catalog.counts.get(channel.id, 0),
+                                    first_ns=catalog.firsts.get(channel.id),
+                                    last_ns=catalog.lasts.get(channel.id)))
         notes = []
         header = catalog.header
         if header is not None and (header.profile or header.library):
@@ -434,7 +408,8 @@ class McapLog(LogReader):
         others = sorted(set(catalog.metadata) - {LAYOUT_RECORD})
         if others:
             notes.append(f"metadata records: {', '.join(others)}")
-        return LogInfo(source=self.path, format="MCAP", streams=tuple(infos), notes=tuple(notes), damage=catalog.damage)
+        return LogInfo(source=self.path, format="MCAP", streams=tuple(infos), notes=tuple(notes),
+                       damage=catalog.damage)
 
     def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
         """Readings of every layout pad from its topic, in log-time order, about ``readings``
@@ -448,65 +423,54 @@ class McapLog(LogReader):
             self.damage = catalog.damage
             damage_note = f" The file is damaged: {catalog.damage}." if catalog.damage else ""
             if catalog.damage and catalog.n_messages == 0:
-                raise InputError(
-                    f"no message could be read ({catalog.damage})",
-                    source=str(self.path),
-                    fix="the file holds no readable data; record the trial again or recover it with `mcap recover`.",
-                )
+                raise InputError(f"no message could be read ({catalog.damage})", source=str(self.path),
+                                 fix="the file holds no readable data; record the trial again or "
+                                 "recover it with `mcap recover`.")
             by_topic = catalog.by_topic()
             absent = [p for p in layout.pads if p.topic not in by_topic]
             if absent:
                 names = ", ".join(f"{p.topic} (pad {p.id})" for p in absent)
                 have = ", ".join(catalog.topics()) or "none"
-                raise InputError(
-                    f"the log has no topic {names}; its topics are: {have}.{damage_note}",
-                    source=str(self.path),
-                    fix="set each pad's `topic` in the layout to the topic that carries "
-                    "its force, or give the layout that belongs to this log.",
-                )
+                raise InputError(f"the log has no topic {names}; its topics are: {have}.{damage_note}",
+                                 source=str(self.path),
+                                 fix="set each pad's `topic` in the layout to the topic that carries "
+                                 "its force, or give the layout that belongs to this log.")
             factories = make_factories()
             pads: dict[int, _PadChannel] = {}
             for pad in layout.pads:
                 for channel in by_topic[pad.topic]:
-                    pads[channel.id] = _PadChannel(pad.id, pad.topic, self._decoder(channel, catalog, factories))
+                    pads[channel.id] = _PadChannel(pad.id, pad.topic,
+                                                   self._decoder(channel, catalog, factories))
             for pad in layout.pads:
                 if not any(catalog.counts.get(c.id, 0) for c in by_topic[pad.topic]):
-                    raise InputError(
-                        f"topic {pad.topic} (pad {pad.id}) has no messages.{damage_note}",
-                        source=str(self.path),
-                        fix="check that the sensor of this pad was recording, or remove the pad from the layout.",
-                    )
-            batches = (
-                self._indexed_batches(f, catalog, pads, readings)
-                if catalog.chunks is not None
-                else self._walked_batches(f, pads)
-            )
+                    raise InputError(f"topic {pad.topic} (pad {pad.id}) has no messages.{damage_note}",
+                                     source=str(self.path),
+                                     fix="check that the sensor of this pad was recording, or remove "
+                                     "the pad from the layout.")
+            batches = (self._indexed_batches(f, catalog, pads, readings) if catalog.chunks is not None
+                       else self._walked_batches(f, pads))
             yield from messages_in_time_order(batches, layout.pad_ids, readings)
 
-    def _decoder(self, channel: Channel, catalog: _Catalog, factories: tuple[ForceDecoderFactory, ...]) -> ForceDecoder:
+    def _decoder(self, channel: Channel, catalog: _Catalog,
+                 factories: tuple[ForceDecoderFactory, ...]) -> ForceDecoder:
         schema = catalog.schemas.get(channel.schema_id) if channel.schema_id else None
         schema_name = f"schema {schema.name!r} ({schema.encoding})" if schema else "no schema"
         for factory in factories:
             try:
                 decoder = factory.decoder_for(channel.message_encoding, schema)
             except SchemaDecodeError as err:
-                raise InputError(
-                    f"topic {channel.topic} has a {schema_name} that cannot be parsed ({err})",
-                    source=str(self.path),
-                    fix="record the topic with a complete message definition.",
-                ) from err
+                raise InputError(f"topic {channel.topic} has a {schema_name} that cannot be parsed "
+                                 f"({err})", source=str(self.path),
+                                 fix="record the topic with a complete message definition.") from err
             if decoder is not None:
                 return decoder
-        raise InputError(
-            f"topic {channel.topic} has message encoding {channel.message_encoding!r} "
-            f"with {schema_name}, which ifdt cannot read",
-            source=str(self.path),
-            fix=f"record the pad forces in one of the supported formats: {supported_formats()}.",
-        )
+        raise InputError(f"topic {channel.topic} has message encoding {channel.message_encoding!r} "
+                         f"with {schema_name}, which ifdt cannot read", source=str(self.path),
+                         fix="record the pad forces in one of the supported formats: "
+                         f"{supported_formats()}.")
 
-    def _indexed_batches(
-        self, f: IO[bytes], catalog: _Catalog, pads: dict[int, _PadChannel], readings: int
-    ) -> Iterator[tuple[dict[int, Stream], int | None]]:
+    def _indexed_batches(self, f: IO[bytes], catalog: _Catalog, pads: dict[int, _PadChannel],
+                         readings: int) -> Iterator[tuple[dict[int, Stream], int | None]]:
         """Groups of chunks (log-time order) of about ``readings`` messages: the readings of the
         layout's channels, decoded a group at a time, and the time before which every reading
         has been delivered (the next chunk's start)."""
@@ -517,21 +481,17 @@ class McapLog(LogReader):
         size = read = 0
         for k, index in enumerate(chunks):
             if index.message_index_offsets and not wanted & set(index.message_index_offsets):
-                continue  # the chunk holds none of the layout's topics
+                continue   # the chunk holds none of the layout's topics
             try:
                 data = _read_chunk(f, index)
                 read += _message_offsets(data, size, offsets)
             except PARSE_ERRORS as err:
-                self.damage = _damage(
-                    "damaged", read, index.chunk_start_offset, self.path.stat().st_size, f"{type(err).__name__}: {err}"
-                )
+                self.damage = _damage("damaged", read, index.chunk_start_offset,
+                                      self.path.stat().st_size, f"{type(err).__name__}: {err}")
                 if read == 0:
-                    raise InputError(
-                        f"no message could be read ({self.damage})",
-                        source=str(self.path),
-                        fix="the file holds no readable data; record the trial again "
-                        "or recover it with `mcap recover`.",
-                    ) from err
+                    raise InputError(f"no message could be read ({self.damage})", source=str(self.path),
+                                     fix="the file holds no readable data; record the trial again "
+                                     "or recover it with `mcap recover`.") from err
                 # the messages of a chunk that fails are not counted: keep those before it
                 offsets = [o for o in offsets if o < size]
                 break
@@ -554,9 +514,8 @@ class McapLog(LogReader):
                 block[cid] = pads[cid].decode(self.path, data, log_time[mine], starts[mine], ends[mine])
         return _by_pad(block, pads)
 
-    def _walked_batches(
-        self, f: IO[bytes], pads: dict[int, _PadChannel]
-    ) -> Iterator[tuple[dict[int, Stream], int | None]]:
+    def _walked_batches(self, f: IO[bytes],
+                        pads: dict[int, _PadChannel]) -> Iterator[tuple[dict[int, Stream], int | None]]:
         """Messages in file order, a batch every BLOCK_READINGS messages, up to the damage."""
         walk = _Walk(f, self.path.stat().st_size)
         pending: dict[int, list[Message]] = {c: [] for c in pads}
@@ -571,7 +530,8 @@ class McapLog(LogReader):
                     count = 0
         yield _by_pad(self._decode_walked(pending, pads), pads), None
 
-    def _decode_walked(self, pending: dict[int, list[Message]], pads: dict[int, _PadChannel]) -> dict[int, Stream]:
+    def _decode_walked(self, pending: dict[int, list[Message]],
+                       pads: dict[int, _PadChannel]) -> dict[int, Stream]:
         out = {}
         for cid, messages in pending.items():
             if messages:
@@ -592,15 +552,15 @@ class _PadChannel:
     decoder: ForceDecoder
     decoded: int = 0
 
-    def decode(self, path: Path, buffer: bytes, log_time: np.ndarray, starts: np.ndarray, ends: np.ndarray) -> Stream:
+    def decode(self, path: Path, buffer: bytes, log_time: np.ndarray, starts: np.ndarray,
+               ends: np.ndarray) -> Stream:
         try:
             values = self.decoder.many(buffer, starts, ends)
         except MessageDecodeError as err:
-            raise InputError(
-                f"message {self.decoded + err.index} (counting from 0) on topic {self.topic} {err}",
-                source=str(path),
-                fix=f"record each force message in one of the supported formats: {supported_formats()}.",
-            ) from err
+            raise InputError(f"message {self.decoded + err.index} (counting from 0) on topic "
+                             f"{self.topic} {err}", source=str(path),
+                             fix="record each force message in one of the supported formats: "
+                             f"{supported_formats()}.") from err
         self.decoded += len(starts)
         return Stream(t_ns=log_time, values=values)
 
@@ -625,23 +585,15 @@ def _layout_note(record: dict[str, str], path: Path) -> str:
 
 # --- writing ----------------------------------------------------------------------------------
 
-
-def write_mcap(
-    path: Path, streams: Mapping[int, Stream], layout: Layout, encoding: str = "json", settings: dict | None = None
-) -> Path:
+def write_mcap(path: Path, streams: Mapping[int, Stream], layout: Layout, encoding: str = "json",
+               settings: dict | None = None) -> Path:
     """Write the readings as an MCAP log (atomically); settings go into ``ifdt.simulation``."""
     if encoding not in ENCODINGS:
-        raise OutputError(
-            f"unknown encoding {encoding!r} for a {path.suffix} log",
-            source=str(path),
-            fix=f"use one of: {', '.join(ENCODINGS)}.",
-        )
+        raise OutputError(f"unknown encoding {encoding!r} for a {path.suffix} log", source=str(path),
+                          fix=f"use one of: {', '.join(ENCODINGS)}.")
     if any(s.t_ns.size and s.t_ns.min() < 0 for s in streams.values()):
-        raise OutputError(
-            "MCAP log times cannot be negative",
-            source=str(path),
-            fix="shift the timestamps so that they start at 0 or later.",
-        )
+        raise OutputError("MCAP log times cannot be negative", source=str(path),
+                          fix="shift the timestamps so that they start at 0 or later.")
     with written_atomically(path, binary=True) as f:
         (_write_ros2 if encoding.startswith("ros2") else _write_json)(f, streams, layout, encoding, settings)
     return path
@@ -654,9 +606,8 @@ def _metadata(layout: Layout, settings: dict | None) -> list[tuple[str, dict[str
     return records
 
 
-def _write_json(
-    f: IO[bytes], streams: Mapping[int, Stream], layout: Layout, encoding: str, settings: dict | None
-) -> None:
+def _write_json(f: IO[bytes], streams: Mapping[int, Stream], layout: Layout, encoding: str,
+                settings: dict | None) -> None:
     from mcap.writer import CompressionType, Writer
 
     nested = encoding == "json-nested"
@@ -665,28 +616,27 @@ def _write_json(
     for name, data in _metadata(layout, settings):
         writer.add_metadata(name, data)
     schema = NESTED_JSON_SCHEMA if nested else FORCE_JSON_SCHEMA
-    schema_id = writer.register_schema(
-        "ifdt/ForceNested" if nested else "ifdt/Force", "jsonschema", json.dumps(schema).encode()
-    )
-    channels = [writer.register_channel(p.topic, "json", schema_id, {"pad_id": str(p.id)}) for p in layout.pads]
+    schema_id = writer.register_schema("ifdt/ForceNested" if nested else "ifdt/Force",
+                                       "jsonschema", json.dumps(schema).encode())
+    channels = [writer.register_channel(p.topic, "json", schema_id, {"pad_id": str(p.id)})
+                for p in layout.pads]
     sequence = [0] * len(layout.pads)
     for k, log_time, (x, y, z) in messages_in_write_order(streams, layout):
         # float repr round-trips exactly through JSON
         msg = {"force": {"x": x, "y": y, "z": z}} if nested else {"fx": x, "fy": y, "fz": z}
-        writer.add_message(
-            channels[k], log_time=log_time, publish_time=log_time, sequence=sequence[k], data=json.dumps(msg).encode()
-        )
+        writer.add_message(channels[k], log_time=log_time, publish_time=log_time,
+                           sequence=sequence[k], data=json.dumps(msg).encode())
         sequence[k] += 1
     writer.finish()
 
 
-def _write_ros2(
-    f: IO[bytes], streams: Mapping[int, Stream], layout: Layout, encoding: str, settings: dict | None
-) -> None:
+def _write_ros2(f: IO[bytes], streams: Mapping[int, Stream], layout: Layout, encoding: str,
+                settings: dict | None) -> None:
     from mcap.writer import CompressionType
     from mcap_ros2.writer import Writer
 
-    datatype = "geometry_msgs/msg/Vector3Stamped" if encoding == "ros2-vector3" else "geometry_msgs/msg/WrenchStamped"
+    datatype = "geometry_msgs/msg/Vector3Stamped" if encoding == "ros2-vector3" \
+        else "geometry_msgs/msg/WrenchStamped"
     writer = Writer(f, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
     for name, data in _metadata(layout, settings):
         writer.add_metadata(name, data)
@@ -698,9 +648,11 @@ def _write_ros2(
         header = {"stamp": {"sec": sec, "nanosec": nanosec}, "frame_id": f"pad{pad.id}"}
         vector = {"x": x, "y": y, "z": z}
         if datatype.endswith("WrenchStamped"):
-            msg = {"header": header, "wrench": {"force": vector, "torque": {"x": 0.0, "y": 0.0, "z": 0.0}}}
+            msg = {"header": header, "wrench": {"force": vector,
+                                                "torque": {"x": 0.0, "y": 0.0, "z": 0.0}}}
         else:
             msg = {"header": header, "vector": vector}
-        writer.write_message(pad.topic, schema, msg, log_time=log_time, publish_time=log_time, sequence=sequence[k])
+        writer.write_message(pad.topic, schema, msg, log_time=log_time, publish_time=log_time,
+                             sequence=sequence[k])
         sequence[k] += 1
     writer.finish()

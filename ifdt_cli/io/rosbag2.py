@@ -87,12 +87,10 @@ class Rosbag2Log(LogReader):
         try:
             reader = Reader(self.path)
             reader.open()
-        except Exception as err:  # rosbags: ReaderError, yaml, sqlite3 and KeyError alike
-            raise InputError(
-                f"not a readable ROS 2 bag ({type(err).__name__}: {err})",
-                source=str(self.path),
-                fix="give a bag folder with its metadata.yaml, or a .db3 bag written by ROS 2 (rosbag2) or rosbags.",
-            ) from err
+        except Exception as err:   # rosbags: ReaderError, yaml, sqlite3 and KeyError alike
+            raise InputError(f"not a readable ROS 2 bag ({type(err).__name__}: {err})", source=str(self.path),
+                             fix="give a bag folder with its metadata.yaml, or a .db3 bag written by "
+                             "ROS 2 (rosbag2) or rosbags.") from err
         return reader
 
     def _storage(self) -> str:
@@ -110,11 +108,8 @@ class Rosbag2Log(LogReader):
         try:
             info = load_yaml((self.path / METADATA_FILE).read_text())["rosbag2_bagfile_information"]
         except (OSError, yaml.YAMLError, KeyError, TypeError) as err:
-            raise InputError(
-                f"{METADATA_FILE} cannot be read ({err})",
-                source=str(self.path),
-                fix="give a bag folder as ROS 2 or rosbags wrote it.",
-            ) from err
+            raise InputError(f"{METADATA_FILE} cannot be read ({err})", source=str(self.path),
+                             fix="give a bag folder as ROS 2 or rosbags wrote it.") from err
         return (info.get("custom_data") or {}).get(LAYOUT_KEY)
 
     def describe(self) -> LogInfo:
@@ -125,16 +120,10 @@ class Rosbag2Log(LogReader):
             for connection, timestamp, _ in reader.messages():
                 span = spans.setdefault(connection.topic, [timestamp, timestamp])
                 span[0], span[1] = min(span[0], timestamp), max(span[1], timestamp)
-            infos = tuple(
-                StreamInfo(
-                    name=topic,
-                    kind=f"cdr {info.msgtype}",
-                    count=info.msgcount,
-                    first_ns=spans.get(topic, [None, None])[0],
-                    last_ns=spans.get(topic, [None, None])[1],
-                )
-                for topic, info in sorted(reader.topics.items())
-            )
+            infos = tuple(StreamInfo(name=topic, kind=f"cdr {info.msgtype}", count=info.msgcount,
+                                     first_ns=spans.get(topic, [None, None])[0],
+                                     last_ns=spans.get(topic, [None, None])[1])
+                          for topic, info in sorted(reader.topics.items()))
             notes = [f"storage {self._storage()}, {reader.message_count} messages"]
         finally:
             reader.close()
@@ -143,7 +132,8 @@ class Rosbag2Log(LogReader):
         sidecar = sidecar_layout_path(self.path)
         if sidecar.exists():
             notes.append(f"sidecar layout: {sidecar.name}")
-        return LogInfo(source=self.path, format=f"{self.format} ({self._storage()})", streams=infos, notes=tuple(notes))
+        return LogInfo(source=self.path, format=f"{self.format} ({self._storage()})", streams=infos,
+                       notes=tuple(notes))
 
     def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
         """Readings of every layout pad from its topic, in timestamp order."""
@@ -153,35 +143,28 @@ class Rosbag2Log(LogReader):
             absent = [p for p in layout.pads if p.topic not in topics]
             if absent:
                 names = ", ".join(f"{p.topic} (pad {p.id})" for p in absent)
-                raise InputError(
-                    f"the bag has no topic {names}; its topics are: {', '.join(sorted(topics)) or 'none'}",
-                    source=str(self.path),
-                    fix="set each pad's `topic` in the layout to the topic that carries its "
-                    "force, or give the layout that belongs to this bag.",
-                )
+                raise InputError(f"the bag has no topic {names}; its topics are: "
+                                 f"{', '.join(sorted(topics)) or 'none'}", source=str(self.path),
+                                 fix="set each pad's `topic` in the layout to the topic that carries its "
+                                 "force, or give the layout that belongs to this bag.")
             typestore = _typestore()
             pads, decoders = {}, {}
             for pad in layout.pads:
                 info = topics[pad.topic]
                 if info.msgtype not in ROS2_FORCE_FIELDS:
-                    raise InputError(
-                        f"topic {pad.topic} has type {info.msgtype}, which ifdt cannot read",
-                        source=str(self.path),
-                        fix=f"record the pad forces in one of the supported formats: {SUPPORTED}.",
-                    )
+                    raise InputError(f"topic {pad.topic} has type {info.msgtype}, which ifdt cannot read",
+                                     source=str(self.path),
+                                     fix=f"record the pad forces in one of the supported formats: {SUPPORTED}.")
                 if info.msgcount == 0:
-                    raise InputError(
-                        f"topic {pad.topic} (pad {pad.id}) has no messages",
-                        source=str(self.path),
-                        fix="check that the sensor of this pad was recording, or remove the pad from the layout.",
-                    )
+                    raise InputError(f"topic {pad.topic} (pad {pad.id}) has no messages", source=str(self.path),
+                                     fix="check that the sensor of this pad was recording, or remove the "
+                                     "pad from the layout.")
                 for connection in info.connections:
                     pads[connection.id] = pad
                     decoders[connection.id] = _BagDecoder(connection.msgtype, typestore)
             connections = [c for c in reader.connections if c.id in pads]
-            yield from messages_in_time_order(
-                self._batches(reader, connections, pads, decoders, readings), layout.pad_ids, readings
-            )
+            yield from messages_in_time_order(self._batches(reader, connections, pads, decoders, readings),
+                                              layout.pad_ids, readings)
         finally:
             reader.close()
 
@@ -198,11 +181,9 @@ class Rosbag2Log(LogReader):
                 try:
                     values = decoders[cid].many(b"".join(d for _, d in messages), ends - sizes, ends)
                 except MessageDecodeError as err:
-                    raise InputError(
-                        f"message {decoded.get(cid, 0) + err.index} (counting from 0) on topic {pads[cid].topic} {err}",
-                        source=str(self.path),
-                        fix=f"record each force message as {SUPPORTED}.",
-                    ) from err
+                    raise InputError(f"message {decoded.get(cid, 0) + err.index} (counting from 0) on topic "
+                                     f"{pads[cid].topic} {err}", source=str(self.path),
+                                     fix=f"record each force message as {SUPPORTED}.") from err
                 decoded[cid] = decoded.get(cid, 0) + len(messages)
                 times = np.array([t for t, _ in messages], dtype=np.int64)
                 parts.setdefault(pads[cid].id, []).append(Stream(times, values))
@@ -218,24 +199,19 @@ class Rosbag2Log(LogReader):
         yield flush(), None
 
 
-def write_rosbag2(
-    path: Path, streams: Mapping[int, Stream], layout: Layout, storage: str = "mcap", encoding: str = "ros2"
-) -> Path:
+def write_rosbag2(path: Path, streams: Mapping[int, Stream], layout: Layout, storage: str = "mcap",
+                  encoding: str = "ros2") -> Path:
     """Write the readings as a ROS 2 bag folder through rosbags (``storage`` mcap or sqlite3;
     ``encoding`` ros2 for WrenchStamped, ros2-vector3 for Vector3Stamped), the layout in its
     custom data. The bag is written beside ``path`` and moved there when complete."""
     from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 
     if storage not in STORAGES:
-        raise OutputError(
-            f"unknown storage {storage!r} for a ROS 2 bag", source=str(path), fix=f"use one of: {', '.join(STORAGES)}."
-        )
+        raise OutputError(f"unknown storage {storage!r} for a ROS 2 bag", source=str(path),
+                          fix=f"use one of: {', '.join(STORAGES)}.")
     if path.exists():
-        raise OutputError(
-            "exists already; a bag folder is never overwritten",
-            source=str(path),
-            fix="remove it or choose another name.",
-        )
+        raise OutputError("exists already; a bag folder is never overwritten", source=str(path),
+                          fix="remove it or choose another name.")
     typestore = _typestore()
     msgtype = "geometry_msgs/msg/Vector3Stamped" if encoding == "ros2-vector3" else "geometry_msgs/msg/WrenchStamped"
     types = typestore.types
@@ -248,26 +224,19 @@ def write_rosbag2(
             connections = [writer.add_connection(p.topic, msgtype, typestore=typestore) for p in layout.pads]
             for k, t, (x, y, z) in messages_in_write_order(streams, layout):
                 sec, nanosec = divmod(t, 1_000_000_000)
-                header = types["std_msgs/msg/Header"](
-                    stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
-                    frame_id=f"pad{layout.pads[k].id}",
-                )
+                header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
+                                                      frame_id=f"pad{layout.pads[k].id}")
                 vector = types["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)
                 if msgtype.endswith("WrenchStamped"):
                     zero = types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0)
-                    msg = types[msgtype](
-                        header=header, wrench=types["geometry_msgs/msg/Wrench"](force=vector, torque=zero)
-                    )
+                    msg = types[msgtype](header=header, wrench=types["geometry_msgs/msg/Wrench"](force=vector, torque=zero))
                 else:
                     msg = types[msgtype](header=header, vector=vector)
                 writer.write(connections[k], t, typestore.serialize_cdr(msg, msgtype))
         bag.rename(path)
     except (WriterError, OSError) as err:
-        raise OutputError(
-            f"cannot write the bag ({err})",
-            source=str(path),
-            fix="check that the folder is writable and the disk not full.",
-        ) from err
+        raise OutputError(f"cannot write the bag ({err})", source=str(path),
+                          fix="check that the folder is writable and the disk not full.") from err
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     return path

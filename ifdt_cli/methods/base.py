@@ -57,9 +57,8 @@ class Method(ABC):
         return {}
 
     @abstractmethod
-    def solve(
-        self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray, **options: Any
-    ) -> MethodOutput:
+    def solve(self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
+              **options: Any) -> MethodOutput:
         """Decompose valid samples.
 
         forces: (S, N, d) [N, object frame]; contact_positions: (N, d) [m, object frame];
@@ -84,7 +83,7 @@ class _Registry(Mapping):
         if name not in self._loaded:
             module, _, qualname = self._paths[name].partition(":")
             cls = getattr(import_module(module), qualname)
-            if name not in self._loaded:  # the import may have registered it already
+            if name not in self._loaded:   # the import may have registered it already
                 self._loaded[name] = cls()
         return self._loaded[name]
 
@@ -95,14 +94,12 @@ class _Registry(Mapping):
         return len(self._paths)
 
 
-METHODS = _Registry(
-    {
-        "ifdt": "ifdt_cli.methods.ifdt:Ifdt",
-        "vl": "ifdt_cli.methods.vl:VirtualLinkage",
-        "yn": "ifdt_cli.methods.yn:YoshikawaNagai",
-        "two-finger": "ifdt_cli.methods.two_finger:TwoFinger",
-    }
-)
+METHODS = _Registry({
+    "ifdt": "ifdt_cli.methods.ifdt:Ifdt",
+    "vl": "ifdt_cli.methods.vl:VirtualLinkage",
+    "yn": "ifdt_cli.methods.yn:YoshikawaNagai",
+    "two-finger": "ifdt_cli.methods.two_finger:TwoFinger",
+})
 
 
 def register(cls: type[Method]) -> type[Method]:
@@ -119,7 +116,8 @@ def get_method(name: str) -> Method:
     return METHODS[name]
 
 
-def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "ifdt", **options: Any) -> Decomposition:
+def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "ifdt",
+              **options: Any) -> Decomposition:
     """Decompose interaction forces into compensating and manipulating forces.
 
     forces: (S, N, d) or (N, d) [N, object frame]; samples with any non-finite value get status
@@ -135,15 +133,12 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     if f.ndim != 3 or r.ndim != 2 or f.shape[1:] != r.shape or r.shape[1] not in (2, 3):
         raise MethodError(
             f"forces of shape {f.shape} do not match contact positions of shape {r.shape}",
-            fix="pass forces as (samples, contacts, d) and positions as (contacts, d) with d = 2 or 3.",
-        )
+            fix="pass forces as (samples, contacts, d) and positions as (contacts, d) with d = 2 or 3.")
     impl.check(r.shape[0], r.shape[1])
     unknown = set(options) - set(impl.defaults)
     if unknown:
-        raise MethodError(
-            f"method '{method}' has no option {', '.join(sorted(unknown))}",
-            fix=f"its options are: {', '.join(impl.defaults) or 'none'}.",
-        )
+        raise MethodError(f"method '{method}' has no option {', '.join(sorted(unknown))}",
+                          fix=f"its options are: {', '.join(impl.defaults) or 'none'}.")
     opts = {**impl.defaults, **options}
     s = f.shape[0]
     valid = np.all(np.isfinite(f), axis=(1, 2))
@@ -155,10 +150,8 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     fc = np.full(f.shape, np.nan)
     iterations = np.zeros(s, dtype=np.int64)
     solve_us = np.zeros(s)
-    diagnostics = {
-        key: np.full(s, _missing_value(kind), dtype=object if kind is str else kind)
-        for key, kind in impl.diagnostic_columns.items()
-    }
+    diagnostics = {key: np.full(s, _missing_value(kind), dtype=object if kind is str else kind)
+                   for key, kind in impl.diagnostic_columns.items()}
     if index.size:
         start = time.perf_counter()
         out = impl.solve(f[index], r, restart, **opts)
@@ -173,24 +166,15 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     # a solution that is not finite is no solution: the sample failed, the others stand
     status[(status == OK) & ~np.all(np.isfinite(fc), axis=(1, 2))] = FAILED
     ok = status == OK
-    for key, kind in impl.diagnostic_columns.items():  # a failed sample certifies nothing
+    for key, kind in impl.diagnostic_columns.items():   # a failed sample certifies nothing
         diagnostics[key][~ok] = _missing_value(kind)
     fc[~ok] = np.nan
     fm = f - fc
     objective, violation = _squares(f, fc, fm, ok)
-    return Decomposition(
-        method=impl.name,
-        forces=f,
-        compensating=fc,
-        manipulating=fm,
-        status=status,
-        objective=objective,
-        bound_violation=violation,
-        iterations=iterations,
-        solve_us=solve_us,
-        diagnostics=diagnostics,
-        options=opts,
-    )
+    return Decomposition(method=impl.name, forces=f, compensating=fc, manipulating=fm,
+                         status=status, objective=objective, bound_violation=violation,
+                         iterations=iterations, solve_us=solve_us, diagnostics=diagnostics,
+                         options=opts)
 
 
 def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +185,7 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
     user sees no overflow warnings.
     """
     largest = np.max(np.abs(np.where(np.isfinite(f), f, 0.0)), axis=(1, 2))
-    exponent = np.frexp(largest)[1] - 1  # 2**exponent <= largest < 2**(exponent + 1)
+    exponent = np.frexp(largest)[1] - 1             # 2**exponent <= largest < 2**(exponent + 1)
     unit = np.ldexp(1.0, exponent)[:, None, None]
     with np.errstate(over="ignore", invalid="ignore"):
         fs, fcs, fms = f / unit, fc / unit, fm / unit

@@ -13,30 +13,15 @@ class Ifdt(Method):
     name = "ifdt"
     summary = "IFDT: maximal compensating forces under the bounding constraint (eqs. 9-11), certified"
     defaults = {"solver": "batch", "branch_nodes": BRANCH_NODES}
-    diagnostic_columns = {
-        "upper_bound": float,
-        "gap": float,
-        "certified": bool,
-        "runner_up": float,
-        "margin": float,
-        "switch": bool,
-    }
+    diagnostic_columns = {"upper_bound": float, "gap": float, "certified": bool, "runner_up": float,
+                          "margin": float, "switch": bool}
 
     def solve(self, forces, contact_positions, restart, solver="batch", branch_nodes=BRANCH_NODES):
         if solver not in SOLVERS:
             raise MethodError(f"unknown IFDT solver '{solver}'", fix=f"use one of: {', '.join(SOLVERS)}.")
         out = solve_ifdt(forces, contact_positions, restart, solver=solver, branch_nodes=int(branch_nodes))
-        return MethodOutput(
-            compensating=out.compensating,
-            status=out.status,
-            iterations=out.iterations,
-            solve_us=out.solve_us,
-            diagnostics={
-                "upper_bound": out.upper_bound,
-                "gap": out.gap,
-                "certified": out.certified,
-                "runner_up": out.runner_up,
-                "margin": out.margin,
-                "switch": out.switch,
-            },
-        )
+        return MethodOutput(compensating=out.compensating, status=out.status, iterations=out.iterations,
+                            solve_us=out.solve_us,
+                            diagnostics={"upper_bound": out.upper_bound, "gap": out.gap,
+                                         "certified": out.certified, "runner_up": out.runner_up,
+                                         "margin": out.margin, "switch": out.switch})

@@ -15,8 +15,8 @@ def two_finger_alpha(forces: np.ndarray, contact_positions: np.ndarray) -> tuple
     """
     e12 = contact_positions[1] - contact_positions[0]
     e12 = e12 / np.linalg.norm(e12)
-    k1 = forces[:, 0] @ e12  # finger 1 pushing towards finger 2: > 0
-    k2 = -(forces[:, 1] @ e12)  # finger 2 pushing towards finger 1: > 0
+    k1 = forces[:, 0] @ e12            # finger 1 pushing towards finger 2: > 0
+    k2 = -(forces[:, 1] @ e12)         # finger 2 pushing towards finger 1: > 0
     magnitude = np.minimum(np.abs(k1), np.abs(k2))
     sign = np.where((k1 > 0) & (k2 > 0), 1.0, np.where((k1 < 0) & (k2 < 0), -1.0, 0.0))
     return sign * magnitude, e12
@@ -30,12 +30,11 @@ class TwoFinger(Method):
 
     def check(self, n_contacts, dims):
         if n_contacts != 2:
-            raise MethodError(
-                f"method 'two-finger' needs exactly 2 contacts, the layout has {n_contacts}",
-                fix="use --method ifdt (any number of contacts) or a 2-pad layout.",
-            )
+            raise MethodError(f"method 'two-finger' needs exactly 2 contacts, the layout has {n_contacts}",
+                              fix="use --method ifdt (any number of contacts) or a 2-pad layout.")
 
     def solve(self, forces, contact_positions, restart, **options):
         alpha, e12 = two_finger_alpha(forces, contact_positions)
         compensating = np.stack([alpha[:, None] * e12, -alpha[:, None] * e12], axis=1)
-        return MethodOutput(compensating=compensating, status=np.full(forces.shape[0], OK, dtype=object))
+        return MethodOutput(compensating=compensating,
+                            status=np.full(forces.shape[0], OK, dtype=object))

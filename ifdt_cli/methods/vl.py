@@ -31,13 +31,10 @@ class VirtualLinkage(Method):
         r, _ = normalised_positions(contact_positions)
         w = grasp_matrix(r)
         gram = w @ w.T
-        projector = w.T @ np.linalg.pinv(gram) @ w  # (N*d, N*d), onto range(W^T)
+        projector = w.T @ np.linalg.pinv(gram) @ w          # (N*d, N*d), onto range(W^T)
         manipulating = forces.reshape(s, n * d) @ projector.T
         compensating = forces - manipulating.reshape(s, n, d)
         condition = np.full(s, float(np.linalg.cond(gram)))
         singular = np.full(s, linkage_singular(r))
-        return MethodOutput(
-            compensating=compensating,
-            status=np.full(s, OK, dtype=object),
-            diagnostics={"vl_condition": condition, "vl_linkage_singular": singular},
-        )
+        return MethodOutput(compensating=compensating, status=np.full(s, OK, dtype=object),
+                            diagnostics={"vl_condition": condition, "vl_linkage_singular": singular})

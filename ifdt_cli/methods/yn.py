@@ -128,7 +128,8 @@ def mode_string(alpha: np.ndarray) -> str:
     return "".join("+" if a > 0 else "-" for a in alpha)
 
 
-def grasp_geometry(contact_positions: np.ndarray, normals: np.ndarray | None = None, mu: float = 0.9) -> GraspGeometry:
+def grasp_geometry(contact_positions: np.ndarray, normals: np.ndarray | None = None,
+                   mu: float = 0.9) -> GraspGeometry:
     """Pairs, admissible grasp modes and selection operators of one contact geometry.
 
     contact_positions: (N, d) [m, object frame]. normals: (N, d) inward normals [object frame],
@@ -138,25 +139,19 @@ def grasp_geometry(contact_positions: np.ndarray, normals: np.ndarray | None = N
     """
     r = np.asarray(contact_positions, dtype=float)
     if r.ndim != 2 or r.shape[1] not in (2, 3):
-        raise MethodError(
-            f"contact positions of shape {r.shape} are not (contacts, 2 or 3)",
-            fix="pass positions as (contacts, d) with d = 2 or 3.",
-        )
+        raise MethodError(f"contact positions of shape {r.shape} are not (contacts, 2 or 3)",
+                          fix="pass positions as (contacts, d) with d = 2 or 3.")
     mu = float(mu)
     if not np.isfinite(mu) or mu < 0:
-        raise MethodError(
-            f"friction coefficient mu = {mu} is not a number >= 0",
-            fix="give the pads' Coulomb friction coefficient, e.g. --mu 0.9.",
-        )
+        raise MethodError(f"friction coefficient mu = {mu} is not a number >= 0",
+                          fix="give the pads' Coulomb friction coefficient, e.g. --mu 0.9.")
     if normals is None:
         key_normals = None
     else:
         nrm = np.asarray(normals, dtype=float)
         if nrm.shape != r.shape or not np.all(np.isfinite(nrm)):
-            raise MethodError(
-                f"normals of shape {nrm.shape} do not match contact positions of shape {r.shape}",
-                fix="give one finite inward normal per contact.",
-            )
+            raise MethodError(f"normals of shape {nrm.shape} do not match contact positions of "
+                              f"shape {r.shape}", fix="give one finite inward normal per contact.")
         length = np.linalg.norm(nrm, axis=1)
         if np.any(length < 1e-12):
             raise MethodError("a contact normal is zero", fix="give non-zero inward normals.")
@@ -165,7 +160,8 @@ def grasp_geometry(contact_positions: np.ndarray, normals: np.ndarray | None = N
 
 
 @lru_cache(maxsize=64)
-def _geometry(shape: tuple[int, int], positions: bytes, normals: bytes | None, mu: float) -> GraspGeometry:
+def _geometry(shape: tuple[int, int], positions: bytes, normals: bytes | None,
+              mu: float) -> GraspGeometry:
     n, d = shape
     # e_ij is invariant to a shift and a scale of the frame; normalising keeps the rank tests
     # independent of the units.
@@ -185,14 +181,9 @@ def _geometry(shape: tuple[int, int], positions: bytes, normals: bytes | None, m
     rank = _rank(squeeze)
     if not p_count == rank == null_dim:
         return _no_decomposition(
-            pairs,
-            n,
-            d,
-            f"YN needs one pair per dimension of the null space of W, the pair "
+            pairs, n, d, f"YN needs one pair per dimension of the null space of W, the pair "
             f"vectors spanning it; here {p_count} pairs, of rank {rank}, for a null space of "
-            f"dimension {null_dim} (YN exists for N = 2, 3 in 2D, N = 2, 3, 4 not coplanar in 3D)",
-            e,
-        )
+            f"dimension {null_dim} (YN exists for N = 2, 3 in 2D, N = 2, 3, 4 not coplanar in 3D)", e)
     if normals is None:
         inward = r.mean(axis=0) - r
         inward /= np.linalg.norm(inward, axis=1, keepdims=True)
@@ -201,37 +192,19 @@ def _geometry(shape: tuple[int, int], positions: bytes, normals: bytes | None, m
     all_modes = np.array(list(itertools.product((1.0, -1.0), repeat=p_count)))
     modes = np.array([a for a in all_modes if _admissible(blocks * a, inward, mu)]).reshape(-1, p_count)
     selected, operators = _selection_operators(pairs, e, blocks, squeeze)
-    return _frozen(
-        GraspGeometry(
-            pairs=pairs,
-            directions=e,
-            exists=True,
-            reason="",
-            modes=modes,
-            squeeze=squeeze,
-            selected=selected,
-            operators=operators,
-        )
-    )
+    return _frozen(GraspGeometry(pairs=pairs, directions=e, exists=True, reason="", modes=modes,
+                                 squeeze=squeeze, selected=selected, operators=operators))
 
 
-def _no_decomposition(
-    pairs: tuple[tuple[int, int], ...], n: int, d: int, reason: str, directions: np.ndarray | None = None
-) -> GraspGeometry:
+def _no_decomposition(pairs: tuple[tuple[int, int], ...], n: int, d: int, reason: str,
+                      directions: np.ndarray | None = None) -> GraspGeometry:
     """The geometry of a layout YN cannot decompose: no modes, no selections, and the reason."""
     p_count = len(pairs)
-    return _frozen(
-        GraspGeometry(
-            pairs=pairs,
-            directions=np.zeros((p_count, d)) if directions is None else directions,
-            exists=False,
-            reason=reason,
-            modes=np.zeros((0, p_count)),
-            squeeze=np.zeros((n * d, p_count)),
-            selected=np.zeros((0, p_count), dtype=int),
-            operators=np.zeros((0, p_count, n * d)),
-        )
-    )
+    return _frozen(GraspGeometry(
+        pairs=pairs, directions=np.zeros((p_count, d)) if directions is None else directions,
+        exists=False, reason=reason, modes=np.zeros((0, p_count)),
+        squeeze=np.zeros((n * d, p_count)), selected=np.zeros((0, p_count), dtype=int),
+        operators=np.zeros((0, p_count, n * d))))
 
 
 def _frozen(geometry: GraspGeometry) -> GraspGeometry:
@@ -275,7 +248,8 @@ def _admissible(blocks: np.ndarray, normals: np.ndarray, mu: float) -> bool:
         facets *= 4
 
 
-def _max_min_h(blocks: np.ndarray, normals: np.ndarray, mu: float, facets: int, shrink: float) -> float:
+def _max_min_h(blocks: np.ndarray, normals: np.ndarray, mu: float, facets: int,
+               shrink: float) -> float:
     """max min_p h_p over sum h = 1, h >= 0 with every contact's CF in a polyhedral cone.
 
     The cone of contact c is n_c . f >= 0 and u . f <= shrink mu n_c . f for ``facets`` unit
@@ -289,16 +263,11 @@ def _max_min_h(blocks: np.ndarray, normals: np.ndarray, mu: float, facets: int, 
         rows.append(cone @ blocks[c])
     cone_rows = np.vstack(rows)
     # variables (h_1..h_P, t): maximise t subject to t <= h_p
-    a_ub = np.block([[cone_rows, np.zeros((len(cone_rows), 1))], [-np.eye(p_count), np.ones((p_count, 1))]])
-    res = linprog(
-        c=np.r_[np.zeros(p_count), -1.0],
-        A_ub=a_ub,
-        b_ub=np.zeros(len(a_ub)),
-        A_eq=np.r_[np.ones(p_count), 0.0][None],
-        b_eq=[1.0],
-        bounds=[(0, None)] * p_count + [(None, None)],
-        method="highs",
-    )
+    a_ub = np.block([[cone_rows, np.zeros((len(cone_rows), 1))],
+                     [-np.eye(p_count), np.ones((p_count, 1))]])
+    res = linprog(c=np.r_[np.zeros(p_count), -1.0], A_ub=a_ub, b_ub=np.zeros(len(a_ub)),
+                  A_eq=np.r_[np.ones(p_count), 0.0][None], b_eq=[1.0],
+                  bounds=[(0, None)] * p_count + [(None, None)], method="highs")
     # The feasible set is compact (sum h = 1, h >= 0), so HiGHS ends optimal or infeasible.
     return float(-res.fun) if res.status == 0 else -np.inf
 
@@ -317,9 +286,8 @@ def _tangents(normal: np.ndarray, facets: int) -> np.ndarray:
     return np.cos(angle)[:, None] * t1 + np.sin(angle)[:, None] * t2
 
 
-def _selection_operators(
-    pairs: tuple[tuple[int, int], ...], e: np.ndarray, blocks: np.ndarray, squeeze: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+def _selection_operators(pairs: tuple[tuple[int, int], ...], e: np.ndarray, blocks: np.ndarray,
+                         squeeze: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The selected contacts and L_k = M_k^-1 E_k (g = L_k f) of every regular selection k.
 
     Row p of E_k is e_p at the block of contact s_p, so E_k f = b_k and E_k B_c(+1) = M_k.
@@ -330,13 +298,14 @@ def _selection_operators(
         chosen = [pair[bit] for pair, bit in zip(pairs, k)]
         pick = np.zeros((p_count, n * d))
         for p, s in enumerate(chosen):
-            pick[p, s * d : (s + 1) * d] = e[p]
+            pick[p, s * d:(s + 1) * d] = e[p]
         m = pick @ squeeze
         if _rank(m) < p_count:
             continue
         selected.append(chosen)
         operators.append(np.linalg.solve(m, pick))
-    return (np.array(selected, dtype=int).reshape(-1, p_count), np.array(operators).reshape(-1, p_count, n * d))
+    return (np.array(selected, dtype=int).reshape(-1, p_count),
+            np.array(operators).reshape(-1, p_count, n * d))
 
 
 @register
@@ -350,14 +319,8 @@ class YoshikawaNagai(Method):
         """The layout's inward normals and friction coefficient."""
         return {"mu": layout.friction_coefficient, "normals": layout.inward_normals}
 
-    def solve(
-        self,
-        forces: np.ndarray,
-        contact_positions: np.ndarray,
-        restart: np.ndarray,
-        mu: float = 0.9,
-        normals: np.ndarray | None = None,
-    ) -> MethodOutput:
+    def solve(self, forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
+              mu: float = 0.9, normals: np.ndarray | None = None) -> MethodOutput:
         """YN decomposition of S samples (see the module docstring); ``restart`` is not needed,
         every sample is solved on its own.
 
@@ -373,21 +336,21 @@ class YoshikawaNagai(Method):
         best_k = np.zeros(s, dtype=int)
         best_mode = np.zeros(s, dtype=int)
         count = np.zeros(s, dtype=np.int64)
-        squeezing = geometry.modes > 0  # (A, P)
+        squeezing = geometry.modes > 0                              # (A, P)
         # (2P, dN): the squeezing direction of pair p at contact i (+e_ij) and at contact j
         # (-e_ij), each on its own row, for condition (b)
         at_contacts = np.zeros((2 * len(geometry.pairs), n * d))
         for p, (i, j) in enumerate(geometry.pairs):
-            at_contacts[2 * p, i * d : (i + 1) * d] = geometry.directions[p]
-            at_contacts[2 * p + 1, j * d : (j + 1) * d] = -geometry.directions[p]
+            at_contacts[2 * p, i * d:(i + 1) * d] = geometry.directions[p]
+            at_contacts[2 * p + 1, j * d:(j + 1) * d] = -geometry.directions[p]
         if len(geometry.modes):
             for index, operator in enumerate(geometry.operators):
-                g = f @ operator.T  # (S, P), h = alpha g
-                fc = g @ geometry.squeeze.T  # (S, dN)
-                q = ((f - fc) @ at_contacts.T).reshape(s, -1, 2)  # (S, P, 2)
-                signed = np.concatenate([g[:, :, None], q], axis=2)  # (S, P, 3)
-                plus_ok = signed.min(axis=2) >= -tol  # alpha_p = +1 passes
-                minus_ok = signed.max(axis=2) <= tol  # alpha_p = -1 passes
+                g = f @ operator.T                                      # (S, P), h = alpha g
+                fc = g @ geometry.squeeze.T                             # (S, dN)
+                q = ((f - fc) @ at_contacts.T).reshape(s, -1, 2)        # (S, P, 2)
+                signed = np.concatenate([g[:, :, None], q], axis=2)     # (S, P, 3)
+                plus_ok = signed.min(axis=2) >= -tol                    # alpha_p = +1 passes
+                minus_ok = signed.max(axis=2) <= tol                    # alpha_p = -1 passes
                 feasible = np.where(squeezing, plus_ok[:, None, :], minus_ok[:, None, :]).all(axis=2)
                 count += feasible.sum(axis=1)
                 objective = np.sum(fc**2, axis=1)
@@ -401,12 +364,10 @@ class YoshikawaNagai(Method):
         # samples are empty and get None below.
         mode_names = np.array(geometry.mode_names + [""], dtype=object)
         selection_names = np.array(
-            ["".join(str(c + 1) for c in chosen) for chosen in geometry.selected] + [""], dtype=object
-        )
+            ["".join(str(c + 1) for c in chosen) for chosen in geometry.selected] + [""], dtype=object)
         grasp_mode = np.where(ok, mode_names[best_mode], None)
         selection = np.where(ok, selection_names[best_k], None)
-        return MethodOutput(
-            compensating=best_fc.reshape(s, n, d),
-            status=np.where(ok, OK, EMPTY).astype(object),
-            diagnostics={"yn_grasp_mode": grasp_mode, "yn_selection": selection, "yn_feasible": count},
-        )
+        return MethodOutput(compensating=best_fc.reshape(s, n, d),
+                            status=np.where(ok, OK, EMPTY).astype(object),
+                            diagnostics={"yn_grasp_mode": grasp_mode, "yn_selection": selection,
+                                         "yn_feasible": count})

@@ -150,7 +150,7 @@ def track_basins(blocks, forces, best, restart, exact):
             if kkt:
                 size = _remember(fresh, size, point, found)
         top = _length(fresh[0]) ** 2
-        if top > value:  # a better local maximum than the given point (possible if uncertified)
+        if top > value:         # a better local maximum than the given point (possible if uncertified)
             value = top
             for p in range(m):
                 optimum[p] = fresh[0, p]
@@ -159,13 +159,12 @@ def track_basins(blocks, forces, best, restart, exact):
         # the previous basin goes on elsewhere: at a verified local maximum, or (where the ascent
         # could not verify one) at a nearly as good point far from this optimum
         away = _distance(tracked, optimum)
-        switch[k] = reached > 0.0 and (
-            (kkt and away > tolerance) or (away > JUMP * np.sqrt(value) and reached >= (1.0 - CLOSE) * value)
-        )
+        switch[k] = reached > 0.0 and ((kkt and away > tolerance)
+                                       or (away > JUMP * np.sqrt(value) and reached >= (1.0 - CLOSE) * value))
         for j in range(size):
             if _distance(fresh[j], optimum) > tolerance:
                 other = _length(fresh[j]) ** 2
-                if not other <= runner_up[k]:  # NaN until the first one
+                if not other <= runner_up[k]:      # NaN until the first one
                     runner_up[k] = other
         if switch[k]:
             _follow_back(blocks, forces, best, restart, live, k, optimum, runner_up)

@@ -316,7 +316,7 @@ def _ascend(blocks, forces, live, z, steps=40):
                             best[p] = moved[p]
                             point[p] = moved[p]
                     if positive:
-                        kkt = True  # feasible, multipliers non-negative: a KKT point
+                        kkt = True     # feasible, multipliers non-negative: a KKT point
                         break
         # the active set by tolerance was wrong: move along the boundary and try again
         for i in range(n):
@@ -367,27 +367,9 @@ def _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, bl
     work_nn = np.empty((2, count, count))
     work_n = np.empty((3, count))
     mus = np.empty(count)
-    phi, _ = _solve_sample(
-        gram,
-        lin[:count],
-        const[:count],
-        live[:count],
-        NODE_STEPS,
-        NODE_PATH_GAP,
-        FLOOR,
-        TAU_FACTOR,
-        NODE_TAU_START,
-        POLISH_BELOW,
-        True,
-        mus,
-        y,
-        work_mm,
-        work_m,
-        work_nm,
-        work_nn,
-        work_n,
-        prune_below,
-    )
+    phi, _ = _solve_sample(gram, lin[:count], const[:count], live[:count], NODE_STEPS, NODE_PATH_GAP, FLOOR,
+                           TAU_FACTOR, NODE_TAU_START, POLISH_BELOW, True, mus, y, work_mm, work_m, work_nm, work_nn,
+                           work_n, prune_below)
     for k in range(count):
         mu[k] = mus[k]
     return phi, _ray(blocks, forces, y, candidate)
@@ -398,7 +380,7 @@ def _split_direction(factor, rank, count, mu, m, slab_dir, slab_lo, slab_hi, nsl
     """The least-curved direction of M - I that is not cut thin already in this node."""
     shifted = np.empty((m, m))
     low = np.empty((m, m))
-    _factor_matrix(factor, rank, count, mu, m, shifted, low)  # shifted = M - I even where not definite
+    _factor_matrix(factor, rank, count, mu, m, shifted, low)   # shifted = M - I even where not definite
     if not np.all(np.isfinite(shifted)):
         for p in range(m):
             out[p] = 1.0 if p == 0 else 0.0
@@ -515,7 +497,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     node_lo = np.zeros((capacity, slabs))
     node_hi = np.zeros((capacity, slabs))
     node_n = np.zeros(capacity, dtype=np.int64)
-    node_y = np.zeros((capacity, m))  # where to cut: the node maximiser y, clipped to the radius
+    node_y = np.zeros((capacity, m))        # where to cut: the node maximiser y, clipped to the radius
     node_split = np.zeros((capacity, m))
     keys = np.empty(capacity)
     items = np.empty(capacity, dtype=np.int64)
@@ -525,15 +507,14 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     const = np.zeros(kmax)
     live = np.zeros(kmax, dtype=np.bool_)
     live_contacts = live_contacts_of(blocks)
-    radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)  # |z| <= radius on the feasible set
+    radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)   # |z| <= radius on the feasible set
     candidate = np.empty(m)
     mu = np.zeros(kmax)
     y = np.empty(m)
 
     # the root: the batched relaxation's multipliers and maximiser, or solved again if those broke down
-    count = _load_node(
-        blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin, const, live
-    )
+    count = _load_node(blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin,
+                       const, live)
     spent = 0
     usable = np.all(np.isfinite(root_mu)) and np.all(np.isfinite(root_y))
     for k in range(n):
@@ -541,15 +522,15 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     for p in range(m):
         y[p] = root_y[p] if usable else 0.0
     if not usable:
-        bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces, candidate)
+        bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces,
+                                   candidate)
         spent = 1
         if not np.isfinite(bound):
             return best_value, root_bound, spent, pool_size
         root_bound = min(root_bound, bound)
         if value > best_value:
-            best_value, pool_size = _improve(
-                blocks, forces, live_contacts, candidate, best, best_value, pool, pool_size
-            )
+            best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
+                                             pool_size)
     for p in range(m):
         node_y[0, p] = y[p]
     _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
@@ -623,46 +604,21 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
                 node_hi[child, k_slabs] = high_end
                 k_slabs += 1
             node_n[child] = k_slabs
-            count = _load_node(
-                blocks,
-                forces,
-                live_contacts,
-                node_dir[child],
-                node_lo[child],
-                node_hi[child],
-                k_slabs,
-                factor,
-                rank,
-                lin,
-                const,
-                live,
-            )
+            count = _load_node(blocks, forces, live_contacts, node_dir[child], node_lo[child], node_hi[child],
+                               k_slabs, factor, rank, lin, const, live)
             prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
-            bound, value = _node_bound(
-                factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate
-            )
+            bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
+                                       candidate)
             spent += 1
             for p in range(m):
                 node_y[child, p] = y[p]
             if value > best_value * (1.0 + 1e-12):
-                best_value, pool_size = _improve(
-                    blocks, forces, live_contacts, candidate, best, best_value, pool, pool_size
-                )
+                best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
+                                                 pool_size)
             bound = min(bound, top)
             if bound > prune_below:
-                _split_direction(
-                    factor,
-                    rank,
-                    count,
-                    mu,
-                    m,
-                    node_dir[child],
-                    node_lo[child],
-                    node_hi[child],
-                    k_slabs,
-                    radius,
-                    node_split[child],
-                )
+                _split_direction(factor, rank, count, mu, m, node_dir[child], node_lo[child], node_hi[child],
+                                 k_slabs, radius, node_split[child])
                 size = _heap_push(keys, items, size, bound, child)
             else:
                 pruned = max(pruned, bound)
@@ -776,9 +732,8 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
         bound = root_bound[s]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(
-                blocks, f, best, best_value, bound, root_mu[s], root_y[s], nodes, gap, fresh, fresh_size
-            )
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, root_mu[s], root_y[s],
+                                                                    nodes, gap, fresh, fresh_size)
         pool_size = fresh_size
         for j in range(fresh_size):
             for p in range(m):
@@ -797,18 +752,8 @@ def warm_up() -> None:
     kernel.warm_up()
     blocks = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
-    certify_open(
-        blocks,
-        forces,
-        np.zeros(1, dtype=np.int64),
-        np.zeros(1, dtype=np.bool_),
-        np.full(1, 2.0),
-        np.zeros((1, 1)),
-        np.full((1, 2), 2.0),
-        np.zeros((1, 1)),
-        4,
-        1e-6,
-    )
+    certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
+                 np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)
     from .basins import track_basins
 
     track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))

@@ -35,12 +35,8 @@ class Proposal:
 def propose_batch(group: Group, relaxation: RelaxationResult, restart: np.ndarray) -> Proposal:
     """The batched solver: the relaxation's own candidate (the Newton path of relaxation.py)."""
     s = group.index.size
-    return Proposal(
-        z=relaxation.candidate,
-        status=np.full(s, "ok", dtype=object),
-        iterations=relaxation.iterations,
-        seconds=np.zeros(s),
-    )
+    return Proposal(z=relaxation.candidate, status=np.full(s, "ok", dtype=object),
+                    iterations=relaxation.iterations, seconds=np.zeros(s))
 
 
 def propose_ipopt(group: Group, relaxation: RelaxationResult, restart: np.ndarray) -> Proposal:
@@ -58,9 +54,7 @@ def propose_ipopt(group: Group, relaxation: RelaxationResult, restart: np.ndarra
     for k in range(s):
         forces = group.forces[k]
         warm = previous is not None and not restart[k]
-        start = ray_to_boundary(group.blocks, forces[None], (previous.z if warm else _cold_direction(group, k))[None])[
-            0
-        ]
+        start = ray_to_boundary(group.blocks, forces[None], (previous.z if warm else _cold_direction(group, k))[None])[0]
         if not np.any(start):
             start, warm = relaxation.candidate[k], False
         local = solve_local(forces, group.basis, start, previous.lam_g if warm else None)
@@ -79,15 +73,8 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 }
 
 
-def _certify_open(
-    group: Group,
-    open_index: np.ndarray,
-    restart: np.ndarray,
-    z: np.ndarray,
-    bound: np.ndarray,
-    relaxation: RelaxationResult,
-    nodes: int,
-) -> tuple[np.ndarray, float]:
+def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: np.ndarray, bound: np.ndarray,
+                  relaxation: RelaxationResult, nodes: int) -> tuple[np.ndarray, float]:
     """Local ascent and branch and bound (bnb.py) for the samples the relaxation left open; z and
     bound are updated in place. Returns the nodes spent per open sample and the seconds taken."""
     from .bnb import certify_open
@@ -95,18 +82,8 @@ def _certify_open(
     start = time.perf_counter()
     # an open sample carries the previous one's local maxima only if it follows it directly
     follows = np.r_[False, np.diff(open_index) == 1] & ~restart[open_index]
-    found, proven, spent = certify_open(
-        group.blocks,
-        group.forces,
-        open_index,
-        follows,
-        bound,
-        z,
-        relaxation.multipliers,
-        relaxation.maximiser,
-        nodes,
-        CERTIFIED_GAP,
-    )
+    found, proven, spent = certify_open(group.blocks, group.forces, open_index, follows, bound, z,
+                                        relaxation.multipliers, relaxation.maximiser, nodes, CERTIFIED_GAP)
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
     # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
     # an LP proves it exactly (relaxation.zero_bound)
@@ -129,19 +106,14 @@ class IfdtSolution:
     upper_bound: np.ndarray
     gap: np.ndarray
     certified: np.ndarray
-    nodes: np.ndarray  # branch-and-bound nodes spent per sample (0 where the root certified)
-    runner_up: np.ndarray  # [N^2] |f_c|^2 of the best local maximum in another basin, NaN if none
-    margin: np.ndarray  # (objective - runner_up) / objective, NaN where no runner-up
-    switch: np.ndarray  # True where the optimum left the previous sample's basin
+    nodes: np.ndarray        # branch-and-bound nodes spent per sample (0 where the root certified)
+    runner_up: np.ndarray    # [N^2] |f_c|^2 of the best local maximum in another basin, NaN if none
+    margin: np.ndarray       # (objective - runner_up) / objective, NaN where no runner-up
+    switch: np.ndarray       # True where the optimum left the previous sample's basin
 
 
-def solve_ifdt(
-    forces: np.ndarray,
-    contact_positions: np.ndarray,
-    restart: np.ndarray,
-    solver: str = "batch",
-    branch_nodes: int = BRANCH_NODES,
-) -> IfdtSolution:
+def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
+               solver: str = "batch", branch_nodes: int = BRANCH_NODES) -> IfdtSolution:
     """Certified IFDT for valid samples: forces (S, N, d) [N], contact_positions (N, d) [m].
 
     Samples the relaxation does not certify get local ascents and then branch and bound (at most
@@ -174,9 +146,7 @@ def solve_ifdt(
         group_restart = restart[group.index] | ~follows
         proposal = propose(group, relaxation, group_restart)
         ok = proposal.status == "ok"
-        z = np.where(
-            ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0
-        )
+        z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0)
         # the relaxation's candidate is feasible too: never return less than it
         better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
         z[better] = relaxation.candidate[better]
@@ -184,7 +154,7 @@ def solve_ifdt(
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, np.sum(z**2, axis=1))
         open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
-        exact = gaps <= 1e-12  # the root's dual polish ended on this very point: a KKT point
+        exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
             spent, taken = _certify_open(group, open_index, group_restart, z, bound, relaxation, branch_nodes)
             proposal.iterations[open_index] += spent
@@ -210,16 +180,7 @@ def solve_ifdt(
         gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
         # a bound below a feasible point means a numerical breakdown: never a certificate
         broken[group.index] = reached > bound * (1 + 1e-9) + 1e-300
-    return IfdtSolution(
-        compensating=compensating,
-        status=status,
-        iterations=iterations,
-        solve_us=solve_us,
-        upper_bound=upper,
-        gap=gap,
-        certified=(gap <= CERTIFIED_GAP) & ~broken,
-        nodes=nodes,
-        runner_up=runner_up,
-        margin=margin,
-        switch=switch,
-    )
+    return IfdtSolution(compensating=compensating, status=status, iterations=iterations,
+                        solve_us=solve_us, upper_bound=upper, gap=gap,
+                        certified=(gap <= CERTIFIED_GAP) & ~broken, nodes=nodes, runner_up=runner_up,
+                        margin=margin, switch=switch)

@@ -71,20 +71,15 @@ def _solver(n: int, d: int, m: int, warm: bool) -> ca.Function:
     z = ca.SX.sym("z", m)
     p = ca.SX.sym("p", n * d + n * d * m)
     forces = p[: n * d]
-    blocks = ca.reshape(p[n * d :], n * d, m)  # column-major: the basis matrix N
+    blocks = ca.reshape(p[n * d:], n * d, m)       # column-major: the basis matrix N
     x = ca.mtimes(blocks, z)
-    g = ca.vertcat(
-        *[
-            ca.sumsqr(x[i * d : (i + 1) * d]) - ca.dot(forces[i * d : (i + 1) * d], x[i * d : (i + 1) * d])
-            for i in range(n)
-        ]
-    )
+    g = ca.vertcat(*[ca.sumsqr(x[i * d:(i + 1) * d]) - ca.dot(forces[i * d:(i + 1) * d], x[i * d:(i + 1) * d])
+                     for i in range(n)])
     options = dict(IPOPT_OPTIONS)
     if warm:
         options.update(WARM_OPTIONS)
-    return ca.nlpsol(
-        f"ifdt_{n}_{d}_{m}_{'warm' if warm else 'cold'}", "ipopt", {"x": z, "p": p, "f": -ca.sumsqr(z), "g": g}, options
-    )
+    return ca.nlpsol(f"ifdt_{n}_{d}_{m}_{'warm' if warm else 'cold'}", "ipopt",
+                     {"x": z, "p": p, "f": -ca.sumsqr(z), "g": g}, options)
 
 
 def parameters(forces: np.ndarray, basis: np.ndarray) -> np.ndarray:
@@ -92,9 +87,8 @@ def parameters(forces: np.ndarray, basis: np.ndarray) -> np.ndarray:
     return np.concatenate([forces.ravel(), basis.ravel(order="F")])
 
 
-def solve_local(
-    forces: np.ndarray, basis: np.ndarray, z0: np.ndarray, lam_g0: np.ndarray | None = None
-) -> LocalSolution:
+def solve_local(forces: np.ndarray, basis: np.ndarray, z0: np.ndarray,
+                lam_g0: np.ndarray | None = None) -> LocalSolution:
     """One IPOPT solve of one normalised sample from z0 (warm-started when multipliers are given)."""
     n, d = forces.shape
     m = basis.shape[1]
@@ -109,10 +103,5 @@ def solve_local(
     if stats.get("return_status") == "User_Requested_Stop":
         raise KeyboardInterrupt  # CasADi catches Ctrl-C inside IPOPT and only stops the solve
     status = IPOPT_STATUS.get(stats.get("return_status", ""), "failed")
-    return LocalSolution(
-        z=np.asarray(sol["x"]).ravel(),
-        lam_g=np.asarray(sol["lam_g"]).ravel(),
-        status=status,
-        iterations=int(stats.get("iter_count", 0)),
-        seconds=seconds,
-    )
+    return LocalSolution(z=np.asarray(sol["x"]).ravel(), lam_g=np.asarray(sol["lam_g"]).ravel(),
+                         status=status, iterations=int(stats.get("iter_count", 0)), seconds=seconds)

@@ -197,7 +197,7 @@ def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, wor
             g[i] = g[i] if active[i] else 0.0
         if not _cholesky(hess, hlow):
             return False, it
-        _cho_solve(hlow, g, step)  # grad = -g, so the Newton step is +H^{-1} g
+        _cho_solve(hlow, g, step)   # grad = -g, so the Newton step is +H^{-1} g
         for i in range(n):
             trial[i] += step[i]
             if active[i] and not trial[i] > 0.0:
@@ -303,27 +303,8 @@ def _logdet(low):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_sample(
-    gram,
-    lin,
-    const,
-    live,
-    max_iter,
-    path_gap,
-    floor,
-    tau_factor,
-    tau_start,
-    polish_below,
-    logdet,
-    mu,
-    y,
-    work_mm,
-    work_m,
-    work_nm,
-    work_nn,
-    work_n,
-    prune_below=-np.inf,
-):
+def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+                  logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
     work_*: scratch arrays allocated once per batch: (2, m, m), (3, m), (2, n, m), (2, n, n), (3, n).
@@ -340,7 +321,7 @@ def _solve_sample(
         mu[i] = 2.0 if live[i] else 0.0
     tau = tau_start
     iterations = 0
-    weight = 1.0 if logdet else 0.0  # the -tau log det(M - I) barrier term, on or off
+    weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
     # rank factors G_k = F_k F_k^T: the log det terms then cost O(rank^2 m) per pair of constraints
     factors = np.zeros((n, m, m))
     ranks = np.zeros(n, dtype=np.int64)
@@ -348,7 +329,7 @@ def _solve_sample(
         for i in range(n):
             if live[i]:
                 ranks[i] = _psd_factor(gram[i], factors[i])
-    reduced = np.empty((n, m, m))  # rows r: L^{-1} F_k[:, r]
+    reduced = np.empty((n, m, m))        # rows r: L^{-1} F_k[:, r]
     for _ in range(max_iter):
         ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
         if not ok or phi <= prune_below:
@@ -397,10 +378,8 @@ def _solve_sample(
             for i in range(n):
                 trial[i] = mu[i] + alpha * step[i]
             ok_t, phi_t = _dual(gram, lin, const, live, trial, shifted, low, b, ytrial)
-            if ok_t and (
-                phi_t - _barrier(trial, live, tau) - weight * tau * _logdet(low)
-                <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value)
-            ):
+            if ok_t and (phi_t - _barrier(trial, live, tau) - weight * tau * _logdet(low)
+                         <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value)):
                 accepted = True
                 break
             alpha *= 0.5
@@ -421,9 +400,8 @@ def _solve_sample(
             # active: multipliers well above the barrier's scale (mu_i s_i = tau on the path)
             for i in range(n):
                 active[i] = live[i] and mu[i] > np.sqrt(tau_old)
-            accepted, spent = _polish(
-                gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, work_nn, work_n, 6
-            )
+            accepted, spent = _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm,
+                                      work_nn, work_n, 6)
             iterations += spent
             if accepted:
                 break
@@ -434,7 +412,8 @@ def _solve_sample(
 
 
 @njit(cache=True, error_model="numpy")
-def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below, logdet=False):
+def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
+              logdet=False):
     """Run the Newton path for every sample: constraints k = 1..K of the form
     z^T G_k z - c_k . z + e_k <= 0 with gram (K, m, m), lin (S, K, m), const (S, K), live (K,).
 
@@ -451,26 +430,8 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
     work_nn = np.empty((2, n, n))
     work_n = np.empty((3, n))
     for k in range(s):
-        phi[k], iterations[k] = _solve_sample(
-            gram,
-            lin[k],
-            const[k],
-            live,
-            max_iter,
-            path_gap,
-            floor,
-            tau_factor,
-            tau_start,
-            polish_below,
-            logdet,
-            mus[k],
-            ys[k],
-            work_mm,
-            work_m,
-            work_nm,
-            work_nn,
-            work_n,
-        )
+        phi[k], iterations[k] = _solve_sample(gram, lin[k], const[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below, logdet,
+                                              mus[k], ys[k], work_mm, work_m, work_nm, work_nn, work_n)
     return phi, ys, mus, iterations
 
 
@@ -478,17 +439,7 @@ def warm_up() -> None:
     """Compile (or load from the cache) the kernel now, so that no timing includes it. The calls
     have the argument patterns of relaxation.shor_bound: numba compiles one specialisation per
     pattern."""
-    args = (
-        np.eye(1)[None].copy(),
-        np.ones((1, 1, 1)),
-        np.zeros((1, 1)),
-        np.ones(1, dtype=np.bool_),
-        2,
-        1e-10,
-        1e-12,
-        0.01,
-        0.1,
-        0.05,
-    )
+    args = (np.eye(1)[None].copy(), np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_),
+            2, 1e-10, 1e-12, 0.01, 0.1, 0.05)
     shor_path(*args)
     shor_path(*args, True)

@@ -89,9 +89,8 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray) -> list[Grou
     for k, pattern in enumerate(patterns):
         index = np.flatnonzero(inverse.ravel() == k)
         b = reduced_basis(basis, dims, pattern)
-        groups.append(
-            Group(index=index, basis=b, blocks=contact_blocks(b, dims), forces=normalised[index], scale=scale[index])
-        )
+        groups.append(Group(index=index, basis=b, blocks=contact_blocks(b, dims),
+                            forces=normalised[index], scale=scale[index]))
     return groups
 
 

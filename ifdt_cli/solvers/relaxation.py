@@ -56,9 +56,8 @@ MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
 ROOT_STEPS = 30
 
 
-def shor_bound(
-    blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True, max_iter: int = ROOT_STEPS
-) -> RelaxationResult:
+def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
+               max_iter: int = ROOT_STEPS) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
     The compiled kernel (kernel.py) runs the Newton path of shor_bound_numpy sample by sample,
@@ -75,40 +74,24 @@ def shor_bound(
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
     live = np.einsum("nmm->n", gram) > 1e-14
     const = np.zeros(lin.shape[:2])
-    phi, y, mu, iterations = shor_path(
-        gram,
-        lin,
-        const,
-        live,
-        max_iter,
-        PATH_GAP,
-        FLOOR,
-        TAU_FACTOR,
-        TAU_START,
-        POLISH_BELOW if polish else 0.0,
-        logdet,
-    )
+    phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
+                                       POLISH_BELOW if polish else 0.0, logdet)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
-    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu, iterations=iterations)
+    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
+                            iterations=iterations)
 
 
-def shor_bound_numpy(
-    blocks: np.ndarray,
-    forces: np.ndarray,
-    *,
-    max_iter: int = MAX_ITER,
-    path_gap: float = PATH_GAP,
-    floor: float = FLOOR,
-) -> RelaxationResult:
+def shor_bound_numpy(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = MAX_ITER,
+                     path_gap: float = PATH_GAP, floor: float = FLOOR) -> RelaxationResult:
     """The same Newton path as shor_bound(polish=False), batched over samples in numpy: the
     readable reference for the compiled kernel, and the measure of what compiling it gains."""
     s = forces.shape[0]
     n, _, m = blocks.shape
-    gram = np.einsum("ndm,ndk->nmk", blocks, blocks)  # G_i
-    lin = np.einsum("ndm,snd->snm", blocks, forces)  # c_i
-    live = np.einsum("nmm->n", gram) > 1e-14  # contacts that constrain z
-    mu = np.where(live, 2.0, 0.0) * np.ones((s, 1))  # M = 2 I: inside the domain
+    gram = np.einsum("ndm,ndk->nmk", blocks, blocks)                 # G_i
+    lin = np.einsum("ndm,snd->snm", blocks, forces)                   # c_i
+    live = np.einsum("nmm->n", gram) > 1e-14                          # contacts that constrain z
+    mu = np.where(live, 2.0, 0.0) * np.ones((s, 1))                   # M = 2 I: inside the domain
     tau = np.full(s, TAU_START)
     iterations = np.zeros(s, dtype=np.int64)
     active = np.arange(s)
@@ -120,7 +103,7 @@ def shor_bound_numpy(
         y, phi, shifted = _dual_point(gram, lin_a, mu_a, eye)
         g = np.einsum("sm,nmk,sk->sn", y, gram, y) - np.einsum("snm,sm->sn", lin_a, y)
         v = 2.0 * np.einsum("nmk,sk->snm", gram, y) - lin_a
-        solved = solve_batched(shifted, np.swapaxes(v, 1, 2))  # (M - I)^{-1} V^T
+        solved = solve_batched(shifted, np.swapaxes(v, 1, 2))         # (M - I)^{-1} V^T
         hess = 0.5 * np.einsum("snm,smk->snk", v, solved)
         safe_mu = np.where(live, mu_a, 1.0)
         grad = np.where(live, -g - tau_a[:, None] / safe_mu, 0.0)
@@ -143,7 +126,8 @@ def shor_bound_numpy(
     y, phi, _ = _dual_point(gram, lin, mu, eye)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
-    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu, iterations=iterations)
+    return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
+                            iterations=iterations)
 
 
 def solve_batched(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -204,13 +188,8 @@ def zero_bound(blocks: np.ndarray, forces: np.ndarray) -> float | None:
     cone = cone[np.linalg.norm(cone, axis=1) > 0]
     if cone.shape[0] == 0 or np.linalg.matrix_rank(cone) < blocks.shape[2]:
         return None
-    found = linprog(
-        np.zeros(cone.shape[0]),
-        A_eq=cone.T,
-        b_eq=np.zeros(cone.shape[1]),
-        bounds=[(1.0, None)] * cone.shape[0],
-        method="highs",
-    )
+    found = linprog(np.zeros(cone.shape[0]), A_eq=cone.T, b_eq=np.zeros(cone.shape[1]),
+                    bounds=[(1.0, None)] * cone.shape[0], method="highs")
     if found.status != 0:
         return None
     residual = cone.T @ np.maximum(found.x, 1.0)
