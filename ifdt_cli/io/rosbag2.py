@@ -21,15 +21,7 @@ import numpy as np
 from ..errors import InputError, OutputError
 from ..layout import Layout, layout_to_yaml
 from ..model import Stream
-from .base import (
-    BLOCK_READINGS,
-    LogInfo,
-    LogReader,
-    StreamInfo,
-    messages_in_time_order,
-    messages_in_write_order,
-    sidecar_layout_path,
-)
+from . import base
 from .decoders import (
     ROS2_FORCE_FIELDS,
     ForceDecoder,
@@ -76,7 +68,7 @@ class _BagDecoder(ForceDecoder):
         return self.reference(buffer, starts, ends) if values is None else values
 
 
-class Rosbag2Log(LogReader):
+class Rosbag2Log(base.LogReader):
     """A ROS 2 bag (see the module docstring)."""
 
     format = "ROS 2 bag"
@@ -112,7 +104,7 @@ class Rosbag2Log(LogReader):
                              fix="give a bag folder as ROS 2 or rosbags wrote it.") from err
         return (info.get("custom_data") or {}).get(LAYOUT_KEY)
 
-    def describe(self) -> LogInfo:
+    def describe(self) -> base.LogInfo:
         """Per topic: type, message count, first/last timestamp (one pass over the timestamps)."""
         reader = self._reader()
         try:
@@ -120,7 +112,7 @@ class Rosbag2Log(LogReader):
             for connection, timestamp, _ in reader.messages():
                 span = spans.setdefault(connection.topic, [timestamp, timestamp])
                 span[0], span[1] = min(span[0], timestamp), max(span[1], timestamp)
-            infos = tuple(StreamInfo(name=topic, kind=f"cdr {info.msgtype}", count=info.msgcount,
+            infos = tuple(base.StreamInfo(name=topic, kind=f"cdr {info.msgtype}", count=info.msgcount,
                                      first_ns=spans.get(topic, [None, None])[0],
                                      last_ns=spans.get(topic, [None, None])[1])
                           for topic, info in sorted(reader.topics.items()))
@@ -129,13 +121,13 @@ class Rosbag2Log(LogReader):
             reader.close()
         if self.layout_text() is not None:
             notes.append(f"embedded layout in custom data {LAYOUT_KEY}")
-        sidecar = sidecar_layout_path(self.path)
+        sidecar = base.sidecar_layout_path(self.path)
         if sidecar.exists():
             notes.append(f"sidecar layout: {sidecar.name}")
-        return LogInfo(source=self.path, format=f"{self.format} ({self._storage()})", streams=infos,
+        return base.LogInfo(source=self.path, format=f"{self.format} ({self._storage()})", streams=infos,
                        notes=tuple(notes))
 
-    def blocks(self, layout: Layout, readings: int = BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
+    def blocks(self, layout: Layout, readings: int = base.BLOCK_READINGS) -> Iterator[dict[int, Stream]]:
         """Readings of every layout pad from its topic, in timestamp order."""
         reader = self._reader()
         try:
@@ -163,7 +155,7 @@ class Rosbag2Log(LogReader):
                     pads[connection.id] = pad
                     decoders[connection.id] = _BagDecoder(connection.msgtype, typestore)
             connections = [c for c in reader.connections if c.id in pads]
-            yield from messages_in_time_order(self._batches(reader, connections, pads, decoders, readings),
+            yield from base.messages_in_time_order(self._batches(reader, connections, pads, decoders, readings),
                                               layout.pad_ids, readings)
         finally:
             reader.close()
@@ -222,7 +214,7 @@ def write_rosbag2(path: Path, streams: Mapping[int, Stream], layout: Layout, sto
         with Writer(bag, version=9, storage_plugin=plugin) as writer:
             writer.set_custom_data(LAYOUT_KEY, layout_to_yaml(layout))
             connections = [writer.add_connection(p.topic, msgtype, typestore=typestore) for p in layout.pads]
-            for k, t, (x, y, z) in messages_in_write_order(streams, layout):
+            for k, t, (x, y, z) in base.messages_in_write_order(streams, layout):
                 sec, nanosec = divmod(t, 1_000_000_000)
                 header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec),
                                                       frame_id=f"pad{layout.pads[k].id}")
