@@ -9,3 +9,6 @@ pads:
   - {id: 2, angle_deg: 60, height_m: 0.0}
   - {id: 3, angle_deg: 180, height_m: 0.0}
   - {id: 4, angle_deg: 240, height_m: 0.0}
+partners:
+  partner1: [1, 2]
+  partner2: [3, 4]
