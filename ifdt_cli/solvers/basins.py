@@ -124,12 +124,12 @@ def track_basins(blocks, forces, best, restart, exact):
         # the previous optimum's basin here: where its boundary point is next to this optimum, the
         # ascent from it would end there (no switch); elsewhere the ascent says where it ends
         reached = 0.0
-        kkt = False
+        tracked_kkt = False
         if follows:
             _ray(blocks, f, previous, tracked)
             if _distance(tracked, optimum) > NEAR * np.sqrt(value):
-                reached, kkt = _ascend(blocks, f, live, tracked)
-                if kkt:
+                reached, tracked_kkt = _ascend(blocks, f, live, tracked)
+                if tracked_kkt:
                     size = _remember(fresh, size, tracked, reached)
         # the other basins known from the previous sample, and a cold multi-start now and then
         count = 0
@@ -159,7 +159,7 @@ def track_basins(blocks, forces, best, restart, exact):
         # the previous basin goes on elsewhere: at a verified local maximum, or (where the ascent
         # could not verify one) at a nearly as good point far from this optimum
         away = _distance(tracked, optimum)
-        switch[k] = reached > 0.0 and ((kkt and away > tolerance)
+        switch[k] = reached > 0.0 and ((tracked_kkt and away > tolerance)
                                        or (away > JUMP * np.sqrt(value) and reached >= (1.0 - CLOSE) * value))
         for j in range(size):
             if _distance(fresh[j], optimum) > tolerance:

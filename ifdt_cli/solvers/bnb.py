@@ -10,13 +10,11 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
 2. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
    M - I singular along some direction v, a slab l <= v . z <= u implies the valid quadratic
    constraint (v . z - l)(v . z - u) <= 0, whose multiplier adds curvature exactly along v. Nodes
-   are cut into slabs along their least-curved direction, best bound first. Each child's dual
-   starts from its parent's multipliers (floored, plus the new slab's) at a moderate barrier
-   weight; every iterate with M - I positive definite gives a valid bound, so a node stops as
-   soon as its bound falls below the incumbent (pruned) or, back on the central path, stays
-   above it by more than the barrier's own gap (it must be split: no need for its bound to 1e-8).
-   The best of the open nodes' bounds, the pruned ones' and the incumbent's value is the proven
-   bound.
+   are cut into slabs along their least-curved direction, best bound first. Each node's dual runs
+   the barrier path of kernel.py (log det term, dual polish, corner snap) from mu = 2 at barrier
+   weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
+   node stops as soon as its bound falls below the best point (pruned). The largest of the open
+   nodes' bounds, the pruned ones' and the best point's value is the proven bound.
 
 Constraints are kept as g_k(z) = |F_k^T z|^2 - c_k . z + e_k <= 0 with their rank factors F_k
 (A_k^T for a contact, v for a slab), so the barrier Hessian costs O(rank^2 m) per pair instead of
@@ -278,6 +276,8 @@ def _ascend(blocks, forces, live, z, steps=40):
     best = np.empty(m)
     value = _ray(blocks, forces, z, best)
     if value == 0.0:
+        for p in range(m):
+            z[p] = 0.0
         return 0.0, False
     kkt = False
     point = best.copy()
@@ -497,7 +497,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     node_lo = np.zeros((capacity, slabs))
     node_hi = np.zeros((capacity, slabs))
     node_n = np.zeros(capacity, dtype=np.int64)
-    node_y = np.zeros((capacity, m))        # where to cut: the node maximiser y, clipped to the radius
+    node_y = np.zeros((capacity, m))        # where a new slab is cut: at the node maximiser y
     node_split = np.zeros((capacity, m))
     keys = np.empty(capacity)
     items = np.empty(capacity, dtype=np.int64)
@@ -615,7 +615,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             if value > best_value * (1.0 + 1e-12):
                 best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
                                                  pool_size)
-            bound = min(bound, top)
+            if not bound <= top:   # a child lies inside its parent (and NaN counts as no better)
+                bound = top
             if bound > prune_below:
                 _split_direction(factor, rank, count, mu, m, node_dir[child], node_lo[child], node_hi[child],
                                  k_slabs, radius, node_split[child])

@@ -10,11 +10,12 @@ is larger than the identity, and its supremum
 is then an upper bound on the optimum of IFDT (weak duality: every feasible z has g_i(z) <= 0).
 This is the dual of the Shor semidefinite relaxation with one multiplier per contact. phi is
 convex, its gradient is -g(y) at the maximiser y = (M - I)^{-1} b / 2, and its Hessian is
-1/2 V (M - I)^{-1} V^T with rows v_i = 2 G_i y - c_i. We minimise phi - tau sum log mu_i by damped
-Newton steps while tau goes to 0. On that central path y is strictly feasible (g_i(y) = -tau/mu_i)
-and phi - |y|^2 = N tau, so when the relaxation is tight the bound and the candidate meet: a
-certified global optimum. Where it is not tight (the minimiser has M - I singular) phi still bounds
-the optimum and y is still feasible, but a local search must find better points.
+1/2 V (M - I)^{-1} V^T with rows v_i = 2 G_i y - c_i. We minimise phi - tau sum log mu_i (by default
+also - tau log det(M - I)) by damped Newton steps while tau goes to 0. Without the log det term,
+on that central path y is strictly feasible (g_i(y) = -tau/mu_i) and phi - |y|^2 = N tau (with it,
+the barrier's gap counts N + m), so when the relaxation is tight the bound and the candidate meet:
+a certified global optimum. Where it is not tight (the minimiser has M - I singular) phi still
+bounds the optimum, but branch and bound (bnb.py) must find better points and close the gap.
 
 It dominates the bound of docs/design.md (section 6.3) that dualises W f_c = 0 only: that one is the same
 function restricted to mu_i > 1 for every contact.
