@@ -438,13 +438,16 @@ def simulate(
 
 
 def _terminated(signum, frame) -> None:
-    # a kill (SIGTERM) unwinds like Ctrl-C, so temporary files are removed and the user is told
+    # a kill (SIGTERM) or a closed terminal (SIGHUP) unwinds like Ctrl-C, so temporary files are
+    # removed and the user is told
     raise KeyboardInterrupt
 
 
 def main() -> None:
-    """Console-script entry point: the app, with a kill handled like Ctrl-C."""
-    signal.signal(signal.SIGTERM, _terminated)
+    """Console-script entry point: the app, with a kill or a hang-up handled like Ctrl-C."""
+    for name in ("SIGTERM", "SIGHUP"):        # SIGHUP is POSIX only
+        if hasattr(signal, name):
+            signal.signal(getattr(signal, name), _terminated)
     app()
 
 

@@ -348,9 +348,11 @@ def run_and_kill(tmp_path: Path, log: Path, where: str, sig: int) -> tuple[int, 
     return child.returncode, err, out
 
 
-def test_kill_during_the_work_leaves_no_result_and_says_so(tmp_path, sim):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_kill_during_the_work_leaves_no_result_and_says_so(tmp_path, sim, sig):
+    # a kill, or the terminal closing (SIGHUP), cleans up like Ctrl-C
     log = write_log(tmp_path / "log.csv", sim, TRIPOD)
-    code, err, out = run_and_kill(tmp_path, log, "work", signal.SIGTERM)
+    code, err, out = run_and_kill(tmp_path, log, "work", sig)
     assert code == 130 and "ifdt: interrupted; no result was written under its final name." in err
     assert "Traceback" not in err
     assert not out.exists() and no_temporaries(tmp_path)
