@@ -17,7 +17,7 @@ import typer
 from . import __version__
 from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, report_error,
                        report_warning, session, show_traceback)
-from .errors import IfdtError
+from .errors import IfdtError, OutputError
 
 app = typer.Typer(
     cls=App,
@@ -153,6 +153,9 @@ def decompose(
     check_options(method.value, options)   # before any log is read
     paths = expand_inputs(logs)
     target = output_target(output, len(paths))
+    if plot and target.file is not None and target.file.suffix.lower() == ".png":
+        raise OutputError("the figure (<result>.png) would replace the result itself", source=str(target.file),
+                          fix="give -o a .parquet name; the figure is written beside it.")
     clock = RunClock()
     if not dask_scheduler:      # on a cluster the workers compile their own
         _prepare_solver([method.value], state, quiet)

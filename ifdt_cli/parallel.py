@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .errors import IfdtError, InputError
 from .io import is_log
-from .pipeline import Progress, RunPlan, RunSummary, process_log
+from .pipeline import Progress, RunPlan, RunSummary, process_log, refuse_clashes
 from .results import check_output
 
 
@@ -75,9 +75,11 @@ def run_batch(logs: list[Path], plan: RunPlan, executor: Executor | None = None,
     executor: where the logs run, one task per log; None runs them here one after the other
     (progress then per chunk, and on_total(n) told the samples expected so far, where the logs'
     indexes tell; with an executor progress comes per log). outputs: explicit result paths, one
-    per log (default: ``plan.output_for(log)``). Every output is checked before any work starts.
+    per log (default: ``plan.outputs_for(logs)``). Every output is checked before any work starts,
+    and none may replace an input or another's.
     """
-    targets = [Path(outputs[k]) if outputs else plan.output_for(log) for k, log in enumerate(logs)]
+    targets = [Path(t) for t in outputs] if outputs else plan.outputs_for([Path(log) for log in logs])
+    refuse_clashes(logs, targets, plan.layout)
     checked: list[Failure | None] = []
     for log, target in zip(logs, targets):
         try:
@@ -171,7 +173,7 @@ def run_on_dask(scheduler: str, logs: list[Path], plan: RunPlan, *, outputs: lis
                         fix="check the address (e.g. tcp://127.0.0.1:8786) and that the scheduler runs.") from err
     # the workers may run elsewhere: absolute paths
     absolute = [Path(log).resolve() for log in logs]
-    targets = [Path(t).resolve() for t in outputs] if outputs else [plan.output_for(log).resolve() for log in logs]
+    targets = [Path(t).resolve() for t in outputs] if outputs else [t.resolve() for t in plan.outputs_for(logs)]
     try:
         return run_batch(absolute, plan, client.get_executor(), outputs=targets, progress=progress)
     finally:

@@ -72,6 +72,15 @@ class RunPlan:
         """The results file of a log: `<stem>.ifdt.parquet` beside it or in output_dir."""
         return default_output(Path(log), folder=self.output_dir)
 
+    def outputs_for(self, logs: list[Path]) -> list[Path]:
+        """The results files of several logs: `<stem>.ifdt.parquet`, except where two logs would
+        share one (trial.csv and trial.mcap, or a/trial.csv and b/trial.csv into one folder):
+        those keep their suffix, `trial.csv.ifdt.parquet`, so nothing overwrites anything."""
+        plain = [self.output_for(log).resolve() for log in logs]
+        shared = {path for path in plain if plain.count(path) > 1}
+        return [(self.output_dir or Path(log).parent) / f"{Path(log).name}.ifdt.parquet" if path in shared
+                else self.output_for(log) for log, path in zip(logs, plain)]
+
 
 def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
                    reader: LogReader | None = None) -> tuple[Layout, str]:
@@ -348,6 +357,39 @@ def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None
                       damage=trial.damage)
 
 
+def _inputs_of(log: Path, layout: str | Path | Layout | None) -> list[Path]:
+    """The files a log's run reads: the log (a bag folder's files), its sidecar layout and a
+    layout file given by path."""
+    files = [p for p in log.iterdir() if p.is_file()] if log.is_dir() else [log]
+    files.append(sidecar_layout_path(log))
+    if isinstance(layout, (str, Path)) and Path(layout).is_file():
+        files.append(Path(layout))
+    return [f for f in files if f.exists()]
+
+
+def refuse_clashes(logs: list[Path], targets: list[Path], layout: str | Path | Layout | None = None) -> None:
+    """Before any work: no result may replace a file the run reads (the same file by inode:
+    a log, its sidecar, the layout), and no two logs may write the same result."""
+    read = {}
+    for log in logs:
+        for path in _inputs_of(Path(log), layout):
+            stat = path.stat()
+            read[stat.st_dev, stat.st_ino] = path
+    seen: dict[Path, Path] = {}
+    for log, target in zip(logs, targets):
+        if target.exists():
+            stat = target.stat()
+            if (stat.st_dev, stat.st_ino) in read:
+                raise OutputError(f"the result would replace {read[stat.st_dev, stat.st_ino]}, which this run "
+                                  "reads", source=str(target),
+                                  fix="give -o a new .parquet name (or a folder) that is not one of the inputs.")
+        key = target.resolve()
+        if key in seen:
+            raise OutputError(f"both {seen[key]} and {log} would write this result", source=str(target),
+                              fix="give the logs different names, or decompose them into different -o folders.")
+        seen[key] = Path(log)
+
+
 @dataclass(frozen=True)
 class CompareRun:
     """What one compare run did: the summaries per method, the files written."""
@@ -385,6 +427,7 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                               fix="give a new or existing folder with -o.") from err
     out = check_output(Path(output) if output is not None
                        else default_output(trial.source, ".compare.parquet", folder))
+    refuse_clashes([trial.source], [out], layout)
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress) for name in methods]

@@ -568,3 +568,57 @@ PARTNER_CASES = [
 def test_bad_partners(tmp_path, logs, name, value, what):
     layout = write(tmp_path / "partners.yaml", tri_pads("", "", "") + f"partners: {value}\n")
     assert_bad_input(invoke("decompose", logs["csv"], "--layout", layout, "-m", "vl"), layout, what)
+
+
+# --- outputs never replace inputs or each other ------------------------------------------------
+
+def test_an_output_that_is_the_log_is_refused_and_the_log_stays(tmp_path):
+    log = write_log(tmp_path / "trial.csv", simulate_trial(TRIPOD, duration_s=0.2), TRIPOD)
+    before = log.read_bytes()
+    assert_bad_input(invoke("decompose", log, "-o", log), log, "would replace .*trial.csv, which this run reads")
+    assert log.read_bytes() == before
+
+
+def test_an_output_that_is_the_layout_or_the_sidecar_is_refused(tmp_path):
+    trial = simulate_trial(TRIPOD, duration_s=0.2)
+    log = write_log(tmp_path / "trial.csv", trial, TRIPOD)
+    layout = tmp_path / "grip.yaml"
+    layout.write_text(layout_to_yaml(TRIPOD))
+    assert_bad_input(invoke("decompose", log, "--layout", layout, "-o", layout), layout, "would replace")
+    sidecar = tmp_path / "trial.layout.yaml"
+    sidecar.write_text(layout_to_yaml(TRIPOD))
+    before = sidecar.read_bytes()
+    assert_bad_input(invoke("decompose", log, "-o", sidecar), sidecar, "would replace .*trial.layout.yaml")
+    assert sidecar.read_bytes() == before and layout.read_text() == layout_to_yaml(TRIPOD)
+
+
+def test_two_logs_of_one_name_keep_their_suffix_and_an_explicit_clash_is_refused(tmp_path):
+    trial = simulate_trial(TRIPOD, duration_s=0.2)
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        write_log(tmp_path / folder / "trial.csv", trial, TRIPOD)
+    write_log(tmp_path / "a" / "trial.mcap", trial, TRIPOD)
+    out = tmp_path / "out"
+    logs = [tmp_path / "a" / "trial.csv", tmp_path / "b" / "trial.csv", tmp_path / "a" / "trial.mcap"]
+    result = invoke("decompose", *logs, "-o", out, "-m", "vl", "--no-progress")
+    # the two trial.csv still clash with their suffix kept: refused before any work
+    assert_bad_input(result, out / "trial.csv.ifdt.parquet", "both .*a/trial.csv and .*b/trial.csv would write")
+    assert not out.exists() or not any(out.glob("*.parquet"))
+    # trial.csv and trial.mcap of one folder: each keeps its suffix, both written
+    result = invoke("decompose", logs[0], logs[2], "-o", out, "-m", "vl", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in out.glob("*.parquet")) == ["trial.csv.ifdt.parquet", "trial.mcap.ifdt.parquet"]
+
+
+def test_a_figure_that_would_replace_the_result_is_refused(tmp_path):
+    log = write_log(tmp_path / "trial.csv", simulate_trial(TRIPOD, duration_s=0.2), TRIPOD)
+    target = tmp_path / "res.png"
+    assert_bad_input(invoke("decompose", log, "-o", target, "--plot"), target, "would replace the result")
+    assert not target.exists()
+
+
+def test_compare_refuses_an_output_that_is_the_log(tmp_path):
+    log = write_log(tmp_path / "trial.mcap", simulate_trial(TRIPOD, duration_s=0.2), TRIPOD)
+    before = log.read_bytes()
+    assert_bad_input(invoke("compare", log, "-o", log, "--methods", "vl"), log, "would replace .*trial.mcap")
+    assert log.read_bytes() == before
