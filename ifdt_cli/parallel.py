@@ -12,6 +12,7 @@ import glob
 import multiprocessing
 import os
 import signal
+import sys
 from collections.abc import Callable, Iterator
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from contextlib import contextmanager
@@ -118,11 +119,23 @@ def _report_done(progress: Progress):
     return report
 
 
-def _worker_signals() -> None:
-    """In a worker: Ctrl-C is the parent's to handle (it stops the workers), and a kill ends the
-    worker at once (forked workers would otherwise inherit the parent's SIGTERM handler)."""
+#: Linux prctl option: the signal a process gets when its parent dies
+PR_SET_PDEATHSIG = 1
+
+
+def _worker_signals(parent: int) -> None:
+    """In a worker: Ctrl-C is the parent's to handle (it stops the workers), a kill ends the
+    worker at once (forked workers would otherwise inherit the parent's SIGTERM handler), and on
+    Linux the worker is killed when its parent dies, even by SIGKILL (no orphans left working)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent:      # the parent died before prctl took effect
+            os._exit(1)
 
 
 def _context():
@@ -141,7 +154,8 @@ def local_executor(jobs: int, logs: int) -> Iterator[Executor | None]:
         yield None
         return
     before = set(multiprocessing.active_children())
-    pool = ProcessPoolExecutor(max_workers=min(jobs, logs), mp_context=_context(), initializer=_worker_signals)
+    pool = ProcessPoolExecutor(max_workers=min(jobs, logs), mp_context=_context(), initializer=_worker_signals,
+                               initargs=(os.getpid(),))
     try:
         yield pool
     except BaseException:

@@ -398,3 +398,53 @@ def test_layout_file_runs_are_reproducible_through_the_library(tmp_path, sim):
     ra, rb = decompose(a.forces, a.contact_positions), decompose(b.forces, b.contact_positions)
     np.testing.assert_array_equal(ra.compensating, rb.compensating)
     np.testing.assert_array_equal(ra.status, rb.status)
+
+
+ORPHAN_CHILD = """
+import pathlib, sys, time
+from ifdt_cli.methods import METHODS
+
+flag = pathlib.Path(sys.argv[1])
+
+
+def stall(*args, **kwargs):
+    import os
+    (flag.parent / f"worker-{os.getpid()}").write_text("working")
+    time.sleep(120)
+
+
+METHODS["vl"].solve = stall
+from ifdt_cli.cli import main
+sys.argv = ["ifdt", *sys.argv[2:]]
+main()
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's")
+def test_workers_die_with_their_parent_even_on_sigkill(tmp_path, sim):
+    logs = [write_log(tmp_path / f"log{k}.csv", sim, TRIPOD) for k in range(2)]
+    flags = tmp_path / "flags"
+    flags.mkdir()
+    parent = subprocess.Popen([sys.executable, "-c", ORPHAN_CHILD, str(flags / "x"), "decompose", *map(str, logs),
+                               "-o", str(tmp_path / "out"), "-m", "vl", "--jobs", "2", "--no-progress"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 120
+        while len(list(flags.glob("worker-*"))) < 2:
+            assert parent.poll() is None, parent.communicate()
+            assert time.monotonic() < deadline, "the workers never got to work"
+            time.sleep(0.05)
+        workers = [int(p.name.split("-")[1]) for p in flags.glob("worker-*")]
+        parent.send_signal(signal.SIGKILL)
+        parent.wait(timeout=30)
+        deadline = time.monotonic() + 20
+        alive = workers
+        while alive and time.monotonic() < deadline:
+            alive = [pid for pid in alive if Path(f"/proc/{pid}").exists()
+                     and "Z" not in Path(f"/proc/{pid}/stat").read_text().split()[2]]
+            time.sleep(0.1)
+        assert alive == [], f"workers {alive} outlived their parent"
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
