@@ -18,7 +18,6 @@ from mcap_ros2.decoder import DecoderFactory
 
 from ifdt_cli.errors import IfdtError
 from ifdt_cli.io import describe_log, read_streams, write_log
-from ifdt_cli.layout import load_layout
 from ifdt_cli.parallel import expand_inputs
 from ifdt_cli.pipeline import (
     RunPlan,
@@ -29,18 +28,17 @@ from ifdt_cli.pipeline import (
 )
 from ifdt_cli.results import SCHEMA, read_results
 from ifdt_cli.simulate import simulate_trial
+from conftest import DYAD, TRIPOD
 
-TRIPOD = load_layout("tripod-120")
-DYAD = load_layout("dyad-120-60-120-60")
 
 
 @pytest.fixture(scope="module")
-def tripod():
+def tripod_trial():
     return simulate_trial(TRIPOD, duration_s=5.0, rate_hz=1000.0, seed=21)
 
 
 @pytest.fixture(scope="module")
-def dyad():
+def dyad_trial():
     return simulate_trial(DYAD, duration_s=0.5, rate_hz=200.0, seed=22)
 
 
@@ -49,8 +47,8 @@ def _without_timing(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 @pytest.mark.parametrize("name", ["log.mcap", "log.csv"])
-def test_results_do_not_depend_on_the_block_size(tmp_path, tripod, name):
-    log = write_log(tmp_path / name, tripod, TRIPOD)
+def test_results_do_not_depend_on_the_block_size(tmp_path, tripod_trial, name):
+    log = write_log(tmp_path / name, tripod_trial, TRIPOD)
     frames = []
     for readings in (97, 5_000, 10_000_000):        # blocks far smaller and larger than a chunk
         out = process_log(log, RunPlan(method="ifdt", block_readings=readings), tmp_path / f"{readings}.parquet")
@@ -66,8 +64,8 @@ def test_results_do_not_depend_on_the_block_size(tmp_path, tripod, name):
     np.testing.assert_array_equal(ifdt["t_ns"].to_numpy()[::3], trial.t_ns)
 
 
-def test_resampled_stream_matches_the_whole_log(tmp_path, tripod):
-    log = write_log(tmp_path / "r.csv", tripod, TRIPOD)
+def test_resampled_stream_matches_the_whole_log(tmp_path, tripod_trial):
+    log = write_log(tmp_path / "r.csv", tripod_trial, TRIPOD)
     small = process_log(log, RunPlan(method="vl", rate_hz=333.0, block_readings=50), tmp_path / "a.parquet")
     large = process_log(log, RunPlan(method="vl", rate_hz=333.0), tmp_path / "b.parquet")
     pd.testing.assert_frame_equal(_without_timing(read_results(small.output)[0]),
@@ -75,8 +73,8 @@ def test_resampled_stream_matches_the_whole_log(tmp_path, tripod):
 
 
 @pytest.mark.parametrize("encoding", ["json", "json-nested", "ros2", "ros2-vector3"])
-def test_mcap_batch_reader_agrees_with_the_mcap_library(tmp_path, tripod, encoding):
-    log = write_log(tmp_path / "log.mcap", tripod, TRIPOD, encoding=encoding)
+def test_mcap_batch_reader_agrees_with_the_mcap_library(tmp_path, tripod_trial, encoding):
+    log = write_log(tmp_path / "log.mcap", tripod_trial, TRIPOD, encoding=encoding)
     ours = read_streams(log, TRIPOD)
     ros2 = DecoderFactory()
     expected: dict[str, list] = {}
@@ -96,8 +94,8 @@ def test_mcap_batch_reader_agrees_with_the_mcap_library(tmp_path, tripod, encodi
         np.testing.assert_array_equal(ours.streams[pad.id].values, np.array(values))
 
 
-def test_csv_fast_path_and_csv_module_agree(tmp_path, tripod):
-    clean = write_log(tmp_path / "clean.csv", tripod, TRIPOD, time_column="t")
+def test_csv_fast_path_and_csv_module_agree(tmp_path, tripod_trial):
+    clean = write_log(tmp_path / "clean.csv", tripod_trial, TRIPOD, time_column="t")
     text = clean.read_text().splitlines(keepends=True)
     # a comment half-way and spaces around one number: pyarrow hands that block over
     text.insert(len(text) // 2, "# the operator sneezed here\n")
@@ -109,22 +107,22 @@ def test_csv_fast_path_and_csv_module_agree(tmp_path, tripod):
     for pid in TRIPOD.pad_ids:
         np.testing.assert_array_equal(a.streams[pid].t_ns, b.streams[pid].t_ns)
         np.testing.assert_array_equal(a.streams[pid].values, b.streams[pid].values)
-        np.testing.assert_array_equal(a.streams[pid].t_ns, tripod.streams[pid].t_ns)
-        np.testing.assert_array_equal(a.streams[pid].values, tripod.streams[pid].values)
+        np.testing.assert_array_equal(a.streams[pid].t_ns, tripod_trial.streams[pid].t_ns)
+        np.testing.assert_array_equal(a.streams[pid].values, tripod_trial.streams[pid].values)
     assert describe_log(odd).streams == describe_log(clean).streams
 
 
-def test_info_of_an_mcap_comes_from_its_index(tmp_path, tripod):
-    log = write_log(tmp_path / "log.mcap", tripod, TRIPOD)
+def test_info_of_an_mcap_comes_from_its_index(tmp_path, tripod_trial):
+    log = write_log(tmp_path / "log.mcap", tripod_trial, TRIPOD)
     info = {s.name: s for s in describe_log(log).streams}
     for pad in TRIPOD.pads:
-        t = tripod.streams[pad.id].t_ns
+        t = tripod_trial.streams[pad.id].t_ns
         assert (info[pad.topic].count, info[pad.topic].first_ns, info[pad.topic].last_ns) == (t.size, t.min(), t.max())
 
 
-def test_dyad_decompose_and_tripod_compare_read_as_one_dataset(tmp_path, dyad, tripod):
+def test_dyad_decompose_and_tripod_compare_read_as_one_dataset(tmp_path, dyad_trial, tripod_trial):
     (tmp_path / "in").mkdir()
-    dyad_log = write_log(tmp_path / "in" / "dyad.mcap", dyad, DYAD)
+    dyad_log = write_log(tmp_path / "in" / "dyad.mcap", dyad_trial, DYAD)
     tripod_log = write_log(tmp_path / "in" / "tripod.csv",
                            simulate_trial(TRIPOD, duration_s=0.3, rate_hz=100.0, seed=3), TRIPOD)
     process_log(dyad_log, RunPlan(method="vl", output_dir=tmp_path))
@@ -154,13 +152,13 @@ def pc_equal(table: pa.Table, column: str, value: str) -> pa.Array:
 
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
-def test_ros2_bag_is_one_recording(tmp_path, dyad, storage):
-    bag = write_log(tmp_path / "session7", dyad, DYAD, encoding=storage)
+def test_ros2_bag_is_one_recording(tmp_path, dyad_trial, storage):
+    bag = write_log(tmp_path / "session7", dyad_trial, DYAD, encoding=storage)
     assert (bag / "metadata.yaml").is_file()
     assert expand_inputs([tmp_path]) == [bag]                        # one log, not a folder of logs
     summary = process_log(bag, RunPlan(method="vl"))
     assert summary.output == tmp_path / "session7.ifdt.parquet"
-    reference = write_log(tmp_path / "same.mcap", dyad, DYAD, encoding="ros2")
+    reference = write_log(tmp_path / "same.mcap", dyad_trial, DYAD, encoding="ros2")
     ours, theirs = read_results(summary.output)[0], read_results(process_log(reference, RunPlan(method="vl")).output)[0]
     pd.testing.assert_frame_equal(_without_timing(ours), _without_timing(theirs), check_exact=True)
     if storage == "sqlite3":                    # the storage file alone is a bag too
@@ -170,11 +168,11 @@ def test_ros2_bag_is_one_recording(tmp_path, dyad, storage):
         frame = read_results(process_log(alone, RunPlan(method="vl", layout=DYAD)).output)[0]
         pd.testing.assert_frame_equal(_without_timing(frame), _without_timing(ours), check_exact=True)
     info = describe_log(bag)
-    assert {s.name: s.count for s in info.streams} == {p.topic: len(dyad.streams[p.id]) for p in DYAD.pads}
+    assert {s.name: s.count for s in info.streams} == {p.topic: len(dyad_trial.streams[p.id]) for p in DYAD.pads}
 
 
-def test_readings_out_of_order_across_blocks_are_refused(tmp_path, tripod):
-    log = write_log(tmp_path / "long.csv", tripod, TRIPOD, encoding="long")
+def test_readings_out_of_order_across_blocks_are_refused(tmp_path, tripod_trial):
+    log = write_log(tmp_path / "long.csv", tripod_trial, TRIPOD, encoding="long")
     lines = log.read_text().splitlines(keepends=True)
     lines.append(lines[1])                      # pad 1's first reading again, at the very end
     log.write_text("".join(lines))
