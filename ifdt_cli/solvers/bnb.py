@@ -115,7 +115,7 @@ def _contact_terms(blocks, forces, z, g, v):
 
 
 @njit(cache=True, error_model="numpy")
-def _kkt_newton(blocks, forces, live, z, active, mu, steps):
+def _kkt_newton(blocks, forces, z, active, mu, steps):
     """Newton on 2 z = sum_A mu_i v_i(z), g_i(z) = 0 (i in A); z and mu updated in place.
     Returns the residual norm reached (inf if the system was singular)."""
     n, d, m = blocks.shape
@@ -199,7 +199,7 @@ def _multipliers(v, point, active, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def _tangent_step(blocks, forces, live, point, value, active, g, v, trial, out):
+def _tangent_step(blocks, forces, point, value, active, g, v, trial, out):
     """One projected-gradient step along the boundary: the gradient 2 z projected onto the
     tangent space of the near-active constraints, then back to the boundary along the ray,
     halving until |z|^2 grows. Returns the new value (the old one if no step gained)."""
@@ -296,7 +296,7 @@ def _ascend(blocks, forces, live, z, steps=40):
         if count <= m and _multipliers(v, point, active, mu):
             for p in range(m):
                 trial[p] = point[p]
-            if _kkt_newton(blocks, forces, live, trial, active, mu, 12) <= 1e-10:
+            if _kkt_newton(blocks, forces, trial, active, mu, 12) <= 1e-10:
                 reached = _ray(blocks, forces, trial, moved)
                 length = 0.0
                 for p in range(m):
@@ -321,7 +321,7 @@ def _ascend(blocks, forces, live, z, steps=40):
         # the active set by tolerance was wrong: move along the boundary and try again
         for i in range(n):
             active[i] = live[i] and g[i] >= -1e-9 * value
-        reached = _tangent_step(blocks, forces, live, point, value, active, g, v, trial, moved)
+        reached = _tangent_step(blocks, forces, point, value, active, g, v, trial, moved)
         if not reached > value:
             break
         value = reached

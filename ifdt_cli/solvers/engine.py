@@ -36,7 +36,7 @@ def propose_batch(group: Group, relaxation: RelaxationResult, restart: np.ndarra
     """The batched solver: the relaxation's own candidate (the Newton path of relaxation.py)."""
     s = group.index.size
     return Proposal(z=relaxation.candidate, status=np.full(s, "ok", dtype=object),
-                    iterations=relaxation.iterations, seconds=np.zeros(s))
+                    iterations=relaxation.iterations.copy(), seconds=np.zeros(s))
 
 
 def propose_ipopt(group: Group, relaxation: RelaxationResult, restart: np.ndarray) -> Proposal:

@@ -138,7 +138,7 @@ def _constraints(gram, lin, const, live, y, g, v):
 
 
 @njit(cache=True, error_model="numpy")
-def _dual_hessian(low, v, w, col, hess, mask):
+def _dual_hessian(low, v, w, hess, mask):
     """hess = 1/2 V (M - I)^{-1} V^T over the masked constraints (identity elsewhere), as
     1/2 W W^T with rows w_k = L^{-1} v_k (w is filled); low is the Cholesky factor L of M - I."""
     n, m = v.shape
@@ -168,7 +168,7 @@ def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, wor
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
-    b, col = work_m[0], work_m[1]
+    b = work_m[0]
     v, w = work_nm[0], work_nm[1]
     hess, hlow = work_nn[0], work_nn[1]
     g, step, trial = work_n[0], work_n[1], work_n[2]
@@ -192,7 +192,7 @@ def _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm, wor
             for p in range(m):
                 y[p] = ytrial[p]
             return True, it
-        _dual_hessian(low, v, w, col, hess, active)
+        _dual_hessian(low, v, w, hess, active)
         for i in range(n):
             g[i] = g[i] if active[i] else 0.0
         if not _cholesky(hess, hlow):
@@ -312,7 +312,7 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
-    b, col, ytrial = work_m[0], work_m[1], work_m[2]
+    b, ytrial = work_m[0], work_m[2]
     v, w = work_nm[0], work_nm[1]
     hess, hlow = work_nn[0], work_nn[1]
     grad, step, trial = work_n[0], work_n[1], work_n[2]
@@ -339,7 +339,7 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
             for i in range(n):
                 for r in range(ranks[i]):
                     _forward(low, factors[i, :, r], reduced[i, r])
-        _dual_hessian(low, v, w, col, hess, live)
+        _dual_hessian(low, v, w, hess, live)
         for i in range(n):
             if not live[i]:
                 grad[i] = 0.0
