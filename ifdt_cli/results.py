@@ -100,6 +100,12 @@ def _categories(values: np.ndarray, repeat: int = 1, categories: list[str] | Non
     return pa.DictionaryArray.from_arrays(indices, pa.array(list(uniques), pa.string()))
 
 
+def _seconds_since(t_ns: np.ndarray, origin: int) -> np.ndarray:
+    """t_ns - origin [s] for times at or after origin. The difference is taken in unsigned
+    integers: exact like the signed one, which overflows for times more than 2^63 ns apart."""
+    return (t_ns.view(np.uint64) - np.uint64(origin % 2**64)) / 1e9
+
+
 def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[int],
                  contact_positions: np.ndarray, first_sample: int = 0,
                  first_ns: int | None = None) -> pa.RecordBatch:
@@ -114,7 +120,7 @@ def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[i
     origin = first_ns if first_ns is not None else (int(t_ns[0]) if s else 0)
     columns: dict[str, pa.Array] = {
         "sample": pa.array(np.repeat(np.arange(first_sample, first_sample + s, dtype=np.int64), n)),
-        "t": pa.array(np.repeat((t_ns - origin) / 1e9, n)),
+        "t": pa.array(np.repeat(_seconds_since(t_ns, origin), n)),
         "t_ns": pa.array(np.repeat(t_ns, n)),
         "method": pa.DictionaryArray.from_arrays(pa.array(np.zeros(s * n, np.int32)), pa.array([d.method])),
         "contact": pa.array(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),

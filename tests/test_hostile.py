@@ -2,8 +2,8 @@
 and with little memory, or -- for a read-only install -- in a correct result.
 
 Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP, the metadata of a
-results file), YAML nested or sized to exhaust the parser, numbers beyond every range, layouts of
-thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
+results file), YAML nested or sized to exhaust the parser, numbers beyond every range (in layouts
+and in logs: times 2^63 ns apart), layouts of thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
 with the input, and an install whose site-packages and home folder cannot be written.
 """
 
@@ -24,9 +24,10 @@ import pytest
 from ifdt_cli import numba_cache
 from ifdt_cli.errors import IfdtWarning
 from ifdt_cli.printable import MAX_MESSAGE
+from ifdt_cli.results import read_results
 from conftest import SAMPLES, invoke
 from raw_logs import bare_mcap
-from test_bad_input import GOOD_JSON, assert_bad_input
+from test_bad_input import CSV_HEADER, GOOD_JSON, ROW, assert_bad_input
 
 #: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs"), as the
 #: name of an otherwise valid layout, so that a loader that expands it is taken down by str(name)
@@ -148,6 +149,21 @@ def test_largest_layout_is_validated_quickly(tmp_path):
     start = time.monotonic()
     layout = parse_layout(pads_yaml(64), source="64.yaml")
     assert len(layout.pads) == 64 and time.monotonic() - start < 1.0
+
+
+# --- logs whose numbers, sizes or nesting go beyond every range ------------------------------
+
+def test_wide_csv_times_further_apart_than_int64_are_in_order(tmp_path):
+    # -9e18 and 9e18 ns: their difference overflows int64, and a subtraction says "the time goes back"
+    log = tmp_path / "far.csv"
+    log.write_text(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in (-9 * 10**18, 9 * 10**18)))
+    result = invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert "2 samples: 2 ok" in result.stdout
+    frame, _ = read_results(tmp_path / "far.ifdt.parquet")
+    assert sorted(set(frame["t"])) == [0.0, 1.8e10] and sorted(set(frame["t_ns"])) == [-9 * 10**18, 9 * 10**18]
+    info = invoke("info", log)
+    assert info.exit_code == 0 and "-9000000000000000000   9000000000000000000" in info.stdout, info.output
 
 
 # --- names that would drive the terminal, lines that would grow with the input -------------

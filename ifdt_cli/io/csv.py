@@ -298,7 +298,8 @@ class _TimeOrder:
     def check(self, block: _Block) -> None:
         t = block.time_ns
         joined = t if self.last is None else np.concatenate([[self.last], t])
-        bad = np.flatnonzero(np.diff(joined) <= 0)
+        # compared, not subtracted: the difference of two int64 times can overflow
+        bad = np.flatnonzero(joined[1:] <= joined[:-1])
         if not bad.size:
             return
         k = int(bad[0]) + (1 if self.last is None else 0)      # the offending row of the block
