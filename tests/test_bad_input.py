@@ -224,6 +224,9 @@ def test_topic_with_an_unsupported_schema(tmp_path, encoding, schema, what):
     (b'{"fx": 1, "fy": "2", "fz": 3}', r"has field fy = '2', not a number"),
     (b'{"fx": 1, ', r"is not valid JSON"),
     (b"[" * 100_000, r"is JSON nested too deeply"),
+    (b'{"fx": 1, "fy": ' + b"9" * 5000 + b', "fz": 3}', r"has field fy = an integer of 5,000 digits \(a number "
+                                                        r"may have up to 4,300\)"),
+    (b'{"force": {"x": 1, "y": -' + b"9" * 5000 + b', "z": 3}}', r"has field force\.y = an integer of 5,000 digits"),
 ])
 def test_json_message_missing_a_field(tmp_path, payload, what):
     log = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [GOOD_JSON] * 2, "/pad2/force": [GOOD_JSON, payload],

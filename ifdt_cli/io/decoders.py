@@ -18,8 +18,10 @@ import io
 import json
 import math
 import struct
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any
 
@@ -137,10 +139,25 @@ class JsonForceDecoder(ForceDecoder):
         return self.reference(buffer, starts, ends)
 
 
+@dataclass(frozen=True)
+class _LongInteger:
+    """A JSON integer with more digits than Python converts (sys.get_int_max_str_digits()): kept
+    as its digit count, so that the field holding it is named (or ignored, if no force is)."""
+
+    digits: int
+
+
+def _json_integer(text: str) -> int | _LongInteger:
+    try:
+        return int(text)
+    except ValueError:
+        return _LongInteger(len(text.lstrip("-")))
+
+
 def decode_json_force(data: bytes) -> Force:
     """One JSON message to (fx, fy, fz) [N], through the standard library (the reference)."""
     try:
-        msg = json.loads(data)
+        msg = json.loads(data, parse_int=_json_integer)
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise MessageDecodeError(f"is not valid JSON ({err})") from err
     except RecursionError as err:
@@ -163,6 +180,9 @@ def _numbers(obj: dict, keys: tuple[str, str, str], prefix: str) -> Force:
     values = []
     for k in keys:
         v = obj[k]
+        if isinstance(v, _LongInteger):
+            raise MessageDecodeError(f"has field {prefix}{k} = an integer of {v.digits:,} digits (a number "
+                                     f"may have up to {sys.get_int_max_str_digits():,})")
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise MessageDecodeError(f"has field {prefix}{k} = {v!r}, not a number")
         try:
