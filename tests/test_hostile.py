@@ -166,6 +166,50 @@ def test_wide_csv_times_further_apart_than_int64_are_in_order(tmp_path):
     assert info.exit_code == 0 and "-9000000000000000000   9000000000000000000" in info.stdout, info.output
 
 
+def tripod_bag(path: Path, times: list[int]) -> Path:
+    """A ROS 2 bag (MCAP storage) of Vector3Stamped readings of the tripod's pads at these times [ns]."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types, name = store.types, "geometry_msgs/msg/Vector3Stamped"
+    header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    data = store.serialize_cdr(types[name](header=header, vector=types["geometry_msgs/msg/Vector3"](x=1.0, y=2.0, z=3.0)),
+                               name)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for k in (1, 2, 3):
+            connection = writer.add_connection(f"/pad{k}/force", name, typestore=store)
+            for t in times:
+                writer.write(connection, t + k, data)
+    return path
+
+
+LATE = r"message 2 \(counting from 0\) on topic /pad1/force has log time 922337203685477\d{4} ns, after " \
+       r"9223372036854775807 ns \(April 2262\), the last time ifdt holds. Fix: correct the recorder's clock"
+
+
+@pytest.mark.parametrize("cut", [False, True], ids=["indexed", "walked"])
+def test_mcap_log_time_beyond_int64(tmp_path, cut):
+    # a valid uint64, but every clock after the reader is int64: cast, the time would wrap round
+    log = tripod_mcap(tmp_path / "late.mcap", log_time=lambda j, k: 1000 * j + k if j < 2 else 2**63 + k)
+    if cut:                                          # no summary: the file is walked record by record
+        log.write_bytes(log.read_bytes()[:-200])
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log, LATE)
+    info = invoke("info", log)
+    assert info.exit_code == 0 and "9223372036854775808" in info.stdout, info.output
+
+
+def test_bag_time_beyond_int64(tmp_path):
+    bag = tripod_bag(tmp_path / "late", [0, 1000, 2**63])
+    assert_bad_input(invoke("decompose", bag, "--layout", "tripod-120", "-m", "vl"), bag, LATE)
+
+
+def test_mcap_publish_time_beyond_int64_is_not_read(tmp_path):
+    log = tripod_mcap(tmp_path / "published.mcap", publish_time=2**64 - 1)
+    result = invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
+
+
 # --- names that would drive the terminal, lines that would grow with the input -------------
 
 def test_escape_codes_in_a_topic_name_are_shown_escaped(tmp_path):

@@ -4,7 +4,7 @@ readings per pad on the log's own clock, in blocks of bounded size) and what `if
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,9 +16,13 @@ from ..atomic import replaced_atomically
 from ..errors import OutputError
 from ..layout import Layout
 from ..model import Stream
+from .decoders import MessageDecodeError
 
 #: readings (all pads together) a reader delivers per block: the unit of bounded memory
 BLOCK_READINGS = 1 << 16
+#: the latest time a reading can have [ns]: every clock after the readers is int64 (in Unix
+#: time, April 2262), while MCAP and bag times are unsigned
+LATEST_NS = np.iinfo(np.int64).max
 
 
 class LogReader(ABC):
@@ -60,6 +64,22 @@ class LogReader(ABC):
                 parts[pid].append(stream)
         return LogStreams(source=self.path, streams={p: Stream.concatenate(v) for p, v in parts.items()},
                           damage=self.damage)
+
+
+def log_times_ns(times: np.ndarray | Sequence[int]) -> np.ndarray:
+    """Message times [ns] (a uint64 array, or Python ints) as int64; a time after LATEST_NS is a
+    MessageDecodeError naming the message (cast, it would wrap round to a time before 1970)."""
+    if not isinstance(times, np.ndarray):
+        try:
+            return np.array(times, dtype=np.int64)
+        except OverflowError:       # some time beyond int64: compared exactly as Python ints
+            times = np.array(times, dtype=object)
+    late = np.flatnonzero(times > LATEST_NS)
+    if late.size:
+        raise MessageDecodeError(f"has log time {int(times[late[0]])} ns, after {LATEST_NS} ns (April 2262), "
+                                 "the last time ifdt holds", index=int(late[0]),
+                                 fix="correct the recorder's clock, or rewrite the log times (e.g. to start at 0).")
+    return times.astype(np.int64)
 
 
 def messages_in_time_order(batches: Iterable[tuple[dict[int, Stream], int | None]], pad_ids: list[int],

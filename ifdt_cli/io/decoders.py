@@ -36,12 +36,14 @@ Force = tuple[float, float, float]
 class MessageDecodeError(ValueError):
     """One message that a decoder cannot turn into a force; the reader adds topic and index.
 
-    index: the message's position in the batch given to :meth:`ForceDecoder.many`.
+    index: the message's position in the batch given to :meth:`ForceDecoder.many`; fix: what to
+    do, where the reader's usual fix (record in a supported format) does not apply.
     """
 
-    def __init__(self, message: str, index: int = 0):
+    def __init__(self, message: str, index: int = 0, fix: str | None = None):
         super().__init__(message)
         self.index = index
+        self.fix = fix
 
 
 class ForceDecoder(ABC):

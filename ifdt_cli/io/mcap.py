@@ -48,6 +48,7 @@ from .base import (
     LogInfo,
     LogReader,
     StreamInfo,
+    log_times_ns,
     messages_in_time_order,
     messages_in_write_order,
     written_atomically,
@@ -299,14 +300,15 @@ def _message_offsets(data: bytes, shift: int, offsets: list[int]) -> int:
 
 
 def _u64(raw: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Little-endian uint64 at byte offsets ``at`` of ``raw``, as int64."""
-    return raw[at[:, None] + np.arange(8)].copy().view("<u8").reshape(-1).astype(np.int64)
+    """Little-endian uint64 at byte offsets ``at`` of ``raw``."""
+    return raw[at[:, None] + np.arange(8)].copy().view("<u8").reshape(-1).astype(np.uint64)
 
 
 def _message_fields(data: bytes, at: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Channel ids, log times [ns] and data start/end offsets of the message records at ``at``."""
+    """Channel ids, log times [ns, uint64] and data start/end offsets of the message records at
+    ``at``."""
     raw = np.frombuffer(data, dtype=np.uint8)
-    length = _u64(raw, at + 1)
+    length = _u64(raw, at + 1).astype(np.int64)   # at most the chunk's size, or garbage (< 0)
     if np.any(length < MESSAGE_HEAD - 9):
         raise McapError("a message record is shorter than its fixed fields")
     channel = raw[at[:, None] + 9 + np.arange(2)].astype(np.int64) @ np.array([1, 256])
@@ -537,7 +539,7 @@ class McapLog(LogReader):
             if messages:
                 ends = np.cumsum([len(m.data) for m in messages], dtype=np.int64)
                 starts = ends - np.array([len(m.data) for m in messages], dtype=np.int64)
-                times = np.array([m.log_time for m in messages], dtype=np.int64)
+                times = np.array([m.log_time for m in messages], dtype=np.uint64)
                 out[cid] = pads[cid].decode(self.path, b"".join(m.data for m in messages), times, starts, ends)
         return out
 
@@ -556,13 +558,14 @@ class _PadChannel:
                ends: np.ndarray) -> Stream:
         try:
             values = self.decoder.many(buffer, starts, ends)
+            t_ns = log_times_ns(log_time)
         except MessageDecodeError as err:
             raise InputError(f"message {self.decoded + err.index} (counting from 0) on topic "
                              f"{self.topic} {err}", source=str(path),
-                             fix="record each force message in one of the supported formats: "
+                             fix=err.fix or "record each force message in one of the supported formats: "
                              f"{supported_formats()}.") from err
         self.decoded += len(starts)
-        return Stream(t_ns=log_time, values=values)
+        return Stream(t_ns=t_ns, values=values)
 
 
 def _by_pad(block: dict[int, Stream], pads: dict[int, _PadChannel]) -> dict[int, Stream]:

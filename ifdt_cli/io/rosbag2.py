@@ -172,12 +172,12 @@ class Rosbag2Log(base.LogReader):
                 ends = np.cumsum(sizes)
                 try:
                     values = decoders[cid].many(b"".join(d for _, d in messages), ends - sizes, ends)
+                    times = base.log_times_ns([t for t, _ in messages])
                 except MessageDecodeError as err:
                     raise InputError(f"message {decoded.get(cid, 0) + err.index} (counting from 0) on topic "
                                      f"{pads[cid].topic} {err}", source=str(self.path),
-                                     fix=f"record each force message as {SUPPORTED}.") from err
+                                     fix=err.fix or f"record each force message as {SUPPORTED}.") from err
                 decoded[cid] = decoded.get(cid, 0) + len(messages)
-                times = np.array([t for t, _ in messages], dtype=np.int64)
                 parts.setdefault(pads[cid].id, []).append(Stream(times, values))
             pending.clear()
             return {pid: Stream.concatenate(v) for pid, v in parts.items()}
