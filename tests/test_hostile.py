@@ -3,7 +3,8 @@ and with little memory, or -- for a read-only install -- in a correct result.
 
 Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP, the metadata of a
 results file), YAML nested or sized to exhaust the parser, numbers beyond every range (in layouts
-and in logs: times 2^63 ns apart), layouts of thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
+and in logs: times 2^63 ns apart or after 2^63 ns), ROS 2 message definitions nested without end,
+layouts of thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
 with the input, and an install whose site-packages and home folder cannot be written.
 """
 
@@ -23,6 +24,7 @@ import pytest
 
 from ifdt_cli import numba_cache
 from ifdt_cli.errors import IfdtWarning
+from ifdt_cli.io.mcap import ROS2_MSGDEFS
 from ifdt_cli.printable import MAX_MESSAGE
 from ifdt_cli.results import read_results
 from conftest import SAMPLES, invoke
@@ -35,6 +37,7 @@ ALIAS_BOMB = ("name:\n  - &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + 
     f"  - &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
     + "object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
     "  - {id: 3, angle_deg: 330}\n")
+WRENCH = "geometry_msgs/msg/WrenchStamped"
 #: a terminal title change and a screen clear
 ESCAPES = "\x1b]0;PWNED\x07\x1b[2J"
 
@@ -166,8 +169,9 @@ def test_wide_csv_times_further_apart_than_int64_are_in_order(tmp_path):
     assert info.exit_code == 0 and "-9000000000000000000   9000000000000000000" in info.stdout, info.output
 
 
-def tripod_bag(path: Path, times: list[int]) -> Path:
-    """A ROS 2 bag (MCAP storage) of Vector3Stamped readings of the tripod's pads at these times [ns]."""
+def tripod_bag(path: Path, times: list[int], definition: str | None = None) -> Path:
+    """A ROS 2 bag (MCAP storage) of Vector3Stamped readings of the tripod's pads at these times
+    [ns]; definition: the message definition it records (default: the true one)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
@@ -178,7 +182,8 @@ def tripod_bag(path: Path, times: list[int]) -> Path:
                                name)
     with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
         for k in (1, 2, 3):
-            connection = writer.add_connection(f"/pad{k}/force", name, typestore=store)
+            connection = writer.add_connection(f"/pad{k}/force", name, typestore=store, msgdef=definition,
+                                               rihs01="RIHS01_" + "0" * 64 if definition else None)
             for t in times:
                 writer.write(connection, t + k, data)
     return path
@@ -207,6 +212,33 @@ def test_bag_time_beyond_int64(tmp_path):
 def test_mcap_publish_time_beyond_int64_is_not_read(tmp_path):
     log = tripod_mcap(tmp_path / "published.mcap", publish_time=2**64 - 1)
     result = invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
+
+
+SEPARATOR = "=" * 80 + "\n"
+#: a WrenchStamped whose force is 2,000 types down, and one whose Wrench holds a Wrench
+DEEP_DEFINITION = ROS2_MSGDEFS[WRENCH].replace("geometry_msgs/Wrench wrench\n", "geometry_msgs/Wrench wrench\nx/T0 t\n") \
+    + "".join(f"{SEPARATOR}MSG: x/T{k}\nx/T{k + 1} t\n" for k in range(2000)) + f"{SEPARATOR}MSG: x/T2000\nint8 i\n"
+SELF_HOLDING_DEFINITION = ROS2_MSGDEFS[WRENCH].replace("MSG: geometry_msgs/Wrench\n",
+                                                      "MSG: geometry_msgs/Wrench\ngeometry_msgs/Wrench inner\n")
+
+
+@pytest.mark.parametrize("definition,what", [(DEEP_DEFINITION, r"types nest more than 50 levels deep"),
+                                             (SELF_HOLDING_DEFINITION, r"type geometry_msgs/Wrench holds itself")],
+                         ids=["2000-deep", "self-holding"])
+def test_ros2_definition_nested_beyond_reason(tmp_path, definition, what):
+    # messages the fast path leaves to the reference decoder, which recursed into the definition
+    messages = [b"\x00\x01\x00\x00" + bytes(100)] * 3
+    log = tripod_mcap(tmp_path / "deep.mcap", {f"/pad{i}/force": messages for i in (1, 2, 3)}, encoding="cdr",
+                      schema=(WRENCH, "ros2msg", definition.encode()))
+    assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                     rf"topic /pad1/force has a schema '{WRENCH}' \(ros2msg\) that cannot be parsed \({what}")
+
+
+def test_ros2_bag_reads_its_types_from_ros_not_from_the_bag(tmp_path):
+    # a bag's recorded definitions are not parsed: rosbags' own types of Humble decode it
+    bag = tripod_bag(tmp_path / "deep", [0, 1000, 2000], SELF_HOLDING_DEFINITION)
+    result = invoke_fast("decompose", bag, "--layout", "tripod-120", "-m", "vl", "--no-progress")
     assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
 
 

@@ -231,12 +231,47 @@ class Ros2ForceDecoderFactory(ForceDecoderFactory):
         try:
             # the parser prints its complaints before raising: keep them out of our output
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                check_type_nesting(schema.name, schema.data.decode("utf-8", "replace"))
                 decode = self._ros2.decoder_for(message_encoding, schema)
         except SCHEMA_ERRORS as err:
             raise SchemaDecodeError(str(err)) from err
         if decode is None:
             return None
         return Ros2ForceDecoder(schema.name, type_name, decode)
+
+
+#: how deep the types of a ROS 2 message definition may nest: real ones nest a few levels, and
+#: the decoder recurses once per level (to Python's recursion limit, on a type that holds itself)
+MAX_TYPE_NESTING = 50
+
+
+def check_type_nesting(schema_name: str, text: str) -> None:
+    """SchemaDecodeError for a definition in which a type holds itself, or types nest more than
+    MAX_TYPE_NESTING levels deep. The types as the decoder resolves them (mcap_ros2's own
+    splitting and parsing of the definition); one walk over them, each type looked at once."""
+    from mcap_ros2._dynamic import _for_each_msgdef
+
+    fields: dict[str, list[str]] = {}
+
+    def add(name: str, short_name: str, msgdef: Any) -> None:
+        fields[name] = fields[short_name] = [f"{f.type.pkg_name}/{f.type.type}" for f in msgdef.fields
+                                             if not f.type.is_primitive_type()]
+
+    _for_each_msgdef(schema_name, text, add)
+    depth: dict[str, int] = {}            # levels below and including a type whose walk is done
+    path = [(schema_name, iter(fields.get(schema_name, ())))]
+    while path:
+        name, inner = path[-1]
+        child = next(inner, None)
+        if child is None:
+            path.pop()
+            depth[name] = 1 + max((depth.get(c, 0) for c in fields.get(name, ())), default=0)
+        elif any(child == above for above, _ in path):
+            raise SchemaDecodeError(f"type {child} holds itself, which no message can")
+        elif len(path) + depth.get(child, 1) > MAX_TYPE_NESTING:
+            raise SchemaDecodeError(f"types nest more than {MAX_TYPE_NESTING} levels deep")
+        elif child in fields and child not in depth:
+            path.append((child, iter(fields[child])))
 
 
 #: bytes after the force vector's x in each fast-decoded type (the torque of a wrench)
