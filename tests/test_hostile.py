@@ -242,6 +242,47 @@ def test_ros2_bag_reads_its_types_from_ros_not_from_the_bag(tmp_path):
     assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
 
 
+BOUNDED_CHILD = """
+import resource, sys
+from ifdt_cli.cli import app
+
+def run(*args):
+    try:
+        app([*args, "--layout", "tripod-120"])
+    except SystemExit as end:
+        return end.code
+
+small, hostile, out, headroom = sys.argv[1:]
+assert run("decompose", small, "-o", out, "-m", "vl", "--no-progress") == 0   # every import and thread in place
+size = int(open("/proc/self/status").read().split("VmSize:")[1].split()[0]) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (size + int(headroom), resource.RLIM_INFINITY))
+print(run("decompose", hostile, "-o", out, "-m", "vl", "--no-progress"), run("info", hostile))
+"""
+
+
+def run_bounded(tmp_path: Path, hostile: Path, headroom: int) -> tuple[list[str], str]:
+    """`ifdt decompose` and `ifdt info` of a hostile log in a process that may grow by only
+    `headroom` bytes of address space beyond what a small run took: their exit codes, stderr."""
+    small = tmp_path / "small.csv"
+    small.write_text(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in range(3)))
+    child = subprocess.run([sys.executable, "-c", BOUNDED_CHILD, small, hostile, tmp_path / "out.parquet",
+                            str(headroom)], capture_output=True, text=True, timeout=120)
+    return child.stdout.splitlines()[-1].split() if child.stdout else [], child.stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads its size from /proc (Linux)")
+def test_sparse_csv_is_not_read_whole(tmp_path):
+    # a 512 MiB line of NUL bytes (a hole in a sparse file) under 128 MiB of headroom: read
+    # line by line up to 16 MiB, never whole (2 GB under a 1.5 GB limit in issue 14)
+    log = tmp_path / "sparse.csv"
+    with log.open("w") as f:
+        f.write(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in range(3)))
+        f.truncate(f.tell() + (512 << 20))
+    codes, err = run_bounded(tmp_path, log, 128 << 20)
+    assert codes == ["2", "2"], err
+    assert err.count(f"ifdt: error: {log}: line 5 is longer than 16,777,216 bytes. Fix: a CSV log holds") == 2, err
+
+
 # --- names that would drive the terminal, lines that would grow with the input -------------
 
 def test_escape_codes_in_a_topic_name_are_shown_escaped(tmp_path):

@@ -45,6 +45,9 @@ LONG_VALUE_COLUMNS = ("fx", "fy", "fz")
 ENCODINGS = ("wide", "long")
 #: bytes pyarrow parses at a time (some ten thousand rows; larger blocks cost memory, not time)
 ARROW_BLOCK_BYTES = 1 << 20
+#: the longest line read [bytes]: one reading, or a header of thousands of columns, is far
+#: shorter; a longer line (a sparse or binary file, a log without line ends) is not read whole
+MAX_LINE_BYTES = 16 << 20
 #: a time in seconds pyarrow's output converts exactly: sign, whole seconds, up to 9 decimals
 SECONDS_PATTERN = r"^(?P<sign>-?)(?P<whole>\d{1,10})(?:\.(?P<frac>\d{0,9}))?$"
 NUMBER_FIX = ("write forces as plain numbers in newtons (a wide CSV may leave all cells of a pad "
@@ -565,8 +568,9 @@ def _check_utf8(path: Path) -> None:
 
 
 class _decoded_lines:
-    """The lines of a binary file as text, UTF-8 (a leading byte-order mark dropped); a byte
-    that is not UTF-8 is named by its offset in the file. cut: the last line has no line end."""
+    """The lines of a binary file as text, UTF-8 (a leading byte-order mark dropped), each read
+    up to MAX_LINE_BYTES; a byte that is not UTF-8 is named by its offset in the file. cut: the
+    last line has no line end."""
 
     def __init__(self, f: IO[bytes], path: Path):
         self._f, self._path = f, path
@@ -574,7 +578,13 @@ class _decoded_lines:
         self.cut = False
 
     def __iter__(self) -> Iterator[str]:
-        for raw in self._f:
+        number = 0
+        while raw := self._f.readline(MAX_LINE_BYTES + 1):
+            number += 1
+            if len(raw) > MAX_LINE_BYTES:
+                raise InputError(f"line {number} is longer than {MAX_LINE_BYTES:,} bytes", source=str(self._path),
+                                 fix="a CSV log holds one reading per line: check that the file is one (not "
+                                 "a sparse or binary file, nor a log whose line ends were lost).")
             try:
                 text = raw.decode("utf-8")
             except UnicodeDecodeError as err:
