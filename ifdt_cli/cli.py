@@ -18,6 +18,9 @@ from . import __version__
 from .cli_core import (App, Encoding, Format, Method, Session, Solver, Target, output_target, report_error,
                        report_warning, session, show_traceback)
 from .errors import IfdtError, OutputError
+from .limits import MAX_CHUNK_BYTES, MIB
+
+MAX_CHUNK_MIB = MAX_CHUNK_BYTES // MIB
 
 app = typer.Typer(
     cls=App,
@@ -50,6 +53,10 @@ ProgressOption = Annotated[bool, typer.Option("--progress/--no-progress", help="
 FormatOption = Annotated[Format, typer.Option(
     "--format", "-f", parser=Format.parse,
     help="Results on stdout: text (a table), json (one document) or csv.")]
+MaxChunkOption = Annotated[int, typer.Option(
+    "--max-chunk-mb", min=1, metavar="MIB",
+    help="Refuse an MCAP chunk that declares more than this many MiB uncompressed (a chunk is read whole; "
+         "none is decompressed past what it declares).")]
 OUTPUT_RULE = "A file for one input, a folder for several (an existing folder, or a new name without a suffix, " \
               "is a folder; it is created)."
 
@@ -70,12 +77,14 @@ def _main(ctx: typer.Context,
 
 # --- The call sites into the batch runner (pipeline / parallel): one place -------------------
 def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target, rate: float | None,
-              options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter) -> list:
+              options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter,
+              max_chunk_mb: int) -> list:
     """Decompose the logs; a RunSummary or a Failure per log, in order."""
     from .parallel import default_jobs, local_executor, run_batch, run_on_dask
     from .pipeline import RunPlan
 
-    plan = RunPlan(method=method, layout=layout, options=options, rate_hz=rate, output_dir=target.folder)
+    plan = RunPlan(method=method, layout=layout, options=options, rate_hz=rate, output_dir=target.folder,
+                   max_chunk_bytes=max_chunk_mb * MIB)
     outputs = [target.file] if target.file is not None else None
     if dask_scheduler:
         return run_on_dask(dask_scheduler, paths, plan, outputs=outputs, progress=reporter)
@@ -131,6 +140,7 @@ def decompose(
     fmt: FormatOption = Format.text,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
     progress: ProgressOption = True,
+    max_chunk_mb: MaxChunkOption = MAX_CHUNK_MIB,
 ) -> None:
     """Decompose each sample of a log into CF and MF per contact; write a tidy Parquet table.
 
@@ -161,7 +171,7 @@ def decompose(
         _prepare_solver([method.value], state, quiet)
     with progress_bar("decompose", progress and not quiet) as reporter:
         summaries = _run_logs(paths, layout, method.value, target, rate, options, jobs, dask_scheduler,
-                              reporter)
+                              reporter, max_chunk_mb)
     records = [_record(s) for s in summaries]
     for summary, record in zip(summaries, records):
         if record.failed:
@@ -226,6 +236,7 @@ def compare(
     fmt: FormatOption = Format.text,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the compare figure.")] = True,
     progress: ProgressOption = True,
+    max_chunk_mb: MaxChunkOption = MAX_CHUNK_MIB,
 ) -> None:
     """Run several methods on the same samples and print, per method: samples decomposed,
     empty-set rate, share with virtual forces, mean |f_c| and |f_m| per contact, time per sample.
@@ -250,7 +261,8 @@ def compare(
         # compare's one call site into the pipeline
         run = run_compare(log, layout, names, target.folder, rate,
                           {"mu": mu, "solver": solver.value if solver else None}, figure=plot,
-                          progress=reporter, on_total=reporter.set_total, output=target.file)
+                          progress=reporter, on_total=reporter.set_total, output=target.file,
+                          max_chunk_bytes=max_chunk_mb * MIB)
     if fmt is Format.json:
         typer.echo(render_json(run.summaries))
     elif fmt is Format.csv:
@@ -369,7 +381,7 @@ def layouts(ctx: typer.Context) -> None:
 @app.command()
 def info(ctx: typer.Context,
          log: Annotated[Path, typer.Argument(help="MCAP or CSV log.", metavar="LOG", show_default=False)],
-         layout: LayoutOption = None) -> None:
+         layout: LayoutOption = None, max_chunk_mb: MaxChunkOption = MAX_CHUNK_MIB) -> None:
     """Print a log's topics (or columns), message counts, rates, duration, and the layout it would use.
 
     Example:
@@ -380,13 +392,14 @@ def info(ctx: typer.Context,
     from .layout import layout_to_yaml
     from .pipeline import resolve_layout
     from .printable import escape, printable
-    from .readers import describe_log
+    from .readers import open_log
 
     # names and the layout text come from the file: escaped, so that they cannot drive the terminal
-    description = describe_log(log)
+    reader = open_log(log, max_chunk_mb * MIB)
+    description = reader.describe()
     typer.echo("\n".join(map(escape, description.lines())))
     try:
-        lay, origin = resolve_layout(log, layout)
+        lay, origin = resolve_layout(log, layout, reader)
     except IfdtError as err:
         typer.echo(f"layout: none ({printable(str(err))})")
         return

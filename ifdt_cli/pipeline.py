@@ -32,6 +32,7 @@ from .io import (
     sidecar_layout_path,
 )
 from .layout import Layout, layout_to_yaml, load_layout, parse_layout, preset_names
+from .limits import MAX_CHUNK_BYTES
 from .methods import decompose, get_method
 from .model import Decomposition, Stream, Trial, count_statuses
 from .results import (
@@ -58,7 +59,8 @@ class RunPlan:
     method: a registered method name; layout: a preset name, YAML path or Layout, None for the
     log's own (embedded, else sidecar); options: method option overrides by name (None = unset);
     rate_hz: resample at this rate [Hz], None for the first pad's clock; output_dir: where
-    results go, None for beside each log; block_readings: readings read per block (memory).
+    results go, None for beside each log; block_readings: readings read per block (memory);
+    max_chunk_bytes: the largest MCAP chunk decompressed [bytes, uncompressed] (memory).
     """
 
     method: str = "ifdt"
@@ -67,6 +69,7 @@ class RunPlan:
     rate_hz: float | None = None
     output_dir: Path | None = None
     block_readings: int = BLOCK_READINGS
+    max_chunk_bytes: int = MAX_CHUNK_BYTES
 
     def output_for(self, log: str | Path) -> Path:
         """The results file of a log: `<stem>.ifdt.parquet` beside it or in output_dir."""
@@ -145,24 +148,24 @@ class TrialStream:
 
 
 def open_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_hz: float | None = None,
-               block_readings: int = BLOCK_READINGS) -> TrialStream:
+               block_readings: int = BLOCK_READINGS, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> TrialStream:
     """A log opened for reading as a trial, its layout resolved; nothing is read yet."""
     log = Path(log)
     if not log.exists():
         raise InputError("no such file", source=str(log), fix="check the path of the log.")
-    reader = open_log(log) if layout is None else None   # opened here to read the layout it carries
+    reader = open_log(log, max_chunk_bytes)
     resolved, origin = resolve_layout(log, layout, reader)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):
         raise InputError(f"--rate must be a positive number of Hz, got {rate_hz}", source=str(log),
                          fix="give e.g. --rate 100, or leave it out to keep the first pad's clock.")
-    return TrialStream(source=log, layout=resolved, layout_origin=origin, rate_hz=rate_hz,
-                       reader=reader or open_log(log), block_readings=block_readings)
+    return TrialStream(source=log, layout=resolved, layout_origin=origin, rate_hz=rate_hz, reader=reader,
+                       block_readings=block_readings)
 
 
-def load_trial(log: str | Path, layout: str | Path | Layout | None = None,
-               rate_hz: float | None = None) -> Trial:
+def load_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_hz: float | None = None,
+               max_chunk_bytes: int = MAX_CHUNK_BYTES) -> Trial:
     """Read a whole log, align its pads onto one clock and map the readings to the object frame."""
-    stream = open_trial(log, layout, rate_hz)
+    stream = open_trial(log, layout, rate_hz, max_chunk_bytes=max_chunk_bytes)
     parts = list(stream.chunks())
     d = stream.layout.dims
     t = np.concatenate([p[0] for p in parts]) if parts else np.empty(0, np.int64)
@@ -309,7 +312,7 @@ def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None
     Raises IfdtError on bad input, options or output.
     """
     start = time.perf_counter()
-    trial = open_trial(log, plan.layout, plan.rate_hz, plan.block_readings)
+    trial = open_trial(log, plan.layout, plan.rate_hz, plan.block_readings, plan.max_chunk_bytes)
     target = check_output(Path(output) if output is not None else plan.output_for(trial.source))
     if on_total is not None and (expected := trial.expected_samples()) is not None:
         on_total(expected)
@@ -405,11 +408,12 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
                 progress: Progress | None = None, on_total: Callable[[int], None] | None = None,
-                output: str | Path | None = None) -> CompareRun:
+                output: str | Path | None = None, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> CompareRun:
     """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
 
-    output: the results file instead (its folder must exist); the figure goes beside it. In
-    memory: the comparison table and the figure need every sample of every method."""
+    output: the results file instead (its folder must exist); the figure goes beside it;
+    max_chunk_bytes: as in RunPlan. In memory: the comparison table and the figure need every
+    sample of every method."""
     from .compare import summarise
 
     methods = methods or ["vl", "yn", "ifdt"]
@@ -417,7 +421,7 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         get_method(name)
     if (options or {}).get("solver") is not None:
         check_options("ifdt", {"solver": options["solver"]})
-    trial = load_trial(log, layout, rate_hz)
+    trial = load_trial(log, layout, rate_hz, max_chunk_bytes)
     folder = Path(output_dir) if output_dir is not None else trial.source.parent
     if output is None and not folder.exists():        # as decompose does for several logs
         try:

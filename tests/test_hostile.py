@@ -17,10 +17,12 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 import warnings
 from pathlib import Path
 
 import pytest
+import zstandard
 
 from ifdt_cli import numba_cache
 from ifdt_cli.errors import IfdtWarning
@@ -28,8 +30,8 @@ from ifdt_cli.io.mcap import ROS2_MSGDEFS
 from ifdt_cli.printable import MAX_MESSAGE
 from ifdt_cli.results import read_results
 from conftest import SAMPLES, invoke
-from raw_logs import bare_mcap
-from test_bad_input import CSV_HEADER, GOOD_JSON, ROW, assert_bad_input
+from raw_logs import bare_mcap, declare_chunk_size, one_chunk_mcap, tripod_records
+from test_bad_input import CSV_HEADER, GOOD_JSON, ROW, assert_bad_input, no_results
 
 #: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs"), as the
 #: name of an otherwise valid layout, so that a loader that expands it is taken down by str(name)
@@ -155,6 +157,76 @@ def test_largest_layout_is_validated_quickly(tmp_path):
 
 
 # --- logs whose numbers, sizes or nesting go beyond every range ------------------------------
+
+TEBIBYTE = 1 << 40
+REFUSED_CHUNK = r"the chunk at byte {} declares {} bytes uncompressed, more than the {} accepted \(--max-chunk-mb {}\)\. " \
+                r"Fix: if the log is genuine, raise the limit to --max-chunk-mb {} \(a chunk takes that much memory\)"
+
+
+@pytest.mark.parametrize("command", ["decompose", "info"])
+def test_mcap_chunk_that_claims_a_tebibyte(tmp_path, command):
+    # zstd data without its size in the frame: what the chunk declares is all there is to go by
+    compressor = zstandard.ZstdCompressor(write_content_size=False).compressobj()
+    log = one_chunk_mcap(tmp_path / "tib.mcap", compressor.compress(tripod_records()) + compressor.flush(), "zstd",
+                         TEBIBYTE)
+    assert log.stat().st_size < 300
+    assert_bad_input(invoke_fast(command, log, "--layout", "tripod-120"), log,
+                     REFUSED_CHUNK.format(29, "1,099,511,627,776", "268,435,456", 256, 1_048_576))
+
+
+@pytest.mark.parametrize("in_index", [True, False], ids=["index-and-record", "record-only"])
+def test_indexed_mcap_chunk_that_claims_a_tebibyte(tmp_path, in_index):
+    log = declare_chunk_size(tripod_mcap(tmp_path / "tib.mcap"), TEBIBYTE, in_index)
+    assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                     REFUSED_CHUNK.format(r"\d+", "1,099,511,627,776", "268,435,456", 256, 1_048_576))
+    assert no_results(tmp_path)
+
+
+def zstd_bomb(records: bytes, zeros: int) -> tuple[bytes, str]:
+    """The records and then `zeros` zero bytes in one zstd frame that gives its true size."""
+    compressor = zstandard.ZstdCompressor().compressobj(size=len(records) + zeros)
+    piece = bytes(1 << 20)
+    return compressor.compress(records) + b"".join(compressor.compress(piece) for _ in range(zeros >> 20)) \
+        + compressor.flush(), "zstd"
+
+
+def lz4_bomb(records: bytes, zeros: int) -> tuple[bytes, str]:
+    """The same in an LZ4 frame."""
+    import lz4.frame
+
+    compressor = lz4.frame.LZ4FrameCompressor()
+    piece = bytes(1 << 20)
+    return compressor.begin() + compressor.compress(records) \
+        + b"".join(compressor.compress(piece) for _ in range(zeros >> 20)) + compressor.flush(), "lz4"
+
+
+@pytest.mark.parametrize("bomb", [zstd_bomb, lz4_bomb], ids=["zstd", "lz4"])
+def test_mcap_chunk_bomb_is_not_decompressed_past_what_it_declares(tmp_path, bomb):
+    # 256 MiB behind a chunk that declares the size of its records: read up to there, no further
+    records = tripod_records()
+    log = one_chunk_mcap(tmp_path / "bomb.mcap", *bomb(records, 256 << 20), declared=len(records))
+    tracemalloc.start()
+    try:
+        result = invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert_bad_input(result, log, r"no message could be read \(damaged MCAP: read 0 messages, stopped at byte 29 "
+                     rf"of \d+ \(McapError: the chunk at byte 29 decompresses to more than the {len(records)} bytes "
+                     r"it declares\)\)")
+    assert peak < 32 << 20, f"{peak / 2**20:.0f} MiB"
+
+
+def test_max_chunk_mb_moves_the_limit(tmp_path):
+    # the writer closes a chunk once it passes 1 MiB: each declares a little more than that
+    log = tripod_mcap(tmp_path / "big.mcap", {f"/pad{i}/force": [GOOD_JSON] * 15_000 for i in (1, 2, 3)})
+    walked = tmp_path / "walked.mcap"                  # info reads an indexed file's chunks only there
+    walked.write_bytes(log.read_bytes()[:-200])
+    for command, path in (("decompose", log), ("compare", log), ("info", walked)):
+        assert_bad_input(invoke_fast(command, path, "--layout", "tripod-120", "--max-chunk-mb", "1"), path,
+                         REFUSED_CHUNK.format(r"\d+", r"1,04\d,\d{3}", "1,048,576", 1, 2))
+    result = invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "15000 samples: 15000 ok" in result.stdout, result.output
 
 def test_wide_csv_times_further_apart_than_int64_are_in_order(tmp_path):
     # -9e18 and 9e18 ns: their difference overflows int64, and a subtraction says "the time goes back"

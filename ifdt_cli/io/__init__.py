@@ -18,6 +18,7 @@ from typing import Any
 from ..errors import InputError, OutputError
 from ..layout import Layout
 from ..model import Stream
+from ..limits import MAX_CHUNK_BYTES
 from .base import (
     BLOCK_READINGS,
     LogInfo,
@@ -56,11 +57,12 @@ def is_log(path: Path) -> bool:
     return (path.is_file() and path.suffix.lower() in READERS) or is_bag_folder(path)
 
 
-def open_log(path: str | Path) -> LogReader:
-    """The reader for a log file or bag folder."""
+def open_log(path: str | Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> LogReader:
+    """The reader for a log file or bag folder; max_chunk_bytes: the largest MCAP chunk it
+    decompresses [bytes, uncompressed]."""
     path = Path(path)
     if is_bag_folder(path):
-        return Rosbag2Log(path)
+        return Rosbag2Log(path, max_chunk_bytes)
     if not path.is_file():
         what = "is a folder, not a log file" if path.is_dir() else "no such file"
         raise InputError(what, source=str(path), fix=f"give the path of {KINDS}.")
@@ -68,7 +70,7 @@ def open_log(path: str | Path) -> LogReader:
     if reader is None:
         raise InputError(f"unknown log format {path.suffix or '(no suffix)'!r}", source=str(path),
                          fix=f"give {KINDS}.")
-    return reader(path)
+    return reader(path, max_chunk_bytes)
 
 
 def read_streams(path: str | Path, layout: Layout) -> LogStreams:

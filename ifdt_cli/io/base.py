@@ -15,6 +15,7 @@ import numpy as np
 from ..atomic import replaced_atomically
 from ..errors import OutputError
 from ..layout import Layout
+from ..limits import MAX_CHUNK_BYTES
 from ..model import Stream
 from .decoders import MessageDecodeError
 
@@ -28,14 +29,16 @@ LATEST_NS = np.iinfo(np.int64).max
 class LogReader(ABC):
     """One log (a file, or a bag folder) opened for reading; each format subclasses it.
 
-    damage: after :meth:`blocks` has run, a sentence saying where reading stopped in a damaged
-    log, None when it was read to its end.
+    max_chunk_bytes: the largest MCAP chunk decompressed [bytes, uncompressed]; a larger one is
+    refused (the other formats read no chunks). damage: after :meth:`blocks` has run, a sentence
+    saying where reading stopped in a damaged log, None when it was read to its end.
     """
 
     format: ClassVar[str] = ""
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES):
         self.path = path
+        self.max_chunk_bytes = max_chunk_bytes
         self.damage: str | None = None
 
     @abstractmethod

@@ -29,6 +29,7 @@ import pyarrow.csv as pacsv
 
 from ..errors import InputError, OutputError
 from ..layout import Layout, layout_to_yaml
+from ..limits import MAX_CHUNK_BYTES
 from ..model import Stream
 from .base import (
     BLOCK_READINGS,
@@ -103,8 +104,8 @@ class CsvLog(LogReader):
 
     format = "CSV"
 
-    def __init__(self, path: Path):
-        super().__init__(path)
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES):
+        super().__init__(path, max_chunk_bytes)
         self._checked_text = False
 
     def layout_text(self) -> str | None:

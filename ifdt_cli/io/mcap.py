@@ -2,10 +2,12 @@
 
 Reading: a file with an index (summary with chunk indexes, as every MCAP writer makes by default)
 is read in one pass: the layout from its metadata record found through the summary, the messages
-chunk by chunk in log-time order, each chunk decompressed by the mcap library and its message
-records parsed in bulk, the messages of each channel decoded as a batch. A damaged or unindexed
-file is walked record by record with the library's non-seeking stream reader instead, so a
-truncated file still yields every message before the damage (and says where it stopped).
+chunk by chunk in log-time order, each chunk decompressed and its message records parsed in
+bulk, the messages of each channel decoded as a batch. A damaged or unindexed file is walked
+record by record with the library's non-seeking stream reader instead, so a truncated file
+still yields every message before the damage (and says where it stopped). Either way a chunk is
+decompressed a piece at a time, never past the size it declares, and one that declares more
+than the reader's limit is refused (:class:`_ChunkLimit`).
 
 Writing (the simulator's logs): encoding ``json`` ({"fx", "fy", "fz"}), ``json-nested``
 ({"force": {"x", "y", "z"}}), ``ros2`` (geometry_msgs/msg/WrenchStamped) or ``ros2-vector3``
@@ -18,14 +20,17 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded
+from mcap.exceptions import EndOfFile, McapError, RecordLengthLimitExceeded, UnsupportedCompressionError
+from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
 from mcap.records import (
     Channel,
@@ -37,11 +42,12 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader, get_chunk_data_stream
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from .. import __version__
 from ..errors import InputError, LayoutError, OutputError
 from ..layout import Layout, layout_to_yaml, parse_layout
+from ..limits import MAX_CHUNK_BYTES, MIB
 from ..model import Stream
 from .base import (
     BLOCK_READINGS,
@@ -73,6 +79,13 @@ OPCODE_MESSAGE = 0x05
 MESSAGE_INDEX_OPCODE = 0x07
 #: bytes of a message record before its data: opcode, length, channel, sequence, two times
 MESSAGE_HEAD = 1 + 8 + 2 + 4 + 8 + 8
+#: bytes of a chunk record besides its compression name and data: opcode, length, start and
+#: end time, uncompressed size and CRC, the two lengths
+CHUNK_HEAD = 1 + 8 + 8 + 8 + 8 + 4 + 4 + 8
+#: the records besides messages that a chunk may hold, by opcode
+CHUNK_RECORDS = {Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read}
+#: bytes decompressed at a time
+DECOMPRESS_PIECE = 1 << 20
 
 try:  # the chunk decompressors are optional dependencies of mcap
     from zstandard import ZstdError
@@ -139,13 +152,108 @@ class _Bounded:
         return data
 
 
+@dataclass(frozen=True)
+class _ChunkLimit:
+    """Decompresses the chunks of one file, never past what a chunk declares nor past the
+    limit [bytes, uncompressed]: a chunk that declares more than the limit is refused before
+    anything is decompressed (an InputError: reading it would take that much memory), one whose
+    data decompresses to more than it declares is damaged (a McapError, as a bad CRC is)."""
+
+    path: Path
+    limit: int
+
+    def check(self, declared: int, offset: int) -> None:
+        if declared > self.limit:
+            raise InputError(f"the chunk at byte {offset} declares {declared:,} bytes uncompressed, more than "
+                             f"the {self.limit:,} accepted (--max-chunk-mb {self.limit / MIB:g})",
+                             source=str(self.path),
+                             fix=f"if the log is genuine, raise the limit to --max-chunk-mb "
+                             f"{-(-declared // MIB)} (a chunk takes that much memory); otherwise the file is "
+                             "damaged, or made to exhaust the memory.")
+
+    def records(self, chunk: Chunk, offset: int) -> bytes:
+        """The records of a chunk read from byte ``offset``, decompressed, its CRC checked."""
+        self.check(chunk.uncompressed_size, offset)
+        data = _decompressed(chunk.compression, chunk.data, chunk.uncompressed_size + 1)
+        if len(data) > chunk.uncompressed_size:
+            raise McapError(f"the chunk at byte {offset} decompresses to more than the "
+                            f"{chunk.uncompressed_size} bytes it declares")
+        if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+            raise CRCValidationError(expected=chunk.uncompressed_crc, actual=zlib.crc32(data), record=chunk)
+        if len(data) < chunk.uncompressed_size:
+            raise McapError(f"the chunk at byte {offset} decompresses to {len(data)} bytes, not the "
+                            f"{chunk.uncompressed_size} it declares")
+        return data
+
+    def read(self, f: IO[bytes], index: ChunkIndex) -> bytes:
+        """The records of the chunk an index points to (see :meth:`records`)."""
+        self.check(index.uncompressed_size, index.chunk_start_offset)
+        f.seek(index.chunk_start_offset + 1 + 8)
+        return self.records(Chunk.read(ReadDataStream(f)), index.chunk_start_offset)
+
+
+def _decompressed(compression: str, data: bytes, most: int) -> bytes:
+    """At most ``most`` bytes of a chunk's data decompressed, a piece at a time: the output
+    grows with what the data really holds, not with what it claims."""
+    if compression == "":
+        return data[:most]
+    pieces = {"zstd": _zstd_pieces, "lz4": _lz4_pieces}.get(compression)
+    if pieces is None:
+        raise UnsupportedCompressionError(compression)
+    return b"".join(pieces(data, most))
+
+
+def _zstd_pieces(data: bytes, most: int) -> Iterator[bytes]:
+    import zstandard
+
+    with zstandard.ZstdDecompressor().stream_reader(data) as reader:
+        while most > 0 and (piece := reader.read(min(most, DECOMPRESS_PIECE))):
+            most -= len(piece)
+            yield piece
+
+
+def _lz4_pieces(data: bytes, most: int) -> Iterator[bytes]:
+    import lz4.frame
+
+    decompressor = lz4.frame.LZ4FrameDecompressor()
+    while most > 0:
+        piece = decompressor.decompress(data, max_length=min(most, DECOMPRESS_PIECE))
+        data = b""               # the rest of the input is kept by the decompressor
+        most -= len(piece)
+        yield piece
+        if decompressor.eof or decompressor.needs_input:
+            return
+
+
+def _chunk_start(end: int, chunk: Chunk) -> int:
+    """Where a chunk record that ends at byte ``end`` starts (writers pad no chunk record)."""
+    return end - (CHUNK_HEAD + len(chunk.compression.encode()) + len(chunk.data))
+
+
+def _chunk_records(data: bytes) -> list[McapRecord]:
+    """The schema, channel and message records among a chunk's (decompressed) records."""
+    stream = ReadDataStream(BytesIO(data))
+    records: list[McapRecord] = []
+    while stream.count < len(data):
+        opcode, length = stream.read1(), stream.read8()
+        end = stream.count + length
+        if opcode == OPCODE_MESSAGE:
+            records.append(Message.read(stream, length))
+        elif opcode in CHUNK_RECORDS:
+            records.append(CHUNK_RECORDS[opcode](stream))
+        if end > stream.count:
+            stream.read(end - stream.count)
+    return records
+
+
 @dataclass
 class _Walk:
-    """Iterates the records of an open MCAP file; on damage it stops and remembers where."""
+    """Iterates the records of an open MCAP file, chunks decompressed within their limit; on
+    damage it stops and remembers where."""
 
     file: IO[bytes]
     size: int
-    emit_chunks: bool = False
+    chunks: _ChunkLimit
     good_bytes: int = 0
     error: Exception | None = field(default=None, repr=False)
     truncated: bool = False
@@ -154,12 +262,13 @@ class _Walk:
         self.file.seek(0)
         source = _Bounded(self.file, self.size)
         # a record claiming more bytes than the file has is a cut file, not a reason to read on
-        reader = StreamReader(source, validate_crcs=True, emit_chunks=self.emit_chunks,
-                              record_size_limit=self.size)
+        reader = StreamReader(source, validate_crcs=True, emit_chunks=True, record_size_limit=self.size)
         try:
             for record in reader.records:
+                inner = (_chunk_records(self.chunks.records(record, _chunk_start(source.position, record)))
+                         if isinstance(record, Chunk) else [record])
                 self.good_bytes = source.position
-                yield record
+                yield from inner
         except PARSE_ERRORS as err:
             self.error = err
             # a record cut short by the end of the file fails in many ways (short read, bad
@@ -252,10 +361,10 @@ def _indexed_catalog(f: IO[bytes], size: int) -> _Catalog | None:
         return None
 
 
-def _walked_catalog(f: IO[bytes], size: int) -> _Catalog:
+def _walked_catalog(f: IO[bytes], size: int, chunks: _ChunkLimit) -> _Catalog:
     """The catalog from a walk over every record (for damaged or unindexed files)."""
     catalog = _Catalog()
-    walk = _Walk(f, size)
+    walk = _Walk(f, size, chunks)
     for record in walk:
         if isinstance(record, Message):
             c = record.channel_id
@@ -272,14 +381,6 @@ def _walked_catalog(f: IO[bytes], size: int) -> _Catalog:
             catalog.header = record
     catalog.damage = walk.damage(catalog.n_messages)
     return catalog
-
-
-def _read_chunk(f: IO[bytes], index: ChunkIndex) -> bytes:
-    """The decompressed records of one chunk, its CRC checked (by the mcap library)."""
-    f.seek(index.chunk_start_offset + 1 + 8)
-    chunk = Chunk.read(ReadDataStream(f))
-    stream, length = get_chunk_data_stream(chunk, validate_crc=True)
-    return stream.read(length)
 
 
 def _message_offsets(data: bytes, shift: int, offsets: list[int]) -> int:
@@ -315,7 +416,7 @@ def _message_fields(data: bytes, at: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return channel, _u64(raw, at + 15), at + MESSAGE_HEAD, at + 9 + length
 
 
-def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
+def _message_times(f: IO[bytes], catalog: _Catalog, chunks: _ChunkLimit) -> None:
     """First and last log_time per channel from the message index records after each chunk
     (for `ifdt info`: no chunk is decompressed)."""
     for index in catalog.chunks or []:
@@ -336,7 +437,7 @@ def _message_times(f: IO[bytes], catalog: _Catalog) -> None:
         for index in catalog.chunks or []:
             offsets: list[int] = []
             try:
-                data = _read_chunk(f, index)
+                data = chunks.read(f, index)
                 _message_offsets(data, 0, offsets)
                 channel, log_time, _, _ = _message_fields(data, np.array(offsets, dtype=np.int64))
             except PARSE_ERRORS:
@@ -357,16 +458,17 @@ class McapLog(LogReader):
 
     format = "MCAP"
 
-    def __init__(self, path: Path):
-        super().__init__(path)
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES):
+        super().__init__(path, max_chunk_bytes)
         self._known: _Catalog | None = None
+        self._chunks = _ChunkLimit(path, max_chunk_bytes)
 
     def _catalog(self, f: IO[bytes]) -> _Catalog:
         """What the file holds, found once per reader (the summary of a long log has thousands
         of chunk indexes)."""
         if self._known is None:
             size = self.path.stat().st_size
-            self._known = _indexed_catalog(f, size) or _walked_catalog(f, size)
+            self._known = _indexed_catalog(f, size) or _walked_catalog(f, size, self._chunks)
         return self._known
 
     def counts(self, layout: Layout) -> dict[int, int] | None:
@@ -393,7 +495,7 @@ class McapLog(LogReader):
         with _open(self.path) as f:
             catalog = self._catalog(f)
             if catalog.chunks is not None:
-                _message_times(f, catalog)
+                _message_times(f, catalog, self._chunks)
         infos = []
         for channel in sorted(catalog.channels.values(), key=lambda c: (c.topic, c.id)):
             schema = catalog.schemas.get(channel.schema_id) if channel.schema_id else None
@@ -476,16 +578,18 @@ class McapLog(LogReader):
         """Groups of chunks (log-time order) of about ``readings`` messages: the readings of the
         layout's channels, decoded a group at a time, and the time before which every reading
         has been delivered (the next chunk's start)."""
-        chunks = catalog.chunks or []
         wanted = set(pads)
+        # a chunk that holds none of the layout's topics is not read
+        chunks = [c for c in catalog.chunks or [] if not c.message_index_offsets
+                  or wanted & set(c.message_index_offsets)]
+        for index in chunks:     # the limit refuses before any work
+            self._chunks.check(index.uncompressed_size, index.chunk_start_offset)
         group: list[bytes] = []
         offsets: list[int] = []
         size = read = 0
         for k, index in enumerate(chunks):
-            if index.message_index_offsets and not wanted & set(index.message_index_offsets):
-                continue   # the chunk holds none of the layout's topics
             try:
-                data = _read_chunk(f, index)
+                data = self._chunks.read(f, index)
                 read += _message_offsets(data, size, offsets)
             except PARSE_ERRORS as err:
                 self.damage = _damage("damaged", read, index.chunk_start_offset,
@@ -519,7 +623,7 @@ class McapLog(LogReader):
     def _walked_batches(self, f: IO[bytes],
                         pads: dict[int, _PadChannel]) -> Iterator[tuple[dict[int, Stream], int | None]]:
         """Messages in file order, a batch every BLOCK_READINGS messages, up to the damage."""
-        walk = _Walk(f, self.path.stat().st_size)
+        walk = _Walk(f, self.path.stat().st_size, self._chunks)
         pending: dict[int, list[Message]] = {c: [] for c in pads}
         count = 0
         for record in walk:
