@@ -151,8 +151,6 @@ def open_trial(log: str | Path, layout: str | Path | Layout | None = None, rate_
                block_readings: int = BLOCK_READINGS, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> TrialStream:
     """A log opened for reading as a trial, its layout resolved; nothing is read yet."""
     log = Path(log)
-    if not log.exists():
-        raise InputError("no such file", source=str(log), fix="check the path of the log.")
     reader = open_log(log, max_chunk_bytes)
     resolved, origin = resolve_layout(log, layout, reader)
     if rate_hz is not None and not (np.isfinite(rate_hz) and rate_hz > 0):

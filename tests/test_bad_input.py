@@ -9,6 +9,7 @@ the damage said on stderr and kept in the result's metadata.
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -80,6 +81,26 @@ GOOD_JSON = b'{"fx": 1, "fy": 2, "fz": 3}'
 def test_missing_file(tmp_path, command):
     log = tmp_path / "nope.mcap"
     assert_bad_input(invoke(command, log, "--layout", "tripod-120"), log, "no such file")
+
+
+@pytest.mark.parametrize("command", ["decompose", "info", "compare"])
+@pytest.mark.parametrize("kind,what", [
+    ("loop", r"is a symbolic link that leads back to itself \(a loop of links\)\. Fix: point the link at an MCAP"),
+    ("dangling", r"is a symbolic link to \S+gone\.mcap, which does not exist\. Fix: point the link at"),
+    ("fifo", r"is a FIFO \(named pipe\), not a regular file\. Fix: save the log to a file and give its path"),
+], ids=["loop", "dangling", "fifo"])
+def test_log_that_is_no_regular_file(tmp_path, command, kind, what):
+    log = tmp_path / "log.mcap"
+    if kind == "loop":
+        (tmp_path / "other.mcap").symlink_to(log)
+        log.symlink_to(tmp_path / "other.mcap")
+    elif kind == "dangling":
+        log.symlink_to(tmp_path / "gone.mcap")
+    elif hasattr(os, "mkfifo"):
+        os.mkfifo(log)                      # opened, it would block until something writes to it
+    else:
+        pytest.skip("needs FIFOs")
+    assert_bad_input(invoke(command, log, "--layout", "tripod-120"), log, what)
 
 
 def test_folder_without_logs(tmp_path):

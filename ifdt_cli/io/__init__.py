@@ -11,6 +11,9 @@ with the log itself is an :class:`~ifdt_cli.errors.InputError` naming the file, 
 
 from __future__ import annotations
 
+import errno
+import os
+import stat
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -63,14 +66,34 @@ def open_log(path: str | Path, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> LogRea
     path = Path(path)
     if is_bag_folder(path):
         return Rosbag2Log(path, max_chunk_bytes)
-    if not path.is_file():
-        what = "is a folder, not a log file" if path.is_dir() else "no such file"
-        raise InputError(what, source=str(path), fix=f"give the path of {KINDS}.")
+    _check_regular_file(path)
     reader = READERS.get(path.suffix.lower())
     if reader is None:
         raise InputError(f"unknown log format {path.suffix or '(no suffix)'!r}", source=str(path),
                          fix=f"give {KINDS}.")
     return reader(path, max_chunk_bytes)
+
+
+def _check_regular_file(path: Path) -> None:
+    """InputError saying what the path is, unless it is a regular file: reading a FIFO or a
+    device would block or never end, and a log is read more than once."""
+    try:
+        mode = path.stat().st_mode
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise InputError("is a symbolic link that leads back to itself (a loop of links)", source=str(path),
+                             fix=f"point the link at {KINDS}.") from err
+        if path.is_symlink():
+            raise InputError(f"is a symbolic link to {os.readlink(path)}, which does not exist", source=str(path),
+                             fix=f"point the link at {KINDS}.") from err
+        raise InputError("no such file", source=str(path), fix="check the path of the log.") from err
+    if stat.S_ISDIR(mode):
+        raise InputError("is a folder, not a log file", source=str(path), fix=f"give the path of {KINDS}.")
+    if not stat.S_ISREG(mode):
+        kind = ("a FIFO (named pipe)" if stat.S_ISFIFO(mode) else "a socket" if stat.S_ISSOCK(mode)
+                else "a device")
+        raise InputError(f"is {kind}, not a regular file", source=str(path),
+                         fix="save the log to a file and give its path (a log is read more than once).")
 
 
 def read_streams(path: str | Path, layout: Layout) -> LogStreams:
