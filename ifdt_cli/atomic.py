@@ -1,24 +1,97 @@
-"""Files that appear whole or not at all: written beside the target, then renamed onto it."""
+"""Files that appear whole or not at all: written beside the target, then renamed onto it.
+
+The temporary file is ``.<name>.<pid>-<machine>.<random>.part`` beside the target ``<name>``
+(``<name>`` is replaced by a digest of it where the whole would pass the folder's limit on
+name length). A run killed by SIGKILL leaves it behind; the next write of the same target
+removes it once its owner is gone: same machine (host and process namespace), and no process
+of that pid alive. A concurrent run's file, or one of another machine sharing the folder, is
+left alone.
+"""
 
 from __future__ import annotations
 
+import hashlib
 import os
+import re
+import socket
 import tempfile
 from contextlib import contextmanager
+from functools import cache
 from pathlib import Path
 from typing import Iterator
 
 from .errors import OutputError
 
 FIX = "choose a writable output location with -o."
+SUFFIX = ".part"
+#: the longest file name when the folder's file system does not say [bytes]
+NAME_MAX = 255
+#: bytes a temporary name adds to the target's: two dots, pid (at most 7 digits on Linux),
+#: "-", machine, ".", mkstemp's 8 random characters, the suffix
+ADDED = 2 + 7 + 1 + 8 + 1 + 8 + len(SUFFIX)
+
+
+@cache
+def _machine() -> str:
+    """8 hex digits that tell this machine from others sharing a folder: its host name and,
+    on Linux, its process namespace (containers on one host each count their own pids)."""
+    try:
+        namespace = os.stat("/proc/self/ns/pid").st_ino
+    except OSError:
+        namespace = 0
+    return hashlib.sha256(f"{socket.gethostname()}/{namespace}".encode()).hexdigest()[:8]
+
+
+def _base(path: Path, folder: Path) -> str:
+    """What a temporary name starts with: the target's name, or where that would make the
+    name too long (a legal 248-byte name, say) a digest of it."""
+    try:
+        limit = os.pathconf(folder, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):   # not said, or no pathconf (Windows)
+        limit = NAME_MAX
+    if len(os.fsencode(path.name)) + ADDED <= limit:
+        return path.name
+    return "ifdt-" + hashlib.sha256(os.fsencode(path.name)).hexdigest()[:16]
+
+
+def _owner_gone(pid: int, machine: str) -> bool:
+    """Whether the process that made a temporary file has ended (never sure for another
+    machine's, or where pids cannot be probed)."""
+    if machine != _machine() or os.name != "posix":   # os.kill would end a process on Windows
+        return False
+    try:
+        os.kill(pid, 0)      # signal 0: only asks whether the process exists
+    except ProcessLookupError:
+        return True
+    except OSError:          # it does, under another user
+        pass
+    return False
+
+
+def _remove_stale(folder: Path, base: str) -> None:
+    """Remove the temporary files of the same target left by killed runs."""
+    ours = re.compile(re.escape(f".{base}.") + r"(\d+)-([0-9a-f]{8})\.[a-z0-9_]{8}" + re.escape(SUFFIX))
+    try:
+        names = [entry.name for entry in os.scandir(folder) if entry.name.startswith(f".{base}.")]
+    except OSError:
+        return
+    for name in names:
+        match = ours.fullmatch(name)
+        if match and _owner_gone(int(match.group(1)), match.group(2)):
+            try:
+                os.unlink(folder / name)
+            except OSError:      # gone already (another run cleaned it), or not ours to remove
+                pass
 
 
 def _new_temporary(path: Path, fix: str) -> str:
     """A new empty hidden file beside path (same file system, so a rename onto path is atomic),
-    with the user's usual permissions rather than mkstemp's 0600."""
+    with the user's usual permissions rather than mkstemp's 0600; stale ones of path removed."""
     folder = path.parent if str(path.parent) else Path(".")
+    base = _base(path, folder)
+    _remove_stale(folder, base)
     try:
-        handle, temp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=folder)
+        handle, temp = tempfile.mkstemp(prefix=f".{base}.{os.getpid()}-{_machine()}.", suffix=SUFFIX, dir=folder)
     except OSError as err:
         raise OutputError(f"cannot write here ({err.strerror or err})", source=str(path), fix=fix) from err
     os.close(handle)

@@ -425,6 +425,15 @@ def test_output_that_cannot_be_written(logs):
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out, r"cannot write here")
 
 
+def test_output_name_of_248_bytes(tmp_path, logs):
+    # a legal name (up to 255 bytes), though the temporary file's suffix would make it too long
+    out = tmp_path / ("r" * 240 + ".parquet")
+    result = invoke("decompose", logs["mcap"], "-o", out, "-m", "vl", "--plot", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert out.stat().st_size > 0 and out.with_suffix(".png").stat().st_size > 0
+    assert not list(tmp_path.glob(".*.part"))
+
+
 def test_output_file_for_several_logs(tmp_path, logs):
     blocker = write(tmp_path / "results", "x")
     assert_bad_input(invoke("decompose", logs["csv"], logs["mcap"], "-o", blocker, "--no-progress"),

@@ -362,13 +362,42 @@ def test_kill_during_the_write_leaves_nothing_under_the_final_name(tmp_path, sim
     log = write_log(tmp_path / "log.csv", sim, TRIPOD)
     code, err, out = run_and_kill(tmp_path, log, "write", signal.SIGTERM)
     assert code == 130 and not out.exists() and no_temporaries(tmp_path)
-    # SIGKILL cannot be caught: the temporary file stays, but never under the final name, and
-    # the next run neither minds it nor reads it
-    code, _, out = run_and_kill(tmp_path, log, "write", signal.SIGKILL)
-    assert code == -signal.SIGKILL and not out.exists()
-    assert len(list(tmp_path.glob(f".{out.name}.*.part"))) == 1
-    frame = decompose_cli(log, out)
-    assert len(frame) == 3 * frame["sample"].nunique()
+    # SIGKILL cannot be caught: the temporary file stays, but never under the final name; the
+    # next run on that output removes it and does not read it
+    for where in ("work", "write"):
+        code, _, out = run_and_kill(tmp_path, log, where, signal.SIGKILL)
+        assert code == -signal.SIGKILL and not out.exists()
+        assert len(list(tmp_path.glob(f".{out.name}.*.part"))) == 1
+        frame = decompose_cli(log, out)
+        assert len(frame) == 3 * frame["sample"].nunique() and no_temporaries(tmp_path)
+        out.unlink()
+
+
+STALE_CHILD = """
+import os, sys
+from pathlib import Path
+from ifdt_cli.atomic import replaced_atomically
+
+print(replaced_atomically(Path(sys.argv[1]), "result").__enter__())
+sys.stdout.flush()
+os._exit(0)                # no cleanup, as after SIGKILL
+"""
+
+
+def test_only_temporaries_whose_owner_is_gone_are_removed(tmp_path):
+    from ifdt_cli.atomic import probe_writable, replaced_atomically
+
+    target = tmp_path / "r.parquet"
+    dead = Path(subprocess.run([sys.executable, "-c", STALE_CHILD, str(target)], capture_output=True, text=True,
+                               check=True).stdout.strip())
+    pid, machine = re.search(r"\.(\d+)-([0-9a-f]{8})\.", dead.name).groups()
+    elsewhere = dead.with_name(dead.name.replace(f"{pid}-{machine}", f"{pid}-{'0' * 8}"))   # another host's
+    elsewhere.write_bytes(b"")
+    unrelated = tmp_path / f".r.parquet.old.{pid}-{machine}.abcdefgh.part"                # another target's
+    unrelated.write_bytes(b"")
+    with replaced_atomically(target, "result") as live:       # a run still at work
+        probe_writable(target)                                 # the next run's first step
+        assert Path(live).exists() and elsewhere.exists() and unrelated.exists() and not dead.exists()
 
 
 # --- the same input gives the same data -----------------------------------------------------
