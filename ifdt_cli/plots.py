@@ -19,11 +19,16 @@ object frame; the top view shows their x-y components. Long logs are thinned for
 from __future__ import annotations
 
 import json
+import os
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .cache_dirs import matplotlib_environment
+
+# before matplotlib is imported (it picks its folders then): a read-only home needs another one
+os.environ.update(matplotlib_environment())
 import matplotlib
 import numpy as np
 import pandas as pd

@@ -419,8 +419,8 @@ def test_any_message_is_printed_short_and_inert():
 def read_only_kernel_folders(tmp_path, monkeypatch):
     """numba's own cache places unwritable (as in a read-only install), a private temp dir."""
     places = {numba_cache.KERNEL_PACKAGE / "__pycache__", numba_cache._user_cache_dir()}
-    writable = numba_cache._writable
-    monkeypatch.setattr(numba_cache, "_writable", lambda folder: folder not in places and writable(folder))
+    writable = numba_cache.writable
+    monkeypatch.setattr(numba_cache, "writable", lambda folder: folder not in places and writable(folder))
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.setenv("NUMBA_CACHE_DIR", "")      # so that the original state is restored after
     monkeypatch.delenv("NUMBA_CACHE_DIR")
@@ -531,3 +531,28 @@ def test_read_only_install_decomposes_the_dyad(tmp_path):
     notes = [line for line in run.stderr.splitlines() if line.startswith("warning:")]
     assert len(notes) == 1 and f"cached in {scratch}" in notes[0], run.stderr
     assert not list(venv.rglob("*.nbi")), "the read-only venv was written"
+
+
+def test_plot_with_a_read_only_home_says_nothing_about_it(tmp_path):
+    """matplotlib's folders in a read-only home: `decompose --plot` draws, twice, with not a word
+    (matplotlib itself warns in two lines and makes a new temporary folder every run)."""
+    home, scratch, out = tmp_path / "home", tmp_path / "tmp", tmp_path / "out"
+    for folder in (home, scratch, out):
+        folder.mkdir()
+    home.chmod(0o555)
+    try:
+        prefix = _read_only_runner(home / "probe")
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(home), "TMPDIR": str(scratch),
+               "LANG": "C.UTF-8"}
+        command = [*prefix, sys.executable, "-c", "from ifdt_cli.cli import main; main()", "decompose",
+                   SAMPLES / "dyad.mcap", "-m", "vl", "-o", out / "d.parquet", "--plot", "--no-progress"]
+        runs = [subprocess.run(command, env=env, cwd=out, capture_output=True, text=True, timeout=120)
+                for _ in range(2)]
+    finally:
+        home.chmod(0o755)
+    for run in runs:
+        assert run.returncode == 0, run.stderr
+        noted = [line for line in run.stderr.splitlines() if not line.startswith(("wrote ", "1 log: "))]
+        assert noted == [], run.stderr
+    assert (out / "d.png").stat().st_size > 0
+    assert list((scratch / f"ifdt-matplotlib-{os.getuid()}").glob("fontlist*.json")), "the font cache is not kept"
