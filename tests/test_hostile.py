@@ -2,10 +2,11 @@
 and with little memory, or -- for a read-only install -- in a correct result.
 
 Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP, the metadata of a
-results file), YAML nested or sized to exhaust the parser, numbers beyond every range (in layouts
-and in logs: times 2^63 ns apart or after 2^63 ns), ROS 2 message definitions nested without end,
-layouts of thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
-with the input, and an install whose site-packages and home folder cannot be written.
+results file), YAML nested or sized to exhaust the parser, numbers beyond every range (in layouts,
+and in logs: times 2^63 ns apart or after 2^63 ns), MCAP chunks that claim a tebibyte or hold a
+compression bomb, a sparse CSV, ROS 2 message definitions nested without end, layouts of thousands
+of pads, terminal escape codes in topic and layout names, error lines that would grow with the
+input, and an install whose site-packages and home folder cannot be written.
 """
 
 from __future__ import annotations
