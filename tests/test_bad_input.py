@@ -9,6 +9,7 @@ the damage said on stderr and kept in the result's metadata.
 from __future__ import annotations
 
 import json
+import os
 import re
 from dataclasses import replace
 from pathlib import Path
@@ -80,6 +81,26 @@ GOOD_JSON = b'{"fx": 1, "fy": 2, "fz": 3}'
 def test_missing_file(tmp_path, command):
     log = tmp_path / "nope.mcap"
     assert_bad_input(invoke(command, log, "--layout", "tripod-120"), log, "no such file")
+
+
+@pytest.mark.parametrize("command", ["decompose", "info", "compare"])
+@pytest.mark.parametrize("kind,what", [
+    ("loop", r"is a symbolic link that leads back to itself \(a loop of links\)\. Fix: point the link at an MCAP"),
+    ("dangling", r"is a symbolic link to \S+gone\.mcap, which does not exist\. Fix: point the link at"),
+    ("fifo", r"is a FIFO \(named pipe\), not a regular file\. Fix: save the log to a file and give its path"),
+], ids=["loop", "dangling", "fifo"])
+def test_log_that_is_no_regular_file(tmp_path, command, kind, what):
+    log = tmp_path / "log.mcap"
+    if kind == "loop":
+        (tmp_path / "other.mcap").symlink_to(log)
+        log.symlink_to(tmp_path / "other.mcap")
+    elif kind == "dangling":
+        log.symlink_to(tmp_path / "gone.mcap")
+    elif hasattr(os, "mkfifo"):
+        os.mkfifo(log)                      # opened, it would block until something writes to it
+    else:
+        pytest.skip("needs FIFOs")
+    assert_bad_input(invoke(command, log, "--layout", "tripod-120"), log, what)
 
 
 def test_folder_without_logs(tmp_path):
@@ -224,6 +245,9 @@ def test_topic_with_an_unsupported_schema(tmp_path, encoding, schema, what):
     (b'{"fx": 1, "fy": "2", "fz": 3}', r"has field fy = '2', not a number"),
     (b'{"fx": 1, ', r"is not valid JSON"),
     (b"[" * 100_000, r"is JSON nested too deeply"),
+    (b'{"fx": 1, "fy": ' + b"9" * 5000 + b', "fz": 3}', r"has field fy = an integer of 5,000 digits \(a number "
+                                                        r"may have up to 4,300\)"),
+    (b'{"force": {"x": 1, "y": -' + b"9" * 5000 + b', "z": 3}}', r"has field force\.y = an integer of 5,000 digits"),
 ])
 def test_json_message_missing_a_field(tmp_path, payload, what):
     log = bare_mcap(tmp_path / "j.mcap", {"/pad1/force": [GOOD_JSON] * 2, "/pad2/force": [GOOD_JSON, payload],
@@ -399,6 +423,15 @@ def test_output_that_cannot_be_written(logs):
     # root may write anywhere on disk, so the unwritable place is /proc
     out = Path("/proc/ifdt-test.parquet")
     assert_bad_input(invoke("decompose", logs["csv"], "-o", out, "--no-progress"), out, r"cannot write here")
+
+
+def test_output_name_of_248_bytes(tmp_path, logs):
+    # a legal name (up to 255 bytes), though the temporary file's suffix would make it too long
+    out = tmp_path / ("r" * 240 + ".parquet")
+    result = invoke("decompose", logs["mcap"], "-o", out, "-m", "vl", "--plot", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert out.stat().st_size > 0 and out.with_suffix(".png").stat().st_size > 0
+    assert not list(tmp_path.glob(".*.part"))
 
 
 def test_output_file_for_several_logs(tmp_path, logs):

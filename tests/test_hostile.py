@@ -2,9 +2,11 @@
 and with little memory, or -- for a read-only install -- in a correct result.
 
 Cases: YAML alias bombs (a layout file, the `ifdt.layout` record of an MCAP, the metadata of a
-results file), YAML nested or sized to exhaust the parser, numbers beyond every range, layouts of
-thousands of pads, terminal escape codes in topic and layout names, error lines that would grow
-with the input, and an install whose site-packages and home folder cannot be written.
+results file), YAML nested or sized to exhaust the parser, numbers beyond every range (in layouts,
+and in logs: times 2^63 ns apart or after 2^63 ns), MCAP chunks that claim a tebibyte or hold a
+compression bomb, a sparse CSV, ROS 2 message definitions nested without end, layouts of thousands
+of pads, terminal escape codes in topic and layout names, error lines that would grow with the
+input, and an install whose site-packages and home folder cannot be written.
 """
 
 from __future__ import annotations
@@ -16,17 +18,21 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 import warnings
 from pathlib import Path
 
 import pytest
+import zstandard
 
 from ifdt_cli import numba_cache
 from ifdt_cli.errors import IfdtWarning
+from ifdt_cli.io.mcap import ROS2_MSGDEFS
 from ifdt_cli.printable import MAX_MESSAGE
+from ifdt_cli.results import read_results
 from conftest import SAMPLES, invoke
-from raw_logs import bare_mcap
-from test_bad_input import GOOD_JSON, assert_bad_input
+from raw_logs import bare_mcap, declare_chunk_size, one_chunk_mcap, tripod_records
+from test_bad_input import CSV_HEADER, GOOD_JSON, ROW, assert_bad_input, no_results
 
 #: nine aliases of nine aliases of ...: 9^9 strings once expanded (a "billion laughs"), as the
 #: name of an otherwise valid layout, so that a loader that expands it is taken down by str(name)
@@ -34,6 +40,7 @@ ALIAS_BOMB = ("name:\n  - &a [lol, lol, lol, lol, lol, lol, lol, lol, lol]\n" + 
     f"  - &{b} [{', '.join([f'*{a}'] * 9)}]\n" for a, b in zip("abcdefgh", "bcdefghi"))
     + "object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 90}\n  - {id: 2, angle_deg: 210}\n"
     "  - {id: 3, angle_deg: 330}\n")
+WRENCH = "geometry_msgs/msg/WrenchStamped"
 #: a terminal title change and a screen clear
 ESCAPES = "\x1b]0;PWNED\x07\x1b[2J"
 
@@ -150,6 +157,205 @@ def test_largest_layout_is_validated_quickly(tmp_path):
     assert len(layout.pads) == 64 and time.monotonic() - start < 1.0
 
 
+# --- logs whose numbers, sizes or nesting go beyond every range ------------------------------
+
+TEBIBYTE = 1 << 40
+REFUSED_CHUNK = r"the chunk at byte {} declares {} bytes uncompressed, more than the {} accepted \(--max-chunk-mb {}\)\. " \
+                r"Fix: if the log is genuine, raise the limit to --max-chunk-mb {} \(a chunk takes that much memory\)"
+
+
+@pytest.mark.parametrize("command", ["decompose", "info"])
+def test_mcap_chunk_that_claims_a_tebibyte(tmp_path, command):
+    # zstd data without its size in the frame: what the chunk declares is all there is to go by
+    compressor = zstandard.ZstdCompressor(write_content_size=False).compressobj()
+    log = one_chunk_mcap(tmp_path / "tib.mcap", compressor.compress(tripod_records()) + compressor.flush(), "zstd",
+                         TEBIBYTE)
+    assert log.stat().st_size < 300
+    assert_bad_input(invoke_fast(command, log, "--layout", "tripod-120"), log,
+                     REFUSED_CHUNK.format(29, "1,099,511,627,776", "268,435,456", 256, 1_048_576))
+
+
+@pytest.mark.parametrize("in_index", [True, False], ids=["index-and-record", "record-only"])
+def test_indexed_mcap_chunk_that_claims_a_tebibyte(tmp_path, in_index):
+    log = declare_chunk_size(tripod_mcap(tmp_path / "tib.mcap"), TEBIBYTE, in_index)
+    assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                     REFUSED_CHUNK.format(r"\d+", "1,099,511,627,776", "268,435,456", 256, 1_048_576))
+    assert no_results(tmp_path)
+
+
+def zstd_bomb(records: bytes, zeros: int) -> tuple[bytes, str]:
+    """The records and then `zeros` zero bytes in one zstd frame that gives its true size."""
+    compressor = zstandard.ZstdCompressor().compressobj(size=len(records) + zeros)
+    piece = bytes(1 << 20)
+    return compressor.compress(records) + b"".join(compressor.compress(piece) for _ in range(zeros >> 20)) \
+        + compressor.flush(), "zstd"
+
+
+def lz4_bomb(records: bytes, zeros: int) -> tuple[bytes, str]:
+    """The same in an LZ4 frame."""
+    import lz4.frame
+
+    compressor = lz4.frame.LZ4FrameCompressor()
+    piece = bytes(1 << 20)
+    return compressor.begin() + compressor.compress(records) \
+        + b"".join(compressor.compress(piece) for _ in range(zeros >> 20)) + compressor.flush(), "lz4"
+
+
+@pytest.mark.parametrize("bomb", [zstd_bomb, lz4_bomb], ids=["zstd", "lz4"])
+def test_mcap_chunk_bomb_is_not_decompressed_past_what_it_declares(tmp_path, bomb):
+    # 256 MiB behind a chunk that declares the size of its records: read up to there, no further
+    records = tripod_records()
+    log = one_chunk_mcap(tmp_path / "bomb.mcap", *bomb(records, 256 << 20), declared=len(records))
+    tracemalloc.start()
+    try:
+        result = invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert_bad_input(result, log, r"no message could be read \(damaged MCAP: read 0 messages, stopped at byte 29 "
+                     rf"of \d+ \(McapError: the chunk at byte 29 decompresses to more than the {len(records)} bytes "
+                     r"it declares\)\)")
+    assert peak < 32 << 20, f"{peak / 2**20:.0f} MiB"
+
+
+def test_max_chunk_mb_moves_the_limit(tmp_path):
+    # the writer closes a chunk once it passes 1 MiB: each declares a little more than that
+    log = tripod_mcap(tmp_path / "big.mcap", {f"/pad{i}/force": [GOOD_JSON] * 15_000 for i in (1, 2, 3)})
+    walked = tmp_path / "walked.mcap"                  # info reads an indexed file's chunks only there
+    walked.write_bytes(log.read_bytes()[:-200])
+    for command, path in (("decompose", log), ("compare", log), ("info", walked)):
+        assert_bad_input(invoke_fast(command, path, "--layout", "tripod-120", "--max-chunk-mb", "1"), path,
+                         REFUSED_CHUNK.format(r"\d+", r"1,04\d,\d{3}", "1,048,576", 1, 2))
+    result = invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "15000 samples: 15000 ok" in result.stdout, result.output
+
+def test_wide_csv_times_further_apart_than_int64_are_in_order(tmp_path):
+    # -9e18 and 9e18 ns: their difference overflows int64, and a subtraction says "the time goes back"
+    log = tmp_path / "far.csv"
+    log.write_text(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in (-9 * 10**18, 9 * 10**18)))
+    result = invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0, result.output
+    assert "2 samples: 2 ok" in result.stdout
+    frame, _ = read_results(tmp_path / "far.ifdt.parquet")
+    assert sorted(set(frame["t"])) == [0.0, 1.8e10] and sorted(set(frame["t_ns"])) == [-9 * 10**18, 9 * 10**18]
+    info = invoke("info", log)
+    assert info.exit_code == 0 and "-9000000000000000000   9000000000000000000" in info.stdout, info.output
+
+
+def tripod_bag(path: Path, times: list[int], definition: str | None = None) -> Path:
+    """A ROS 2 bag (MCAP storage) of Vector3Stamped readings of the tripod's pads at these times
+    [ns]; definition: the message definition it records (default: the true one)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    types, name = store.types, "geometry_msgs/msg/Vector3Stamped"
+    header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id="")
+    data = store.serialize_cdr(types[name](header=header, vector=types["geometry_msgs/msg/Vector3"](x=1.0, y=2.0, z=3.0)),
+                               name)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        for k in (1, 2, 3):
+            connection = writer.add_connection(f"/pad{k}/force", name, typestore=store, msgdef=definition,
+                                               rihs01="RIHS01_" + "0" * 64 if definition else None)
+            for t in times:
+                writer.write(connection, t + k, data)
+    return path
+
+
+LATE = r"message 2 \(counting from 0\) on topic /pad1/force has log time 922337203685477\d{4} ns, after " \
+       r"9223372036854775807 ns \(April 2262\), the last time ifdt holds. Fix: correct the recorder's clock"
+
+
+@pytest.mark.parametrize("cut", [False, True], ids=["indexed", "walked"])
+def test_mcap_log_time_beyond_int64(tmp_path, cut):
+    # a valid uint64, but every clock after the reader is int64: cast, the time would wrap round
+    log = tripod_mcap(tmp_path / "late.mcap", log_time=lambda j, k: 1000 * j + k if j < 2 else 2**63 + k)
+    if cut:                                          # no summary: the file is walked record by record
+        log.write_bytes(log.read_bytes()[:-200])
+    assert_bad_input(invoke("decompose", log, "--layout", "tripod-120", "-m", "vl"), log, LATE)
+    info = invoke("info", log)
+    assert info.exit_code == 0 and "9223372036854775808" in info.stdout, info.output
+
+
+def test_bag_time_beyond_int64(tmp_path):
+    bag = tripod_bag(tmp_path / "late", [0, 1000, 2**63])
+    assert_bad_input(invoke("decompose", bag, "--layout", "tripod-120", "-m", "vl"), bag, LATE)
+
+
+def test_mcap_publish_time_beyond_int64_is_not_read(tmp_path):
+    log = tripod_mcap(tmp_path / "published.mcap", publish_time=2**64 - 1)
+    result = invoke("decompose", log, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
+
+
+SEPARATOR = "=" * 80 + "\n"
+#: a WrenchStamped whose force is 2,000 types down, and one whose Wrench holds a Wrench
+DEEP_DEFINITION = ROS2_MSGDEFS[WRENCH].replace("geometry_msgs/Wrench wrench\n", "geometry_msgs/Wrench wrench\nx/T0 t\n") \
+    + "".join(f"{SEPARATOR}MSG: x/T{k}\nx/T{k + 1} t\n" for k in range(2000)) + f"{SEPARATOR}MSG: x/T2000\nint8 i\n"
+SELF_HOLDING_DEFINITION = ROS2_MSGDEFS[WRENCH].replace("MSG: geometry_msgs/Wrench\n",
+                                                      "MSG: geometry_msgs/Wrench\ngeometry_msgs/Wrench inner\n")
+
+
+@pytest.mark.parametrize("definition,what", [(DEEP_DEFINITION, r"types nest more than 50 levels deep"),
+                                             (SELF_HOLDING_DEFINITION, r"type geometry_msgs/Wrench holds itself")],
+                         ids=["2000-deep", "self-holding"])
+def test_ros2_definition_nested_beyond_reason(tmp_path, definition, what):
+    # messages the fast path leaves to the reference decoder, which recursed into the definition
+    messages = [b"\x00\x01\x00\x00" + bytes(100)] * 3
+    log = tripod_mcap(tmp_path / "deep.mcap", {f"/pad{i}/force": messages for i in (1, 2, 3)}, encoding="cdr",
+                      schema=(WRENCH, "ros2msg", definition.encode()))
+    assert_bad_input(invoke_fast("decompose", log, "--layout", "tripod-120", "-m", "vl"), log,
+                     rf"topic /pad1/force has a schema '{WRENCH}' \(ros2msg\) that cannot be parsed \({what}")
+
+
+def test_ros2_bag_reads_its_types_from_ros_not_from_the_bag(tmp_path):
+    # a bag's recorded definitions are not parsed: rosbags' own types of Humble decode it
+    bag = tripod_bag(tmp_path / "deep", [0, 1000, 2000], SELF_HOLDING_DEFINITION)
+    result = invoke_fast("decompose", bag, "--layout", "tripod-120", "-m", "vl", "--no-progress")
+    assert result.exit_code == 0 and "3 samples: 3 ok" in result.stdout, result.output
+
+
+BOUNDED_CHILD = """
+import resource, sys
+from ifdt_cli.cli import app
+
+def run(*args):
+    try:
+        app([*args, "--layout", "tripod-120"])
+    except SystemExit as end:
+        return end.code
+
+small, hostile, out, headroom = sys.argv[1:]
+assert run("decompose", small, "-o", out, "-m", "vl", "--no-progress") == 0   # every import and thread in place
+size = int(open("/proc/self/status").read().split("VmSize:")[1].split()[0]) * 1024
+resource.setrlimit(resource.RLIMIT_AS, (size + int(headroom), resource.RLIM_INFINITY))
+print(run("decompose", hostile, "-o", out, "-m", "vl", "--no-progress"), run("info", hostile))
+"""
+
+
+def run_bounded(tmp_path: Path, hostile: Path, headroom: int) -> tuple[list[str], str]:
+    """`ifdt decompose` and `ifdt info` of a hostile log in a process that may grow by only
+    `headroom` bytes of address space beyond what a small run took: their exit codes, stderr."""
+    small = tmp_path / "small.csv"
+    small.write_text(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in range(3)))
+    child = subprocess.run([sys.executable, "-c", BOUNDED_CHILD, small, hostile, tmp_path / "out.parquet",
+                            str(headroom)], capture_output=True, text=True, timeout=120)
+    return child.stdout.splitlines()[-1].split() if child.stdout else [], child.stderr
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").is_file(), reason="reads its size from /proc (Linux)")
+def test_sparse_csv_is_not_read_whole(tmp_path):
+    # a 512 MiB line of NUL bytes (a hole in a sparse file) under 128 MiB of headroom: read
+    # line by line up to 16 MiB, never whole (2 GB under a 1.5 GB limit in issue 14)
+    log = tmp_path / "sparse.csv"
+    with log.open("w") as f:
+        f.write(CSV_HEADER + "\n" + "".join(f"{t},{ROW}\n" for t in range(3)))
+        f.truncate(f.tell() + (512 << 20))
+    codes, err = run_bounded(tmp_path, log, 128 << 20)
+    assert codes == ["2", "2"], err
+    assert err.count(f"ifdt: error: {log}: line 5 is longer than 16,777,216 bytes. Fix: a CSV log holds") == 2, err
+
+
 # --- names that would drive the terminal, lines that would grow with the input -------------
 
 def test_escape_codes_in_a_topic_name_are_shown_escaped(tmp_path):
@@ -214,8 +420,8 @@ def test_any_message_is_printed_short_and_inert():
 def read_only_kernel_folders(tmp_path, monkeypatch):
     """numba's own cache places unwritable (as in a read-only install), a private temp dir."""
     places = {numba_cache.KERNEL_PACKAGE / "__pycache__", numba_cache._user_cache_dir()}
-    writable = numba_cache._writable
-    monkeypatch.setattr(numba_cache, "_writable", lambda folder: folder not in places and writable(folder))
+    writable = numba_cache.writable
+    monkeypatch.setattr(numba_cache, "writable", lambda folder: folder not in places and writable(folder))
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     monkeypatch.setenv("NUMBA_CACHE_DIR", "")      # so that the original state is restored after
     monkeypatch.delenv("NUMBA_CACHE_DIR")
@@ -326,3 +532,28 @@ def test_read_only_install_decomposes_the_dyad(tmp_path):
     notes = [line for line in run.stderr.splitlines() if line.startswith("warning:")]
     assert len(notes) == 1 and f"cached in {scratch}" in notes[0], run.stderr
     assert not list(venv.rglob("*.nbi")), "the read-only venv was written"
+
+
+def test_plot_with_a_read_only_home_says_nothing_about_it(tmp_path):
+    """matplotlib's folders in a read-only home: `decompose --plot` draws, twice, with not a word
+    (matplotlib itself warns in two lines and makes a new temporary folder every run)."""
+    home, scratch, out = tmp_path / "home", tmp_path / "tmp", tmp_path / "out"
+    for folder in (home, scratch, out):
+        folder.mkdir()
+    home.chmod(0o555)
+    try:
+        prefix = _read_only_runner(home / "probe")
+        env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(home), "TMPDIR": str(scratch),
+               "LANG": "C.UTF-8"}
+        command = [*prefix, sys.executable, "-c", "from ifdt_cli.cli import main; main()", "decompose",
+                   SAMPLES / "dyad.mcap", "-m", "vl", "-o", out / "d.parquet", "--plot", "--no-progress"]
+        runs = [subprocess.run(command, env=env, cwd=out, capture_output=True, text=True, timeout=120)
+                for _ in range(2)]
+    finally:
+        home.chmod(0o755)
+    for run in runs:
+        assert run.returncode == 0, run.stderr
+        noted = [line for line in run.stderr.splitlines() if not line.startswith(("wrote ", "1 log: "))]
+        assert noted == [], run.stderr
+    assert (out / "d.png").stat().st_size > 0
+    assert list((scratch / f"ifdt-matplotlib-{os.getuid()}").glob("fontlist*.json")), "the font cache is not kept"

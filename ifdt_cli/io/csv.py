@@ -29,6 +29,7 @@ import pyarrow.csv as pacsv
 
 from ..errors import InputError, OutputError
 from ..layout import Layout, layout_to_yaml
+from ..limits import MAX_CHUNK_BYTES
 from ..model import Stream
 from .base import (
     BLOCK_READINGS,
@@ -45,6 +46,9 @@ LONG_VALUE_COLUMNS = ("fx", "fy", "fz")
 ENCODINGS = ("wide", "long")
 #: bytes pyarrow parses at a time (some ten thousand rows; larger blocks cost memory, not time)
 ARROW_BLOCK_BYTES = 1 << 20
+#: the longest line read [bytes]: one reading, or a header of thousands of columns, is far
+#: shorter; a longer line (a sparse or binary file, a log without line ends) is not read whole
+MAX_LINE_BYTES = 16 << 20
 #: a time in seconds pyarrow's output converts exactly: sign, whole seconds, up to 9 decimals
 SECONDS_PATTERN = r"^(?P<sign>-?)(?P<whole>\d{1,10})(?:\.(?P<frac>\d{0,9}))?$"
 NUMBER_FIX = ("write forces as plain numbers in newtons (a wide CSV may leave all cells of a pad "
@@ -100,8 +104,8 @@ class CsvLog(LogReader):
 
     format = "CSV"
 
-    def __init__(self, path: Path):
-        super().__init__(path)
+    def __init__(self, path: Path, max_chunk_bytes: int = MAX_CHUNK_BYTES):
+        super().__init__(path, max_chunk_bytes)
         self._checked_text = False
 
     def layout_text(self) -> str | None:
@@ -298,7 +302,8 @@ class _TimeOrder:
     def check(self, block: _Block) -> None:
         t = block.time_ns
         joined = t if self.last is None else np.concatenate([[self.last], t])
-        bad = np.flatnonzero(np.diff(joined) <= 0)
+        # compared, not subtracted: the difference of two int64 times can overflow
+        bad = np.flatnonzero(joined[1:] <= joined[:-1])
         if not bad.size:
             return
         k = int(bad[0]) + (1 if self.last is None else 0)      # the offending row of the block
@@ -564,8 +569,9 @@ def _check_utf8(path: Path) -> None:
 
 
 class _decoded_lines:
-    """The lines of a binary file as text, UTF-8 (a leading byte-order mark dropped); a byte
-    that is not UTF-8 is named by its offset in the file. cut: the last line has no line end."""
+    """The lines of a binary file as text, UTF-8 (a leading byte-order mark dropped), each read
+    up to MAX_LINE_BYTES; a byte that is not UTF-8 is named by its offset in the file. cut: the
+    last line has no line end."""
 
     def __init__(self, f: IO[bytes], path: Path):
         self._f, self._path = f, path
@@ -573,7 +579,13 @@ class _decoded_lines:
         self.cut = False
 
     def __iter__(self) -> Iterator[str]:
-        for raw in self._f:
+        number = 0
+        while raw := self._f.readline(MAX_LINE_BYTES + 1):
+            number += 1
+            if len(raw) > MAX_LINE_BYTES:
+                raise InputError(f"line {number} is longer than {MAX_LINE_BYTES:,} bytes", source=str(self._path),
+                                 fix="a CSV log holds one reading per line: check that the file is one (not "
+                                 "a sparse or binary file, nor a log whose line ends were lost).")
             try:
                 text = raw.decode("utf-8")
             except UnicodeDecodeError as err:

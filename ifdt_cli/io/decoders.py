@@ -18,8 +18,10 @@ import io
 import json
 import math
 import struct
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Callable
+from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any
 
@@ -34,12 +36,14 @@ Force = tuple[float, float, float]
 class MessageDecodeError(ValueError):
     """One message that a decoder cannot turn into a force; the reader adds topic and index.
 
-    index: the message's position in the batch given to :meth:`ForceDecoder.many`.
+    index: the message's position in the batch given to :meth:`ForceDecoder.many`; fix: what to
+    do, where the reader's usual fix (record in a supported format) does not apply.
     """
 
-    def __init__(self, message: str, index: int = 0):
+    def __init__(self, message: str, index: int = 0, fix: str | None = None):
         super().__init__(message)
         self.index = index
+        self.fix = fix
 
 
 class ForceDecoder(ABC):
@@ -137,10 +141,25 @@ class JsonForceDecoder(ForceDecoder):
         return self.reference(buffer, starts, ends)
 
 
+@dataclass(frozen=True)
+class _LongInteger:
+    """A JSON integer with more digits than Python converts (sys.get_int_max_str_digits()): kept
+    as its digit count, so that the field holding it is named (or ignored, if no force is)."""
+
+    digits: int
+
+
+def _json_integer(text: str) -> int | _LongInteger:
+    try:
+        return int(text)
+    except ValueError:
+        return _LongInteger(len(text.lstrip("-")))
+
+
 def decode_json_force(data: bytes) -> Force:
     """One JSON message to (fx, fy, fz) [N], through the standard library (the reference)."""
     try:
-        msg = json.loads(data)
+        msg = json.loads(data, parse_int=_json_integer)
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise MessageDecodeError(f"is not valid JSON ({err})") from err
     except RecursionError as err:
@@ -163,6 +182,9 @@ def _numbers(obj: dict, keys: tuple[str, str, str], prefix: str) -> Force:
     values = []
     for k in keys:
         v = obj[k]
+        if isinstance(v, _LongInteger):
+            raise MessageDecodeError(f"has field {prefix}{k} = an integer of {v.digits:,} digits (a number "
+                                     f"may have up to {sys.get_int_max_str_digits():,})")
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise MessageDecodeError(f"has field {prefix}{k} = {v!r}, not a number")
         try:
@@ -209,12 +231,47 @@ class Ros2ForceDecoderFactory(ForceDecoderFactory):
         try:
             # the parser prints its complaints before raising: keep them out of our output
             with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                check_type_nesting(schema.name, schema.data.decode("utf-8", "replace"))
                 decode = self._ros2.decoder_for(message_encoding, schema)
         except SCHEMA_ERRORS as err:
             raise SchemaDecodeError(str(err)) from err
         if decode is None:
             return None
         return Ros2ForceDecoder(schema.name, type_name, decode)
+
+
+#: how deep the types of a ROS 2 message definition may nest: real ones nest a few levels, and
+#: the decoder recurses once per level (to Python's recursion limit, on a type that holds itself)
+MAX_TYPE_NESTING = 50
+
+
+def check_type_nesting(schema_name: str, text: str) -> None:
+    """SchemaDecodeError for a definition in which a type holds itself, or types nest more than
+    MAX_TYPE_NESTING levels deep. The types as the decoder resolves them (mcap_ros2's own
+    splitting and parsing of the definition); one walk over them, each type looked at once."""
+    from mcap_ros2._dynamic import _for_each_msgdef
+
+    fields: dict[str, list[str]] = {}
+
+    def add(name: str, short_name: str, msgdef: Any) -> None:
+        fields[name] = fields[short_name] = [f"{f.type.pkg_name}/{f.type.type}" for f in msgdef.fields
+                                             if not f.type.is_primitive_type()]
+
+    _for_each_msgdef(schema_name, text, add)
+    depth: dict[str, int] = {}            # levels below and including a type whose walk is done
+    path = [(schema_name, iter(fields.get(schema_name, ())))]
+    while path:
+        name, inner = path[-1]
+        child = next(inner, None)
+        if child is None:
+            path.pop()
+            depth[name] = 1 + max((depth.get(c, 0) for c in fields.get(name, ())), default=0)
+        elif any(child == above for above, _ in path):
+            raise SchemaDecodeError(f"type {child} holds itself, which no message can")
+        elif len(path) + depth.get(child, 1) > MAX_TYPE_NESTING:
+            raise SchemaDecodeError(f"types nest more than {MAX_TYPE_NESTING} levels deep")
+        elif child in fields and child not in depth:
+            path.append((child, iter(fields[child])))
 
 
 #: bytes after the force vector's x in each fast-decoded type (the torque of a wrench)
