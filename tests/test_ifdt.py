@@ -191,3 +191,71 @@ def test_runner_up_and_switch_where_two_local_maxima_cross():
         jumped = np.linalg.norm(after - before) > 0.1 * np.linalg.norm(after)
         assert jumped == (k == crossing)
     assert np.isnan(diagnostics["margin"][0]) or diagnostics["margin"][0] > 0.05
+
+
+def dyad_trial(samples: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """Object-frame forces (S, 4, 3) [N] and contact positions [m] of a simulated 1 kHz dyad."""
+    from ifdt_cli.align import align_streams
+    from ifdt_cli.simulate import simulate_trial
+
+    layout = load_layout("dyad-120-60-120-60")
+    trial = simulate_trial(layout, duration_s=samples / 1000.0 + 0.05, rate_hz=1000.0, mass_kg=10.0,
+                           period_s=2.0, seed=seed)
+    forces = layout.to_object_frame(align_streams(trial.streams, layout.pad_ids).readings)
+    forces = forces[np.all(np.isfinite(forces), axis=(1, 2))][:samples]
+    return forces, layout.contact_positions
+
+
+def test_tangent_cuts_hold_on_the_whole_feasible_set():
+    """Every cut is <= 0 at every feasible point and 0 at the point it was made at."""
+    from ifdt_cli.solvers.bnb import _ascend, _ray, live_contacts_of, tangent_cuts
+    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+
+    rng = np.random.default_rng(5)
+    made = 0
+    for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
+        positions, forces = random_case(rng, n, d)
+        group = split_groups(forces[None], positions)[0]
+        blocks, f = group.blocks, group.forces[0]
+        m = blocks.shape[2]
+        live = live_contacts_of(blocks)
+        z = np.empty(m)
+        _ray(blocks, f, rng.normal(size=m), z)
+        _ascend(blocks, f, live, z)
+        factors, lin, pairs = np.zeros((16, m, 2)), np.zeros((16, m)), np.zeros((16, 2), dtype=np.int64)
+        count = tangent_cuts(blocks, f, live, z, factors, lin, pairs)
+        made += count
+        gram = np.einsum("kp,kq->kpq", factors[:count, :, 0], factors[:count, :, 0]) - np.einsum(
+            "kp,kq->kpq", factors[:count, :, 1], factors[:count, :, 1])
+        # feasible points: boundary points along random rays, and points inside them
+        points = ray_to_boundary(blocks, f[None].repeat(400, 0), rng.normal(size=(400, m)))
+        points *= rng.uniform(0, 1, size=(400, 1)) ** 0.25
+        values = np.einsum("sp,kpq,sq->sk", points, gram, points) - points @ lin[:count].T
+        assert np.all(values <= 1e-12)
+        at_z = np.einsum("p,kpq,q->k", z, gram, z) - lin[:count] @ z
+        assert np.allclose(at_z, 0.0, atol=1e-9)
+        assert np.all(pairs[:count, 0] != pairs[:count, 1])
+    assert made > 0
+
+
+def test_dyad_trajectory_certified_by_cuts_against_independent_solves():
+    """Along a dyad trial most samples the plain relaxation leaves open are proven by the tangent
+    cuts without a tree (nodes 0), and every bound holds against an independent multi-start."""
+    from ifdt_cli.solvers.engine import solve_ifdt
+    from ifdt_cli.solvers.problem import relative_gap, split_groups
+    from ifdt_cli.solvers.relaxation import shor_bound
+
+    forces, positions = dyad_trial(300)
+    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    assert np.all(result.certified)
+    group = split_groups(forces, positions)[0]
+    assert group.index.size == len(forces)
+    root = shor_bound(group.blocks, group.forces)
+    plain_open = relative_gap(root.upper_bound, np.sum(root.candidate**2, axis=1)) > 1e-6
+    assert plain_open.mean() > 0.5                              # the plain relaxation is not enough
+    assert np.mean(result.nodes[plain_open] == 0) > 0.5         # the cuts are
+    objective = np.sum(result.compensating**2, axis=(1, 2))
+    for k in np.flatnonzero(plain_open & (result.nodes == 0))[::12]:
+        reference = multistart_ifdt(forces[k], positions, starts=20, seed=k)
+        assert reference <= result.upper_bound[k] * (1 + 1e-7)
+        assert objective[k] >= reference * (1 - 1e-6)

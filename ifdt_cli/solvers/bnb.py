@@ -2,12 +2,20 @@
 
 For every sample the root relaxation left open, one numba call runs, with no Python per node:
 
-1. **Incumbents.** The previous sample's local maxima (consecutive samples at 100 Hz-1 kHz are
-   nearly the same problem), or on a cold start a spread of directions (each contact's own force
-   direction, the basis vectors), are pushed to the boundary along their ray and polished by a
-   local ascent: Newton's method on the KKT system of the constraints active there, with the
-   active set adjusted until the multipliers are positive and every other constraint holds.
-2. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
+1. **Follow and certify.** The previous sample's optimum is followed to this one (Newton on the
+   KKT system of the balls it touched, _follow), and the relaxation is solved again with valid
+   cuts at that point (tangent_cuts: products of each touched ball's tangent half-space with the
+   other balls' half-spaces c_j . z >= 0, an RLT strengthening of the Shor relaxation). Where those
+   make it tight, the point is proven globally optimal: most open samples of a dyad (measured: 77%
+   of them, the plain relaxation is tight on about a fifth of its samples). The certificate of one
+   sample, fitted to the next one's KKT multipliers, usually still holds there (_rescale): then a
+   sample costs one Cholesky factorisation.
+2. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
+   spread of directions (each contact's own force direction, the basis vectors), pushed to the
+   boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
+   the constraints active there, with the active set adjusted until the multipliers are positive
+   and every other constraint holds.
+3. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
    M - I singular along some direction v, a slab l <= v . z <= u implies the valid quadratic
    constraint (v . z - l)(v . z - u) <= 0, whose multiplier adds curvature exactly along v. Nodes
    are cut into slabs along their least-curved direction, best bound first. Each node's dual runs
@@ -16,9 +24,12 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    node stops as soon as its bound falls below the best point (pruned). The largest of the open
    nodes' bounds, the pruned ones' and the best point's value is the proven bound.
 
-Constraints are kept as g_k(z) = |F_k^T z|^2 - c_k . z + e_k <= 0 with their rank factors F_k
-(A_k^T for a contact, v for a slab), so the barrier Hessian costs O(rank^2 m) per pair instead of
-full matrix products. Everything is in normalised null-space coordinates (problem.py).
+Constraints are kept as g_k(z) = z^T G_k z - c_k . z + e_k <= 0 with G_k by its signed rank
+factors F_k (A_k^T for a contact, v for a slab, two columns of opposite sign for a cut), so the
+barrier Hessian costs O(rank^2 m) per pair instead of full matrix products. Every bound is a value
+of the dual function at multipliers >= 0 where M - I is positive definite (checked by a Cholesky
+factorisation), so it is valid whatever the cuts and whatever path found the multipliers.
+Everything is in normalised null-space coordinates (problem.py).
 """
 
 from __future__ import annotations
@@ -26,11 +37,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cholesky, _solve_sample, _solve_square
+from .kernel import _cho_solve, _cholesky, _solve_sample, _solve_square
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
-NODE_PATH_GAP = 1e-8
+NODE_PATH_GAP = 1e-7
 #: Newton steps per node at most
 NODE_STEPS = 60
 #: a node's barrier weight starts here (the root's path starts at 0.1). Measured on the bundled
@@ -46,6 +57,19 @@ SAME_DIRECTION = 0.95
 THIN = 1e-3
 #: the middle piece of a slab cut around the best point spans this share of the slab's width
 TRISECT = 1.0 / 64.0
+#: tangent cuts per open sample at most (tangent_cuts), and their multipliers' start on a node's path
+CUTS, CUT_START = 16, 0.3
+#: the barrier weight the certificate with cuts starts at: cold, and warm from the previous sample
+CERT_TAU_COLD, CERT_TAU_WARM = 0.1, 1e-4
+#: Newton steps of that path at most: it certifies within these or (measured) hardly ever later
+CERT_STEPS = 15
+#: a warm start raises every multiplier to this share of the largest
+WARM_FLOOR = 1e-3
+#: a ball counts as touched by a point within this share of its radius
+ACTIVE = 1e-7
+#: a ball the previous sample's optimum touched is off by this (relative to |z|^2) on the next
+#: sample at most, at 1 kHz under sensor noise (measured: ~1e-2)
+FOLLOW_ACTIVE = 5e-2
 #: local maxima carried from one sample to the next
 POOL = 4
 
@@ -334,8 +358,55 @@ def _ascend(blocks, forces, live, z, steps=40):
 
 
 @njit(cache=True, error_model="numpy")
-def _factor_matrix(factor, rank, count, mu, m, shifted, low):
-    """M - I = sum_k mu_k F_k F_k^T - I and its Cholesky factor; False if not positive definite."""
+def _follow(blocks, forces, live, z):
+    """Follow a local maximum of the previous sample to this one: Newton on the KKT system of the
+    balls it touched, from where it was (its active set rarely changes from one sample to the
+    next, while the tolerance-based guess of _ascend from its boundary point often misses one
+    under sensor noise); the polish of _ascend where that does not land on a verified KKT point.
+    z is replaced by the point reached. Returns (its squared length, whether it is a KKT point)."""
+    n, d, m = blocks.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _contact_terms(blocks, forces, z, g, v)
+    value = 0.0
+    for p in range(m):
+        value += z[p] ** 2
+    active = np.zeros(n, dtype=np.bool_)
+    count = 0
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(g[i]))
+    for i in range(n):
+        # active before: on the previous sample's boundary g_i was 0; here it is off by the change
+        active[i] = live[i] and abs(g[i]) <= FOLLOW_ACTIVE * max(value, 1e-300)
+        count += active[i]
+    mu = np.zeros(n)
+    trial = z.copy()
+    if 0 < count <= m and _multipliers(v, trial, active, mu) and _kkt_newton(blocks, forces, trial, active, mu,
+                                                                               12) <= 1e-10:
+        moved = np.empty(m)
+        reached = _ray(blocks, forces, trial, moved)
+        length = 0.0
+        for p in range(m):
+            length += trial[p] ** 2
+        positive = reached >= length * (1.0 - 1e-9)
+        for i in range(n):
+            if active[i] and not mu[i] > 0.0:
+                positive = False
+        if positive and _concave_along(blocks, forces, moved, active, mu):
+            for p in range(m):
+                z[p] = moved[p]
+            return reached, True
+    _ray(blocks, forces, z, trial)
+    for p in range(m):
+        z[p] = trial[p]
+    return _ascend(blocks, forces, live, z)
+
+
+@njit(cache=True, error_model="numpy")
+def _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
+    """M - I = sum_k mu_k G_k - I (G_k from its signed rank factors) and its Cholesky factor; False
+    if not positive definite."""
     for p in range(m):
         for q in range(m):
             shifted[p, q] = -1.0 if p == q else 0.0
@@ -344,43 +415,74 @@ def _factor_matrix(factor, rank, count, mu, m, shifted, low):
             continue
         for r in range(rank[k]):
             for p in range(m):
-                fp = mu[k] * factor[k, p, r]
+                fp = mu[k] * sign[k, r] * factor[k, p, r]
                 for q in range(m):
                     shifted[p, q] += fp * factor[k, q, r]
     return _cholesky(shifted, low)
 
 
 @njit(cache=True, error_model="numpy")
-def _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate):
+def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate,
+                warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
-    candidate gets the boundary point of y. Returns (bound, candidate's squared length)."""
+    candidate gets the boundary point of y. Returns (bound, candidate's squared length).
+
+    The path starts at mu = 2 (M - I = I + 2 sum of the slabs' v v^T, as the contacts' G_i sum to
+    the identity), the cuts' multipliers at CUT_START (their G_k are indefinite), lowered until
+    M - I is positive definite, at barrier weight tau_cold. warm: start from the given mu instead,
+    at tau_warm, where M - I is positive definite there."""
     gram = np.zeros((count, m, m))
+    mus = np.empty(count)
     for k in range(count):
+        mus[k] = 2.0
         for r in range(rank[k]):
+            if sign[k, r] < 0.0:
+                mus[k] = CUT_START
             for p in range(m):
                 for q in range(m):
-                    gram[k, p, q] += factor[k, p, r] * factor[k, q, r]
+                    gram[k, p, q] += sign[k, r] * factor[k, p, r] * factor[k, q, r]
+    shifted = np.empty((m, m))
+    low = np.empty((m, m))
+    if warm:
+        # a multiplier at (nearly) zero sits on the barrier's wall, where the path stalls
+        top = 0.0
+        for k in range(count):
+            top = max(top, mu[k])
+        for k in range(count):
+            mu[k] = max(mu[k], WARM_FLOOR * top)
+        warm = top > 0.0 and _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)
+    tau_start = tau_warm
+    if warm:
+        for k in range(count):
+            mus[k] = mu[k]
+    else:
+        tau_start = tau_cold
+        for _ in range(8):
+            if _factor_matrix(factor, sign, rank, count, mus, m, shifted, low):
+                break
+            for k in range(count):
+                if rank[k] == 2 and sign[k, 1] < 0.0:
+                    mus[k] *= 0.1
     work_mm = np.empty((2, m, m))
     work_m = np.empty((3, m))
     work_nm = np.empty((2, count, m))
     work_nn = np.empty((2, count, count))
     work_n = np.empty((3, count))
-    mus = np.empty(count)
-    phi, _ = _solve_sample(gram, lin[:count], const[:count], live[:count], NODE_STEPS, NODE_PATH_GAP, FLOOR,
-                           TAU_FACTOR, NODE_TAU_START, POLISH_BELOW, True, mus, y, work_mm, work_m, work_nm, work_nn,
-                           work_n, prune_below)
+    phi, _ = _solve_sample(gram, factor[:count], sign[:count], rank[:count], lin[:count], const[:count], live[:count],
+                           steps, NODE_PATH_GAP, FLOOR, TAU_FACTOR, tau_start, POLISH_BELOW, True, mus, y,
+                           work_mm, work_m, work_nm, work_nn, work_n, prune_below, True)
     for k in range(count):
         mu[k] = mus[k]
     return phi, _ray(blocks, forces, y, candidate)
 
 
 @njit(cache=True, error_model="numpy")
-def _split_direction(factor, rank, count, mu, m, slab_dir, slab_lo, slab_hi, nslab, radius, out):
+def _split_direction(factor, sign, rank, count, mu, m, slab_dir, slab_lo, slab_hi, nslab, radius, out):
     """The least-curved direction of M - I that is not cut thin already in this node."""
     shifted = np.empty((m, m))
     low = np.empty((m, m))
-    _factor_matrix(factor, rank, count, mu, m, shifted, low)   # shifted = M - I even where not definite
+    _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)   # shifted = M - I even where not definite
     if not np.all(np.isfinite(shifted)):
         for p in range(m):
             out[p] = 1.0 if p == 0 else 0.0
@@ -441,9 +543,21 @@ def _heap_pop(keys, items, size):
 
 
 @njit(cache=True, error_model="numpy")
-def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab, factor, rank, lin, const, live):
-    """The constraint store of a node: the contacts, then its slabs; returns the count."""
+def _constraint_store(count, m, d):
+    """Room for count constraints (_load_node): signed rank factors (count, m, max(d, 2)) and
+    their signs, ranks, linear terms, constant terms and live flags."""
+    width = max(d, 2)
+    return (np.zeros((count, m, width)), np.ones((count, width)), np.zeros(count, dtype=np.int64),
+            np.zeros((count, m)), np.zeros(count), np.zeros(count, dtype=np.bool_))
+
+
+@njit(cache=True, error_model="numpy")
+def _load_node(blocks, forces, live_contacts, cuts, ncut, slab_dir, slab_lo, slab_hi, nslab, factor, sign, rank, lin,
+               const, live):
+    """The constraint store of a node: the contacts, the sample's cuts, then the node's slabs;
+    returns the count."""
     n, d, m = blocks.shape
+    cut_factor, cut_lin = cuts
     for i in range(n):
         rank[i] = d
         live[i] = live_contacts[i]
@@ -454,17 +568,95 @@ def _load_node(blocks, forces, live_contacts, slab_dir, slab_lo, slab_hi, nslab,
                 factor[i, p, a] = blocks[i, a, p]
                 s += blocks[i, a, p] * forces[i, a]
             lin[i, p] = s
-    for j in range(nslab):
+        for a in range(factor.shape[2]):
+            sign[i, a] = 1.0
+    for j in range(ncut):
         k = n + j
+        rank[k] = 2
+        live[k] = True
+        const[k] = 0.0
+        sign[k, 0], sign[k, 1] = 1.0, -1.0
+        for p in range(m):
+            factor[k, p, 0] = cut_factor[j, p, 0]
+            factor[k, p, 1] = cut_factor[j, p, 1]
+            lin[k, p] = cut_lin[j, p]
+    for j in range(nslab):
+        k = n + ncut + j
         rank[k] = 1
         live[k] = True
         const[k] = slab_lo[j] * slab_hi[j]
+        sign[k, 0] = 1.0
         for p in range(m):
             factor[k, p, 0] = slab_dir[j, p]
             for a in range(1, factor.shape[2]):
                 factor[k, p, a] = 0.0
             lin[k, p] = (slab_lo[j] + slab_hi[j]) * slab_dir[j, p]
-    return n + nslab
+    return n + ncut + nslab
+
+
+@njit(cache=True, error_model="numpy")
+def _contact_force(blocks, i, z, out):
+    """out = A_i z: contact i's compensating force at z (normalised)."""
+    d, m = blocks.shape[1], blocks.shape[2]
+    for c in range(d):
+        x = 0.0
+        for p in range(m):
+            x += blocks[i, c, p] * z[p]
+        out[c] = x
+
+
+@njit(cache=True, error_model="numpy")
+def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, pairs):
+    """Valid quadratic constraints that tighten the Shor relaxation near z, a boundary point.
+
+    Every feasible point lies in the half-space of each ball's tangent plane at z,
+    t_i(z') = r_i - w_i . (A_i z' - f_i/2) >= 0 (w_i the ball's outward normal at A_i z, r_i its
+    radius |f_i|/2), and in the half-space c_j . z' >= 0 of each ball's tangent plane at the
+    origin (f_j . f_cj >= |f_cj|^2 >= 0). Their products are >= 0 on the feasible set (RLT,
+    "reformulation-linearisation"): g(z') = -t_i(z') (c_j . z') <= 0, whose G = -(a b^T + b a^T)/2
+    (a = -A_i^T w_i, b = c_j) is stored by its signed rank factors (a - b)/2 (+) and (a + b)/2 (-),
+    and its linear term c = t_i(0) b. These products are active at z (t_i(z) = 0); with them the
+    relaxation is tight at z in most samples where the plain one is not (measured on simulated
+    dyads: 85% of those; the products with the ball's own c_i add nothing, and are left out).
+    pairs gets (i, j) of each cut. Returns the count, at most cut_factor.shape[0]."""
+    n, d, m = blocks.shape
+    count = 0
+    u = np.empty(d)
+    a = np.empty(m)
+    for i in range(n):
+        if not live[i]:
+            continue
+        _contact_force(blocks, i, z, u)    # u = A_i z - f_i / 2, from the ball's centre
+        radius = 0.0
+        size = 0.0
+        for c in range(d):
+            u[c] -= 0.5 * forces[i, c]
+            radius += forces[i, c] ** 2
+            size += u[c] ** 2
+        radius, size = 0.5 * np.sqrt(radius), np.sqrt(size)
+        if not (size > 0.0 and abs(size - radius) <= ACTIVE * radius):
+            continue   # only the balls z touches
+        offset = radius
+        for c in range(d):
+            offset += u[c] / size * 0.5 * forces[i, c]
+        for p in range(m):
+            s = 0.0
+            for c in range(d):
+                s += blocks[i, c, p] * u[c] / size
+            a[p] = -s
+        for j in range(n):
+            if j == i or not live[j] or count == cut_factor.shape[0]:
+                continue
+            pairs[count, 0], pairs[count, 1] = i, j
+            for p in range(m):
+                b = 0.0
+                for c in range(d):
+                    b += blocks[j, c, p] * forces[j, c]
+                cut_factor[count, p, 0] = 0.5 * (a[p] - b)
+                cut_factor[count, p, 1] = 0.5 * (a[p] + b)
+                cut_lin[count, p] = offset * b
+            count += 1
+    return count
 
 
 @njit(cache=True, error_model="numpy")
@@ -481,18 +673,21 @@ def _improve(blocks, forces, live, candidate, best, best_value, pool, pool_size)
 
 
 @njit(cache=True, error_model="numpy")
-def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root_y, nodes, gap, pool, pool_size):
+def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size):
     """Tighten one normalised sample's bound and improve its point.
 
     blocks (N, d, m), forces (N, d), best (m,) a feasible point (updated in place), root_bound a
-    proven bound with root_mu (N,) its multipliers and root_y (m,) its maximiser. Local maxima
-    found go into pool (POOL, m).
+    proven bound. The root is solved again by the node path: the batched relaxation stops after
+    ROOT_STEPS, which certifies where it is tight, but its multipliers where it is not are a poor
+    start for the tree (measured on simulated dyads: a 2,000-node budget then ran out). Local
+    maxima found go into pool (POOL, m).
     Returns (best value, proven bound <= root_bound, nodes spent, pool size).
     """
     n, d, m = blocks.shape
     slabs = 2 * m
     capacity = nodes + 4
     kmax = n + slabs
+    cuts = (np.zeros((0, m, 2)), np.zeros((0, m)))   # nodes carry no tangent cuts (they do not pay there)
     node_dir = np.zeros((capacity, slabs, m))
     node_lo = np.zeros((capacity, slabs))
     node_hi = np.zeros((capacity, slabs))
@@ -501,43 +696,30 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
     node_split = np.zeros((capacity, m))
     keys = np.empty(capacity)
     items = np.empty(capacity, dtype=np.int64)
-    factor = np.zeros((kmax, m, d))
-    rank = np.zeros(kmax, dtype=np.int64)
-    lin = np.zeros((kmax, m))
-    const = np.zeros(kmax)
-    live = np.zeros(kmax, dtype=np.bool_)
+    factor, sign, rank, lin, const, live = _constraint_store(kmax, m, d)
     live_contacts = live_contacts_of(blocks)
     radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)   # |z| <= radius on the feasible set
     candidate = np.empty(m)
     mu = np.zeros(kmax)
     y = np.empty(m)
 
-    # the root: the batched relaxation's multipliers and maximiser, or solved again if those broke down
-    count = _load_node(blocks, forces, live_contacts, node_dir[0], node_lo[0], node_hi[0], 0, factor, rank, lin,
-                       const, live)
-    spent = 0
-    usable = np.all(np.isfinite(root_mu)) and np.all(np.isfinite(root_y))
-    for k in range(n):
-        mu[k] = root_mu[k] if usable else 0.0
-    for p in range(m):
-        y[p] = root_y[p] if usable else 0.0
-    if not usable:
-        bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces,
-                                   candidate)
-        spent = 1
-        if not np.isfinite(bound):
-            return best_value, root_bound, spent, pool_size
-        root_bound = min(root_bound, bound)
-        if value > best_value:
-            best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool,
-                                             pool_size)
+    count = _load_node(blocks, forces, live_contacts, cuts, 0, node_dir[0], node_lo[0], node_hi[0], 0, factor, sign,
+                       rank, lin, const, live)
+    bound, value = _node_bound(factor, sign, rank, lin, const, live, count, m, mu, -np.inf, y, blocks, forces,
+                               candidate)
+    spent = 1
+    if not np.isfinite(bound):
+        return best_value, root_bound, spent, pool_size
+    root_bound = min(root_bound, bound)
+    if value > best_value:
+        best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool, pool_size)
     for p in range(m):
         node_y[0, p] = y[p]
-    _split_direction(factor, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
+    _split_direction(factor, sign, rank, count, mu, m, node_dir[0], node_lo[0], node_hi[0], 0, radius, node_split[0])
     size = _heap_push(keys, items, 0, root_bound, 0)
     used = 1
     pruned = -np.inf
-    cuts = np.empty(2)
+    ends = np.empty(2)
     while size > 0 and spent < nodes and used + 3 <= capacity:
         top = keys[0]
         if top - best_value <= gap * max(top, 1e-12):
@@ -573,12 +755,12 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
                 inside += node_dir[parent, existing, p] * best[p]
             margin = TRISECT * (upper - lower)
             if best_value > 0.0 and lower + 2.0 * margin < inside < upper - 2.0 * margin:
-                cuts[0], cuts[1], pieces = inside - margin, inside + margin, 3
+                ends[0], ends[1], pieces = inside - margin, inside + margin, 3
             else:
-                cuts[0], pieces = 0.5 * (lower + upper), 2
+                ends[0], pieces = 0.5 * (lower + upper), 2
         else:
             lower, upper = -radius, radius
-            cuts[0], pieces = min(max(at, -0.9 * radius), 0.9 * radius), 2
+            ends[0], pieces = min(max(at, -0.9 * radius), 0.9 * radius), 2
         for side in range(pieces):
             child = used
             used += 1
@@ -588,8 +770,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
                 node_hi[child, j] = node_hi[parent, j]
                 for p in range(m):
                     node_dir[child, j, p] = node_dir[parent, j, p]
-            low_end = lower if side == 0 else cuts[side - 1]
-            high_end = upper if side == pieces - 1 else cuts[side]
+            low_end = lower if side == 0 else ends[side - 1]
+            high_end = upper if side == pieces - 1 else ends[side]
             if existing >= 0:
                 node_lo[child, existing] = low_end
                 node_hi[child, existing] = high_end
@@ -604,10 +786,10 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
                 node_hi[child, k_slabs] = high_end
                 k_slabs += 1
             node_n[child] = k_slabs
-            count = _load_node(blocks, forces, live_contacts, node_dir[child], node_lo[child], node_hi[child],
-                               k_slabs, factor, rank, lin, const, live)
+            count = _load_node(blocks, forces, live_contacts, cuts, 0, node_dir[child], node_lo[child],
+                               node_hi[child], k_slabs, factor, sign, rank, lin, const, live)
             prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
-            bound, value = _node_bound(factor, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
+            bound, value = _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
                                        candidate)
             spent += 1
             for p in range(m):
@@ -618,7 +800,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, root_mu, root
             if not bound <= top:   # a child lies inside its parent (and NaN counts as no better)
                 bound = top
             if bound > prune_below:
-                _split_direction(factor, rank, count, mu, m, node_dir[child], node_lo[child], node_hi[child],
+                _split_direction(factor, sign, rank, count, mu, m, node_dir[child], node_lo[child], node_hi[child],
                                  k_slabs, radius, node_split[child])
                 size = _heap_push(keys, items, size, bound, child)
             else:
@@ -687,13 +869,115 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate, root_mu, root_y, nodes, gap):
+def _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu):
+    """Fit a certificate of an earlier sample (for the same cuts) to the local maximum z.
+
+    At z the cut (i, j) has gradient (c_j . z) A_i^T w_i, parallel to ball i's own 2 r_i A_i^T w_i,
+    so mu is a dual optimum exactly where, for each ball i touched, 2 r_i mu_i + sum_j mu_ij c_j . z
+    equals 2 r_i lambda_i (lambda the KKT multipliers of z): each ball's multipliers are scaled to
+    that, the others set to 0. False where z has no non-negative multipliers."""
+    n, d, m = blocks.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _contact_terms(blocks, forces, z, g, v)
+    active = np.zeros(n, dtype=np.bool_)
+    for c in range(ncut):
+        active[pairs[c, 0]] = True
+    lam = np.zeros(n)
+    if not _multipliers(v, z, active, lam):
+        return False
+    for i in range(n):
+        if not active[i]:
+            mu[i] = 0.0
+            continue
+        radius = 0.0
+        for a in range(d):
+            radius += forces[i, a] ** 2
+        radius = 0.5 * np.sqrt(radius)
+        share = 2.0 * radius * mu[i]
+        for c in range(ncut):
+            if pairs[c, 0] == i:
+                j = pairs[c, 1]
+                cz = 0.0
+                for a in range(d):
+                    for p in range(m):
+                        cz += forces[j, a] * blocks[j, a, p] * z[p]
+                share += mu[n + c] * cz
+        if not (lam[i] > 0.0 and share > 0.0):
+            return False
+        scale = 2.0 * radius * lam[i] / share
+        mu[i] *= scale
+        for c in range(ncut):
+            if pairs[c, 0] == i:
+                mu[n + c] *= scale
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _bound_at(factor, sign, rank, lin, count, mu, m):
+    """phi(mu) of the constraints (no constant terms) without a Newton step; inf where M - I is
+    not positive definite, and then the smallest eigenvalue of M - I as second value."""
+    shifted = np.empty((m, m))
+    low = np.empty((m, m))
+    if not _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
+        _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)   # shifted = M - I again
+        return np.inf, np.linalg.eigvalsh(shifted)[0]
+    b = np.zeros(m)
+    for k in range(count):
+        for p in range(m):
+            b[p] += mu[k] * lin[k, p]
+    y = np.empty(m)
+    _cho_solve(low, b, y)
+    phi = 0.0
+    for p in range(m):
+        phi += b[p] * y[p]
+    return 0.25 * phi, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap):
+    """A bound on |z'|^2 that proves the local maximum z (value = |z|^2) globally optimal where the
+    Shor relaxation with the tangent cuts at z (tangent_cuts) is tight: its dual over the contacts
+    and the cuts. reuse: mu (N + ncut) holds the previous sample's certificate for the same cuts;
+    fitted to z (_rescale), it often still holds (one Cholesky factorisation); else the Newton
+    path runs, warm from it where possible (its M - I shifted to positive definite by raising the
+    contacts' multipliers, whose G_i sum to I), cold otherwise. mu gets the multipliers of the
+    bound returned (inf where the path broke down)."""
+    n, d, m = blocks.shape
+    count = n + ncut
+    factor, sign, rank, lin, const, flags = _constraint_store(count, m, d)
+    _load_node(blocks, forces, live, cuts, ncut, np.zeros((0, m)), np.zeros(0), np.zeros(0), 0, factor, sign, rank,
+               lin, const, flags)
+    target = value * (1.0 + PRUNE_SHARE * gap)
+    warm = reuse and _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu)
+    if warm:
+        phi, lowest = _bound_at(factor, sign, rank, lin, count, mu, m)
+        if phi <= target:
+            return phi
+        if not np.isfinite(phi):
+            for i in range(n):
+                if live[i]:
+                    mu[i] += 1e-3 - 1.5 * lowest
+    y = np.empty(m)
+    candidate = np.empty(m)
+    bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
+                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS)
+    return bound
+
+
+@njit(cache=True, error_model="numpy")
+def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, nodes, gap):
     """Certify the open samples of one group, in order.
 
     blocks (N, d, m); forces (S, N, d) normalised; open_index (K,) the samples to work on;
-    follows (K,) True where an open sample directly follows the previous open one (its local
-    maxima are carried over); root_bound (S,), root_candidate (S, m), root_mu (S, N) and
-    root_y (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
+    carry (K,) True where an open sample continues the trial of the previous open one (no gap in
+    the data since): that one's local maxima and certificate are carried over; root_bound (S,) and
+    root_candidate (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
+
+    Each sample first follows the previous optimum (_follow) and tries the certificate with the
+    tangent cuts there (_certificate); where that does not close, a full search: local ascents
+    from the root's candidate and every carried maximum (or a spread of directions), then branch
+    and bound.
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -705,36 +989,58 @@ def certify_open(blocks, forces, open_index, follows, root_bound, root_candidate
     fresh = np.zeros((POOL, m))
     live = live_contacts_of(blocks)
     point = np.empty(m)
+    cut_factor = np.zeros((CUTS, m, 2))
+    cut_lin = np.zeros((CUTS, m))
+    pairs = np.zeros((CUTS, 2), dtype=np.int64)
+    last_pairs = np.zeros((CUTS, 2), dtype=np.int64)
+    last_ncut = -1
+    cut_mu = np.zeros(n + CUTS)
     for k in range(k_open):
         s = open_index[k]
         f = forces[s]
-        best = root_candidate[s].copy()
-        best_value = 0.0
-        for p in range(m):
-            best_value += best[p] * best[p]
-        fresh_size = 0
+        carried = carry[k] and pool_size > 0
+        # first the previous sample's optimum, polished on this one, and the cuts at it: where
+        # those certify it (most samples of a trial), no other start and no tree is needed
+        best = pool[0].copy() if carried else root_candidate[s].copy()
+        best_value, _ = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
+        bound = root_bound[s]
         if best_value > 0.0:
-            best_value, _ = _ascend(blocks, f, live, best)
-            fresh_size = _remember(fresh, fresh_size, best, best_value)
-        # starts: the previous sample's local maxima, else a spread of directions
-        if follows[k] and pool_size > 0:
-            starts = pool[:pool_size].copy()
-        else:
-            starts = _start_points(blocks, f, n + 2 * m)
-        for j in range(starts.shape[0]):
-            _ray(blocks, f, starts[j], point)
-            value, _ = _ascend(blocks, f, live, point)
+            ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, pairs)
+            reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
+            bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin), ncut, pairs,
+                                            cut_mu, reuse, gap))
+            last_ncut = ncut if np.all(np.isfinite(cut_mu[:n + ncut])) else -1
+            last_pairs[:ncut] = pairs[:ncut]
+        if bound - best_value <= gap * max(bound, 1e-12):
+            pool[0] = best
+            pool_size = max(pool_size, 1)
+            out_z[k] = best
+            out_bound[k] = max(bound, best_value)
+            continue
+        # the full search: ascents from the root's candidate and the other carried maxima (or a
+        # spread of directions), then branch and bound
+        fresh_size = _remember(fresh, 0, best, best_value) if best_value > 0.0 else 0
+        starts = pool[1:pool_size].copy() if carried else _start_points(blocks, f, n + 2 * m)
+        for j in range(-1, starts.shape[0]):
+            if j < 0:
+                point[:] = root_candidate[s]
+                value, _ = _ascend(blocks, f, live, point)
+            elif carried:
+                point[:] = starts[j]
+                value, _ = _follow(blocks, f, live, point)
+            else:
+                _ray(blocks, f, starts[j], point)
+                value, _ = _ascend(blocks, f, live, point)
             if value > 0.0:
                 fresh_size = _remember(fresh, fresh_size, point, value)
             if value > best_value:
                 best_value = value
                 for p in range(m):
                     best[p] = point[p]
-        bound = root_bound[s]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, root_mu[s], root_y[s],
-                                                                    nodes, gap, fresh, fresh_size)
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, nodes, gap,
+                                                                    fresh, fresh_size)
         pool_size = fresh_size
         for j in range(fresh_size):
             for p in range(m):
@@ -754,7 +1060,7 @@ def warm_up() -> None:
     blocks = np.array([[[1.0], [0.0]], [[-1.0], [0.0]]])
     forces = np.array([[[1.0, 0.0], [-1.0, 0.0]]])
     certify_open(blocks, forces, np.zeros(1, dtype=np.int64), np.zeros(1, dtype=np.bool_), np.full(1, 2.0),
-                 np.zeros((1, 1)), np.full((1, 2), 2.0), np.zeros((1, 1)), 4, 1e-6)
+                 np.zeros((1, 1)), 4, 1e-6)
     from .basins import track_basins
 
     track_basins(blocks, forces, np.ones((1, 1)), np.zeros(1, dtype=np.bool_), np.zeros(1, dtype=np.bool_))

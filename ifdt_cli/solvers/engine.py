@@ -80,10 +80,11 @@ def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     from .bnb import certify_open
 
     start = time.perf_counter()
-    # an open sample carries the previous one's local maxima only if it follows it directly
-    follows = np.r_[False, np.diff(open_index) == 1] & ~restart[open_index]
-    found, proven, spent = certify_open(group.blocks, group.forces, open_index, follows, bound, z,
-                                        relaxation.multipliers, relaxation.maximiser, nodes, CERTIFIED_GAP)
+    # an open sample carries the previous open one's local maxima and certificate unless the data
+    # had a gap since (samples certified at the root in between do not break the chain)
+    carry = np.r_[False, ~restart[open_index[1:]]]
+    found, proven, spent = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
+                                        CERTIFIED_GAP)
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
     # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
     # an LP proves it exactly (relaxation.zero_bound)

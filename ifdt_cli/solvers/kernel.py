@@ -303,12 +303,18 @@ def _logdet(low):
 
 
 @njit(cache=True, error_model="numpy")
-def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
-                  logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf):
+def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start,
+                  polish_below, logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf,
+                  warm=False):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
+    G_k = sum_r signs[k, r] F_k[:, r] F_k[:, r]^T with F_k = factors[k][:, :ranks[k]]: the log det
+    terms then cost O(rank^2 m) per pair of constraints. A constraint whose G_k is indefinite (a
+    product of two linear bounds) has signs of both kinds; M - I must still start positive definite.
     work_*: scratch arrays allocated once per batch: (2, m, m), (3, m), (2, n, m), (2, n, n), (3, n).
+    On return work_mm[1] holds the Cholesky factor of M - I at the final mu (when phi is finite).
     prune_below: stop as soon as phi, a valid bound at every iterate, is at or below this value.
+    warm: start from the given mu (M - I must be positive definite there) instead of mu = 2.
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
@@ -318,18 +324,14 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
     grad, step, trial = work_n[0], work_n[1], work_n[2]
     active = np.zeros(n, dtype=np.bool_)
     for i in range(n):
-        mu[i] = 2.0 if live[i] else 0.0
+        if not live[i]:
+            mu[i] = 0.0
+        elif not warm:
+            mu[i] = 2.0
     tau = tau_start
     iterations = 0
     weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
-    # rank factors G_k = F_k F_k^T: the log det terms then cost O(rank^2 m) per pair of constraints
-    factors = np.zeros((n, m, m))
-    ranks = np.zeros(n, dtype=np.int64)
-    if logdet:
-        for i in range(n):
-            if live[i]:
-                ranks[i] = _psd_factor(gram[i], factors[i])
-    reduced = np.empty((n, m, m))        # rows r: L^{-1} F_k[:, r]
+    reduced = np.empty((n, factors.shape[2], m))        # rows r: L^{-1} F_k[:, r]
     for _ in range(max_iter):
         ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
         if not ok or phi <= prune_below:
@@ -348,7 +350,7 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
             trace = 0.0
             for r in range(ranks[i]):
                 for p in range(m):
-                    trace += reduced[i, r, p] ** 2
+                    trace += signs[i, r] * reduced[i, r, p] ** 2
             grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace
             hess[i, i] += tau / mu[i] ** 2
             if logdet:
@@ -360,7 +362,7 @@ def _solve_sample(gram, lin, const, live, max_iter, path_gap, floor, tau_factor,
                                 dot = 0.0
                                 for p in range(m):
                                     dot += reduced[i, r, p] * reduced[j, t, p]
-                                curvature += dot * dot
+                                curvature += signs[i, r] * signs[j, t] * dot * dot
                         hess[i, j] += tau * curvature
         if not _cholesky(hess, hlow):
             break
@@ -429,9 +431,18 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
     work_nm = np.empty((2, n, m))
     work_nn = np.empty((2, n, n))
     work_n = np.empty((3, n))
+    # G_k = F_k F_k^T, the same for every sample
+    factors = np.zeros((n, m, m))
+    signs = np.ones((n, m))
+    ranks = np.zeros(n, dtype=np.int64)
+    if logdet:
+        for i in range(n):
+            if live[i]:
+                ranks[i] = _psd_factor(gram[i], factors[i])
     for k in range(s):
-        phi[k], iterations[k] = _solve_sample(gram, lin[k], const[k], live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below, logdet,
-                                              mus[k], ys[k], work_mm, work_m, work_nm, work_nn, work_n)
+        phi[k], iterations[k] = _solve_sample(gram, factors, signs, ranks, lin[k], const[k], live, max_iter, path_gap,
+                                              floor, tau_factor, tau_start, polish_below, logdet, mus[k], ys[k],
+                                              work_mm, work_m, work_nm, work_nn, work_n)
     return phi, ys, mus, iterations
 
 

@@ -51,10 +51,12 @@ class RelaxationResult:
 
 
 MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
-#: Newton steps of the compiled root path (with the log det barrier): measured on simulated 1 kHz
-#: trials, 30 steps certify as many samples as 80 (tripods 99.9-100%, the dyad 24%) at a third of
-#: the cost on the dyad, whose open samples go on to branch and bound anyway
-ROOT_STEPS = 30
+#: Newton steps of the compiled root path (with the log det barrier). Where the relaxation is
+#: tight the path ends in its dual polish after about 9 steps; where it is not, the open samples
+#: go on to bnb.py, which needs nothing more from the root than its bound. Measured on simulated
+#: 1 kHz trials: 12 steps certify 100% of a symmetric tripod, 98.6% of an uneven one (99.9% with
+#: 30) and 22.1% of a dyad (22.3%), at 27 us per dyad sample instead of 63
+ROOT_STEPS = 12
 
 
 def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
