@@ -354,7 +354,7 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
             grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace
             hess[i, i] += tau / mu[i] ** 2
             if logdet:
-                for j in range(n):
+                for j in range(i + 1):      # symmetric: the pair (j, i) gets the same term
                     if live[j]:
                         curvature = 0.0
                         for r in range(ranks[i]):
@@ -364,6 +364,8 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
                                     dot += reduced[i, r, p] * reduced[j, t, p]
                                 curvature += signs[i, r] * signs[j, t] * dot * dot
                         hess[i, j] += tau * curvature
+                        if j != i:
+                            hess[j, i] += tau * curvature
         if not _cholesky(hess, hlow):
             break
         _cho_solve(hlow, grad, step)
