@@ -1,13 +1,15 @@
 # Everything a fresh machine needs: `make demo` and `make test` install into .venv themselves.
 # `make install` (and so demo, bench, ...) installs the runtime dependencies only; `make test`
-# adds the test extra (pytest, hypothesis, dask, ruff) and runs the linter before the tests.
+# adds the test extra (pytest, hypothesis, dask, ruff) and runs the linter before the tests;
+# `make bench-anchors` adds the anchors extra (pyscipopt, gurobipy).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
+ANCHORS_STAMP := $(VENV)/.installed-anchors
 
-.PHONY: install test lint demo bench samples docs clean
+.PHONY: install test lint demo bench bench-anchors samples docs clean
 
 install: $(STAMP)
 
@@ -20,6 +22,10 @@ $(STAMP): pyproject.toml
 $(TEST_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet -e '.[test]'
 	touch $(TEST_STAMP)
+
+$(ANCHORS_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[anchors]'
+	touch $(ANCHORS_STAMP)
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
@@ -36,6 +42,10 @@ bench: install
 	$(BIN)/python scripts/bench_solver.py --baseline $(BENCH_BASELINE)
 	$(BIN)/python scripts/bench_io.py
 	$(BIN)/python scripts/bench.py
+
+# ours beside SCIP and Gurobi on the same dyad samples (the anchors extra: pyscipopt, gurobipy)
+bench-anchors: $(ANCHORS_STAMP)
+	$(BIN)/python scripts/bench_anchors.py
 
 samples: install
 	$(BIN)/python scripts/make_samples.py

@@ -1,0 +1,199 @@
+"""`make bench-anchors`: certified IFDT beside two global solvers, SCIP and Gurobi, in one run.
+
+Samples of a simulated 1 kHz dyad (4 coplanar pads, simulated as scripts/bench_solver.py does) are
+solved three ways: ours (`solve_ifdt` on the whole batch, kernels compiled beforehand), and each
+sample as its own nonconvex QCQP by SCIP (pyscipopt) and by Gurobi (gurobipy, NonConvex=2), one
+thread, relative gap 1e-6. The QCQP is in the contact forces f_c (N*d variables): W f_c = 0 (the
+grasp matrix at normalised positions, the same null space), |f_ci|^2 - f_i . f_ci <= 0 at every
+contact, maximise |f_c|^2; each variable gets the bounds implied by its contact's ball, f_ci,a in
+[f_i,a/2 - |f_i|/2, f_i,a/2 + |f_i|/2]. Their times are the solve calls alone, model building timed
+apart; ours is the whole batch call.
+
+Per solver the table gives the share of samples optimal within the gap (ours: certified), and the
+worst sample's objective and upper bound relative to ours, signed so that a positive number means
+that solver did better (a higher |f_c|^2, a lower bound). Their points hold the constraints to
+their feasibility tolerance only, so each is first made exactly feasible the way ours are
+(projected onto W f_c = 0, then taken along its ray to the boundary of the feasible set); a line
+under the table gives how far they were off and whether any such point lies above our certified
+bound. Needs the `anchors` extra; a solver that cannot be imported or run is left out with a line
+saying why.
+
+    python scripts/bench_anchors.py [--samples 300] [--time-limit 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_solver import ROOT, trial_forces  # noqa: E402 - after the sys.path line
+
+sys.path.insert(0, str(ROOT))
+
+from ifdt_cli.grasp import contact_blocks, grasp_matrix, normalised_positions, null_space_basis  # noqa: E402
+from ifdt_cli.solvers.problem import ray_to_boundary  # noqa: E402
+
+GAP = 1e-6
+
+#: a solver's answer for one sample: (upper bound [N^2], optimal within the gap, f_c (N*d,) [N])
+Answer = tuple[float, bool, np.ndarray]
+
+
+def ball_bounds(force: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of each component of f_c,i implied by |f_ci|^2 <= f_i . f_ci: the ball about f_i / 2."""
+    half = force / 2
+    radius = np.linalg.norm(force, axis=1, keepdims=True) / 2
+    return (half - radius).ravel(), (half + radius).ravel()
+
+
+def solve_scip(force: np.ndarray, w: np.ndarray, time_limit: float) -> tuple[Answer, float]:
+    """One sample with SCIP; returns the answer and the model-building time [s]."""
+    from pyscipopt import Model, quicksum
+
+    start = time.perf_counter()
+    n, d = force.shape
+    model = Model()
+    model.hideOutput()
+    model.setParam("limits/gap", GAP)
+    model.setParam("limits/time", time_limit)
+    model.setParam("parallel/maxnthreads", 1)
+    model.setParam("lp/threads", 1)
+    lower, upper = ball_bounds(force)
+    x = [model.addVar(lb=lower[k], ub=upper[k]) for k in range(n * d)]
+    for row in w:
+        model.addCons(quicksum(row[k] * x[k] for k in range(n * d) if row[k] != 0.0) == 0)
+    for i in range(n):
+        xi = x[i * d:(i + 1) * d]
+        model.addCons(quicksum(v * v for v in xi) - quicksum(force[i, a] * xi[a] for a in range(d)) <= 0)
+    # SCIP takes linear objectives only: maximise t with t <= |f_c|^2 (a nonconvex constraint)
+    t = model.addVar(lb=0.0, ub=float(np.sum(force**2)))
+    model.addCons(t <= quicksum(v * v for v in x))
+    model.setObjective(t, "maximize")
+    built = time.perf_counter() - start
+    model.optimize()
+    point = np.array([model.getVal(v) for v in x]) if model.getNSols() > 0 else np.zeros(n * d)
+    return (model.getDualbound(), model.getStatus() in ("optimal", "gaplimit"), point), built
+
+
+def solve_gurobi(force: np.ndarray, w: np.ndarray, time_limit: float, env: object) -> tuple[Answer, float]:
+    """One sample with Gurobi in env; returns the answer and the model-building time [s]."""
+    import gurobipy as gp
+
+    start = time.perf_counter()
+    n, d = force.shape
+    model = gp.Model(env=env)
+    model.Params.NonConvex = 2
+    model.Params.Threads = 1
+    model.Params.MIPGap = GAP
+    model.Params.TimeLimit = time_limit
+    lower, upper = ball_bounds(force)
+    x = model.addMVar(n * d, lb=lower, ub=upper)
+    model.addConstr(w @ x == 0)
+    for i in range(n):
+        xi = x[i * d:(i + 1) * d]
+        model.addConstr(xi @ xi - force[i] @ xi <= 0)
+    model.setObjective(x @ x, gp.GRB.MAXIMIZE)
+    built = time.perf_counter() - start
+    model.optimize()
+    point = np.asarray(x.X) if model.SolCount > 0 else np.zeros(n * d)
+    answer = (float(model.ObjBound), model.Status == gp.GRB.OPTIMAL, point)
+    model.dispose()
+    return answer, built
+
+
+def gurobi_solver() -> Callable[[np.ndarray, np.ndarray, float], tuple[Answer, float]]:
+    """solve_gurobi with one quiet environment for every sample (the licence is read once)."""
+    import gurobipy as gp
+
+    env = gp.Env(empty=True)
+    env.setParam("OutputFlag", 0)
+    env.start()
+    return lambda force, w, time_limit: solve_gurobi(force, w, time_limit, env)
+
+
+def made_feasible(forces: np.ndarray, basis: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Solvers' points (S, N*d) projected onto W f_c = 0 (basis: its null space) and moved along
+    their ray to the boundary of the feasible set, as ours are: |f_c|^2 per sample [N^2]."""
+    z = ray_to_boundary(contact_blocks(basis, forces.shape[2]), forces, points @ basis)
+    return np.sum(z**2, axis=1)
+
+
+def ours(forces: np.ndarray, positions: np.ndarray) -> dict:
+    """solve_ifdt on the whole batch, a warm-up call first."""
+    from ifdt_cli.solvers.engine import solve_ifdt
+
+    solve_ifdt(forces[:20], positions, np.zeros(20, dtype=bool))
+    start = time.perf_counter()
+    out = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    seconds = time.perf_counter() - start
+    return {"seconds": seconds, "objective": np.sum(out.compensating**2, axis=(1, 2)),
+            "bound": out.upper_bound, "optimal": out.certified}
+
+
+def theirs(solve: Callable, forces: np.ndarray, w: np.ndarray, basis: np.ndarray, time_limit: float) -> dict:
+    """Each sample as its own model; the solve calls timed, model building apart."""
+    answers, built, seconds = [], 0.0, 0.0
+    for force in forces:
+        start = time.perf_counter()
+        answer, build = solve(force, w, time_limit)
+        seconds += time.perf_counter() - start - build
+        built += build
+        answers.append(answer)
+    bound, optimal, points = (np.array(column) for column in zip(*answers))
+    fc = points.reshape(forces.shape)
+    violation = float(np.max(np.sum(fc**2, axis=2) - np.sum(forces * fc, axis=2)))
+    return {"seconds": seconds, "built": built, "objective": made_feasible(forces, basis, points), "bound": bound,
+            "optimal": optimal, "violation": max(violation, 0.0)}
+
+
+def main() -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--samples", type=int, default=300)
+    parser.add_argument("--time-limit", type=float, default=10.0, help="seconds per sample for SCIP and Gurobi")
+    args = parser.parse_args()
+    forces, positions = trial_forces("dyad", args.samples)
+    count = len(forces)
+    w, basis = grasp_matrix(normalised_positions(positions)[0]), null_space_basis(positions)
+    mine = ours(forces, positions)
+    table = Table(title=f"Certified IFDT, simulated 1 kHz dyad ({count:,} samples), ours beside SCIP and Gurobi: "
+                        f"one thread, gap {GAP:g}, at most {args.time_limit:g} s per sample; their seconds are the "
+                        "solve calls alone, model building (build s) apart")
+    for column in ("solver", "samples", "seconds", "build s", "samples/s", "optimal", "objective vs ours",
+                   "bound vs ours", "ours faster"):
+        table.add_column(column, justify="left" if column == "solver" else "right")
+    table.add_row("ours", f"{count:,}", f"{mine['seconds']:.3f}", "", f"{count / mine['seconds']:,.1f}",
+                  f"{np.mean(mine['optimal']):.1%}", "", "", "")
+    notes = []
+    for name, make in (("SCIP", lambda: solve_scip), ("Gurobi", gurobi_solver)):
+        try:
+            result = theirs(make(), forces, w, basis, args.time_limit)
+        except Exception as err:  # not installed, no licence, a failed solve: the row is left out, and why
+            notes.append(f"{name} skipped: {type(err).__name__}: {err}")
+            continue
+        better = np.max((result["objective"] - mine["objective"]) / mine["objective"])
+        tighter = np.max((mine["bound"] - result["bound"]) / mine["bound"])
+        above = np.max((result["objective"] - mine["bound"]) / mine["bound"])
+        rate = count / result["seconds"]
+        table.add_row(name, f"{count:,}", f"{result['seconds']:.2f}", f"{result['built']:.2f}", f"{rate:,.1f}",
+                      f"{np.mean(result['optimal']):.1%}", f"{better:+.1e}", f"{tighter:+.1e}",
+                      f"{count / mine['seconds'] / rate:,.0f}x")
+        notes.append(f"{name}: its points exceed a ball by up to {result['violation']:.0e} N^2; made feasible, "
+                     f"largest (|f_c|^2 - our bound) / our bound: {above:+.1e}")
+    console = Console(width=120)
+    console.print(table)
+    for line in notes:
+        console.print(line)
+
+
+if __name__ == "__main__":
+    main()
