@@ -222,17 +222,18 @@ def test_tangent_cuts_hold_on_the_whole_feasible_set():
         z = np.empty(m)
         _ray(blocks, f, rng.normal(size=m), z)
         _ascend(blocks, f, live, z)
-        factors, lin, pairs = np.zeros((16, m, 2)), np.zeros((16, m)), np.zeros((16, 2), dtype=np.int64)
-        count = tangent_cuts(blocks, f, live, z, factors, lin, pairs)
+        factors, lin, const = np.zeros((40, m, 2)), np.zeros((40, m)), np.zeros(40)
+        pairs = np.zeros((40, 2), dtype=np.int64)
+        count = tangent_cuts(blocks, f, live, z, factors, lin, const, pairs)
         made += count
         gram = np.einsum("kp,kq->kpq", factors[:count, :, 0], factors[:count, :, 0]) - np.einsum(
             "kp,kq->kpq", factors[:count, :, 1], factors[:count, :, 1])
         # feasible points: boundary points along random rays, and points inside them
         points = ray_to_boundary(blocks, f[None].repeat(400, 0), rng.normal(size=(400, m)))
         points *= rng.uniform(0, 1, size=(400, 1)) ** 0.25
-        values = np.einsum("sp,kpq,sq->sk", points, gram, points) - points @ lin[:count].T
+        values = np.einsum("sp,kpq,sq->sk", points, gram, points) - points @ lin[:count].T + const[:count]
         assert np.all(values <= 1e-12)
-        at_z = np.einsum("p,kpq,q->k", z, gram, z) - lin[:count] @ z
+        at_z = np.einsum("p,kpq,q->k", z, gram, z) - lin[:count] @ z + const[:count]
         assert np.allclose(at_z, 0.0, atol=1e-9)
         assert np.all(pairs[:count, 0] != pairs[:count, 1])
     assert made > 0

@@ -5,9 +5,10 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
 1. **Follow and certify.** The previous sample's optimum is followed to this one (Newton on the
    KKT system of the balls it touched, _follow), and the relaxation is solved again with valid
    cuts at that point (tangent_cuts: products of each touched ball's tangent half-space with the
-   other balls' half-spaces c_j . z >= 0, an RLT strengthening of the Shor relaxation). Where those
-   make it tight, the point is proven globally optimal: most open samples of a dyad (measured: 77%
-   of them, the plain relaxation is tight on about a fifth of its samples). The certificate of one
+   other balls' half-spaces c_j . z >= 0 and with each other, an RLT strengthening of the Shor
+   relaxation). Where those make it tight, the point is proven globally optimal: most open
+   samples of a dyad (measured: 80% of them; the plain relaxation is tight on about a fifth of its
+   samples). The certificate of one
    sample, fitted to the next one's KKT multipliers, usually still holds there (_rescale): then a
    sample costs one Cholesky factorisation.
 2. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
@@ -58,7 +59,7 @@ THIN = 1e-3
 #: the middle piece of a slab cut around the best point spans this share of the slab's width
 TRISECT = 1.0 / 64.0
 #: tangent cuts per open sample at most (tangent_cuts), and their multipliers' start on a node's path
-CUTS, CUT_START = 16, 0.3
+CUTS, CUT_START = 24, 0.3
 #: the barrier weight the certificate with cuts starts at: cold, and warm from the previous sample
 CERT_TAU_COLD, CERT_TAU_WARM = 0.1, 1e-4
 #: Newton steps of that path at most: it certifies within these or (measured) hardly ever later
@@ -557,7 +558,7 @@ def _load_node(blocks, forces, live_contacts, cuts, ncut, slab_dir, slab_lo, sla
     """The constraint store of a node: the contacts, the sample's cuts, then the node's slabs;
     returns the count."""
     n, d, m = blocks.shape
-    cut_factor, cut_lin = cuts
+    cut_factor, cut_lin, cut_const = cuts
     for i in range(n):
         rank[i] = d
         live[i] = live_contacts[i]
@@ -574,7 +575,7 @@ def _load_node(blocks, forces, live_contacts, cuts, ncut, slab_dir, slab_lo, sla
         k = n + j
         rank[k] = 2
         live[k] = True
-        const[k] = 0.0
+        const[k] = cut_const[j]
         sign[k, 0], sign[k, 1] = 1.0, -1.0
         for p in range(m):
             factor[k, p, 0] = cut_factor[j, p, 0]
@@ -606,23 +607,27 @@ def _contact_force(blocks, i, z, out):
 
 
 @njit(cache=True, error_model="numpy")
-def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, pairs):
+def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs):
     """Valid quadratic constraints that tighten the Shor relaxation near z, a boundary point.
 
     Every feasible point lies in the half-space of each ball's tangent plane at z,
     t_i(z') = r_i - w_i . (A_i z' - f_i/2) >= 0 (w_i the ball's outward normal at A_i z, r_i its
     radius |f_i|/2), and in the half-space c_j . z' >= 0 of each ball's tangent plane at the
-    origin (f_j . f_cj >= |f_cj|^2 >= 0). Their products are >= 0 on the feasible set (RLT,
-    "reformulation-linearisation"): g(z') = -t_i(z') (c_j . z') <= 0, whose G = -(a b^T + b a^T)/2
-    (a = -A_i^T w_i, b = c_j) is stored by its signed rank factors (a - b)/2 (+) and (a + b)/2 (-),
-    and its linear term c = t_i(0) b. These products are active at z (t_i(z) = 0); with them the
-    relaxation is tight at z in most samples where the plain one is not (measured on simulated
-    dyads: 85% of those; the products with the ball's own c_i add nothing, and are left out).
-    pairs gets (i, j) of each cut. Returns the count, at most cut_factor.shape[0]."""
+    origin (f_j . f_cj >= |f_cj|^2 >= 0). Products of two such half-spaces are >= 0 on the
+    feasible set (RLT, "reformulation-linearisation"): g(z') = -(a0 + a . z')(b0 + b . z') <= 0 with
+    t_i = a0 + a . z' (a = -A_i^T w_i) and the other factor c_j . z' (b0 = 0, j != i) or t_k
+    (k > i, also touched). Its G = -(a b^T + b a^T)/2 is stored by its signed rank factors
+    (a - b)/2 (+) and (a + b)/2 (-), its linear term is a0 b + b0 a and its constant -a0 b0. All
+    are 0 at z (t_i(z) = 0). With them the relaxation is tight at z in most samples where the
+    plain one is not (measured with an SDP solver on simulated dyads: 88% of those; the products
+    with the ball's own c_i add nothing and are left out). pairs gets (i, j) of each cut, j >= N
+    for (i, t_{j - N}). Returns the count, at most cut_factor.shape[0]."""
     n, d, m = blocks.shape
     count = 0
     u = np.empty(d)
-    a = np.empty(m)
+    touched = np.zeros(n, dtype=np.bool_)
+    normal = np.zeros((n, m))          # a_i = -A_i^T w_i: t_i(z') = offset_i + a_i . z'
+    offset = np.zeros(n)
     for i in range(n):
         if not live[i]:
             continue
@@ -636,25 +641,34 @@ def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, pairs):
         radius, size = 0.5 * np.sqrt(radius), np.sqrt(size)
         if not (size > 0.0 and abs(size - radius) <= ACTIVE * radius):
             continue   # only the balls z touches
-        offset = radius
+        touched[i] = True
+        offset[i] = radius
         for c in range(d):
-            offset += u[c] / size * 0.5 * forces[i, c]
+            offset[i] += u[c] / size * 0.5 * forces[i, c]
         for p in range(m):
             s = 0.0
             for c in range(d):
                 s += blocks[i, c, p] * u[c] / size
-            a[p] = -s
-        for j in range(n):
-            if j == i or not live[j] or count == cut_factor.shape[0]:
+            normal[i, p] = -s
+    # (i, j): t_i (c_j . z); (i, n + k): t_i t_k, both touched (0 at z with a zero gradient)
+    for i in range(n):
+        for j in range(n + n):
+            if count == cut_factor.shape[0]:
+                return count
+            k = j - n
+            if not touched[i] or j == i or (j < n and not live[j]) or (j >= n and not (k > i and touched[k])):
                 continue
             pairs[count, 0], pairs[count, 1] = i, j
+            b0 = offset[k] if j >= n else 0.0
             for p in range(m):
-                b = 0.0
-                for c in range(d):
-                    b += blocks[j, c, p] * forces[j, c]
-                cut_factor[count, p, 0] = 0.5 * (a[p] - b)
-                cut_factor[count, p, 1] = 0.5 * (a[p] + b)
-                cut_lin[count, p] = offset * b
+                b = normal[k, p] if j >= n else 0.0
+                if j < n:
+                    for c in range(d):
+                        b += blocks[j, c, p] * forces[j, c]
+                cut_factor[count, p, 0] = 0.5 * (normal[i, p] - b)
+                cut_factor[count, p, 1] = 0.5 * (normal[i, p] + b)
+                cut_lin[count, p] = offset[i] * b + b0 * normal[i, p]
+            cut_const[count] = -offset[i] * b0
             count += 1
     return count
 
@@ -687,7 +701,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     slabs = 2 * m
     capacity = nodes + 4
     kmax = n + slabs
-    cuts = (np.zeros((0, m, 2)), np.zeros((0, m)))   # nodes carry no tangent cuts (they do not pay there)
+    cuts = (np.zeros((0, m, 2)), np.zeros((0, m)), np.zeros(0))   # nodes carry no tangent cuts (they do not pay there)
     node_dir = np.zeros((capacity, slabs, m))
     node_lo = np.zeros((capacity, slabs))
     node_hi = np.zeros((capacity, slabs))
@@ -875,7 +889,8 @@ def _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu):
     At z the cut (i, j) has gradient (c_j . z) A_i^T w_i, parallel to ball i's own 2 r_i A_i^T w_i,
     so mu is a dual optimum exactly where, for each ball i touched, 2 r_i mu_i + sum_j mu_ij c_j . z
     equals 2 r_i lambda_i (lambda the KKT multipliers of z): each ball's multipliers are scaled to
-    that, the others set to 0. False where z has no non-negative multipliers."""
+    that, the untouched balls' set to 0; a product of two tangents has a zero gradient at z and
+    keeps its multiplier. False where z has no non-negative multipliers."""
     n, d, m = blocks.shape
     g = np.empty(n)
     v = np.empty((n, m))
@@ -896,7 +911,7 @@ def _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu):
         radius = 0.5 * np.sqrt(radius)
         share = 2.0 * radius * mu[i]
         for c in range(ncut):
-            if pairs[c, 0] == i:
+            if pairs[c, 0] == i and pairs[c, 1] < n:
                 j = pairs[c, 1]
                 cz = 0.0
                 for a in range(d):
@@ -908,15 +923,15 @@ def _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu):
         scale = 2.0 * radius * lam[i] / share
         mu[i] *= scale
         for c in range(ncut):
-            if pairs[c, 0] == i:
+            if pairs[c, 0] == i and pairs[c, 1] < n:
                 mu[n + c] *= scale
     return True
 
 
 @njit(cache=True, error_model="numpy")
-def _bound_at(factor, sign, rank, lin, count, mu, m):
-    """phi(mu) of the constraints (no constant terms) without a Newton step; inf where M - I is
-    not positive definite, and then the smallest eigenvalue of M - I as second value."""
+def _bound_at(factor, sign, rank, lin, const, count, mu, m):
+    """phi(mu) of the constraints without a Newton step; inf where M - I is not positive
+    definite, and then the smallest eigenvalue of M - I as second value."""
     shifted = np.empty((m, m))
     low = np.empty((m, m))
     if not _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
@@ -931,7 +946,10 @@ def _bound_at(factor, sign, rank, lin, count, mu, m):
     phi = 0.0
     for p in range(m):
         phi += b[p] * y[p]
-    return 0.25 * phi, 0.0
+    shift = 0.0
+    for k in range(count):
+        shift += mu[k] * const[k]
+    return 0.25 * phi - shift, 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -951,7 +969,7 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     target = value * (1.0 + PRUNE_SHARE * gap)
     warm = reuse and _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu)
     if warm:
-        phi, lowest = _bound_at(factor, sign, rank, lin, count, mu, m)
+        phi, lowest = _bound_at(factor, sign, rank, lin, const, count, mu, m)
         if phi <= target:
             return phi
         if not np.isfinite(phi):
@@ -991,6 +1009,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     point = np.empty(m)
     cut_factor = np.zeros((CUTS, m, 2))
     cut_lin = np.zeros((CUTS, m))
+    cut_const = np.zeros(CUTS)
     pairs = np.zeros((CUTS, 2), dtype=np.int64)
     last_pairs = np.zeros((CUTS, 2), dtype=np.int64)
     last_ncut = -1
@@ -1005,9 +1024,9 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
         best_value, _ = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
         bound = root_bound[s]
         if best_value > 0.0:
-            ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, pairs)
+            ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, cut_const, pairs)
             reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
-            bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin), ncut, pairs,
+            bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin, cut_const), ncut, pairs,
                                             cut_mu, reuse, gap))
             last_ncut = ncut if np.all(np.isfinite(cut_mu[:n + ncut])) else -1
             last_pairs[:ncut] = pairs[:ncut]
