@@ -22,7 +22,8 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    are cut into slabs along their least-curved direction, best bound first. Each node's dual runs
    the barrier path of kernel.py (log det term, dual polish, corner snap) from mu = 2 at barrier
    weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
-   node stops as soon as its bound falls below the best point (pruned). The largest of the open
+   node stops as soon as its bound falls below the best point (pruned), or, in the first nodes
+   of a tree, as soon as it provably cannot be (then it is cut at once). The largest of the open
    nodes' bounds, the pruned ones' and the best point's value is the proven bound.
 
 Constraints are kept as g_k(z) = z^T G_k z - c_k . z + e_k <= 0 with G_k by its signed rank
@@ -64,6 +65,12 @@ CUTS, CUT_START = 24, 0.3
 CERT_TAU_COLD, CERT_TAU_WARM = 0.1, 1e-4
 #: Newton steps of that path at most: it certifies within these or (measured) hardly ever later
 CERT_STEPS = 15
+#: a node back on its path at barrier weight <= SPLIT_TAU whose bound, less twice the barrier's
+#: gap, is still above the best point cannot be pruned: it is cut at once, in the first
+#: EARLY_NODES nodes of a sample. Measured on a simulated dyad: 11% fewer nodes, each of fewer
+#: steps; without the node limit a random 6-contact planar sample ran out of its budget (the
+#: early multipliers pick poorer cuts there), with it that sample takes 157 nodes instead of 57
+SPLIT_TAU, EARLY_NODES = 2e-4, 64
 #: a warm start raises every multiplier to this share of the largest
 WARM_FLOOR = 1e-3
 #: a ball counts as touched by a point within this share of its radius
@@ -424,7 +431,7 @@ def _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
 
 @njit(cache=True, error_model="numpy")
 def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate,
-                warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS):
+                warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS, split_above=np.inf):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
     candidate gets the boundary point of y. Returns (bound, candidate's squared length).
@@ -472,7 +479,7 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     work_n = np.empty((3, count))
     phi, _ = _solve_sample(gram, factor[:count], sign[:count], rank[:count], lin[:count], const[:count], live[:count],
                            steps, NODE_PATH_GAP, FLOOR, TAU_FACTOR, tau_start, POLISH_BELOW, True, mus, y,
-                           work_mm, work_m, work_nm, work_nn, work_n, prune_below, True)
+                           work_mm, work_m, work_nm, work_nn, work_n, prune_below, True, split_above, SPLIT_TAU)
     for k in range(count):
         mu[k] = mus[k]
     return phi, _ray(blocks, forces, y, candidate)
@@ -804,7 +811,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
                                node_hi[child], k_slabs, factor, sign, rank, lin, const, live)
             prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
             bound, value = _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
-                                       candidate)
+                                       candidate, split_above=prune_below if spent < EARLY_NODES else np.inf)
             spent += 1
             for p in range(m):
                 node_y[child, p] = y[p]

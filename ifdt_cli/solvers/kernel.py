@@ -305,7 +305,7 @@ def _logdet(low):
 @njit(cache=True, error_model="numpy")
 def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start,
                   polish_below, logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf,
-                  warm=False):
+                  warm=False, split_above=np.inf, split_tau=0.0):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
     G_k = sum_r signs[k, r] F_k[:, r] F_k[:, r]^T with F_k = factors[k][:, :ranks[k]]: the log det
@@ -315,6 +315,8 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
     On return work_mm[1] holds the Cholesky factor of M - I at the final mu (when phi is finite).
     prune_below: stop as soon as phi, a valid bound at every iterate, is at or below this value.
     warm: start from the given mu (M - I must be positive definite there) instead of mu = 2.
+    split_above, split_tau: stop once back on the path at a barrier weight <= split_tau where even
+    the dual optimum, at least phi less twice the barrier's gap, is above split_above.
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
@@ -399,6 +401,8 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
         if centred:
             tau *= tau_factor
         if (centred and count * tau_old < path_gap * max(phi, floor)) or alpha == 0.0:
+            break
+        if centred and tau_old <= split_tau and phi - 2.0 * count * tau_old > split_above:
             break
         if centred and tau_old < polish_below:
             # active: multipliers well above the barrier's scale (mu_i s_i = tau on the path)
