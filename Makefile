@@ -46,6 +46,7 @@ bench: install
 # ours beside SCIP and Gurobi on the same dyad samples (the anchors extra: pyscipopt, gurobipy)
 bench-anchors: $(ANCHORS_STAMP)
 	$(BIN)/python scripts/bench_anchors.py
+	$(BIN)/python scripts/bench_anchors.py --stride 66
 
 samples: install
 	$(BIN)/python scripts/make_samples.py

@@ -18,7 +18,7 @@ under the table gives how far they were off and whether any such point lies abov
 bound. Needs the `anchors` extra; a solver that cannot be imported or run is left out with a line
 saying why.
 
-    python scripts/bench_anchors.py [--samples 300] [--time-limit 10]
+    python scripts/bench_anchors.py [--samples 300] [--time-limit 10] [--stride 66]
 """
 
 from __future__ import annotations
@@ -160,12 +160,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--samples", type=int, default=300)
     parser.add_argument("--time-limit", type=float, default=10.0, help="seconds per sample for SCIP and Gurobi")
+    parser.add_argument("--stride", type=int, default=1,
+                        help="every stride-th sample of a longer trial (ours then cannot follow one sample to the "
+                             "next; the first 0.3 s of a trial is easier than its average)")
     args = parser.parse_args()
-    forces, positions = trial_forces("dyad", args.samples)
+    forces, positions = trial_forces("dyad", args.samples * args.stride)
+    forces = forces[::args.stride]
     count = len(forces)
     w, basis = grasp_matrix(normalised_positions(positions)[0]), null_space_basis(positions)
     mine = ours(forces, positions)
-    table = Table(title=f"Certified IFDT, simulated 1 kHz dyad ({count:,} samples), ours beside SCIP and Gurobi: "
+    spread = f", every {args.stride}th" if args.stride > 1 else ""
+    table = Table(title=f"Certified IFDT, simulated 1 kHz dyad ({count:,} samples{spread}), ours beside SCIP and Gurobi: "
                         f"one thread, gap {GAP:g}, at most {args.time_limit:g} s per sample; their seconds are the "
                         "solve calls alone, model building (build s) apart")
     for column in ("solver", "samples", "seconds", "build s", "samples/s", "optimal", "objective vs ours",

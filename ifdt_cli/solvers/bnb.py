@@ -69,7 +69,9 @@ CERT_STEPS = 15
 #: gap, is still above the best point cannot be pruned: it is cut at once, in the first
 #: EARLY_NODES nodes of a sample. Measured on a simulated dyad: 11% fewer nodes, each of fewer
 #: steps; without the node limit a random 6-contact planar sample ran out of its budget (the
-#: early multipliers pick poorer cuts there), with it that sample takes 157 nodes instead of 57
+#: early multipliers pick poorer cuts there), with it that sample takes 157 nodes instead of 57.
+#: A tree that runs out of half the budget so (2 samples in 20,000 of a dyad) is grown again
+#: without them with the other half
 SPLIT_TAU, EARLY_NODES = 2e-4, 64
 #: a warm start raises every multiplier to this share of the largest
 WARM_FLOOR = 1e-3
@@ -694,7 +696,7 @@ def _improve(blocks, forces, live, candidate, best, best_value, pool, pool_size)
 
 
 @njit(cache=True, error_model="numpy")
-def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size):
+def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, pool, pool_size, early=EARLY_NODES):
     """Tighten one normalised sample's bound and improve its point.
 
     blocks (N, d, m), forces (N, d), best (m,) a feasible point (updated in place), root_bound a
@@ -811,7 +813,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
                                node_hi[child], k_slabs, factor, sign, rank, lin, const, live)
             prune_below = best_value * (1.0 + PRUNE_SHARE * gap)
             bound, value = _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces,
-                                       candidate, split_above=prune_below if spent < EARLY_NODES else np.inf)
+                                       candidate, split_above=prune_below if spent < early else np.inf)
             spent += 1
             for p in range(m):
                 node_y[child, p] = y[p]
@@ -1065,8 +1067,14 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                     best[p] = point[p]
         spent = 0
         if bound - best_value > gap * max(bound, 1e-12):
-            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound, nodes, gap,
-                                                                    fresh, fresh_size)
+            best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
+                                                                    (nodes + 1) // 2, gap, fresh, fresh_size)
+            if bound - best_value > gap * max(bound, 1e-12) and nodes > spent:
+                # the early cuts can shape a tree that does not close: the rest of the budget
+                # goes to a tree without them
+                best_value, again, more, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
+                                                                       nodes - spent, gap, fresh, fresh_size, 0)
+                bound, spent = min(bound, again), spent + more
         pool_size = fresh_size
         for j in range(fresh_size):
             for p in range(m):
