@@ -892,7 +892,7 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu):
+def _rescale(blocks, forces, z, ncut, pairs, mu):
     """Fit a certificate of an earlier sample (for the same cuts) to the local maximum z.
 
     At z the cut (i, j) has gradient (c_j . z) A_i^T w_i, parallel to ball i's own 2 r_i A_i^T w_i,
@@ -976,7 +976,7 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     _load_node(blocks, forces, live, cuts, ncut, np.zeros((0, m)), np.zeros(0), np.zeros(0), 0, factor, sign, rank,
                lin, const, flags)
     target = value * (1.0 + PRUNE_SHARE * gap)
-    warm = reuse and _rescale(blocks, forces, live, z, cuts, ncut, pairs, mu)
+    warm = reuse and _rescale(blocks, forces, z, ncut, pairs, mu)
     if warm:
         phi, lowest = _bound_at(factor, sign, rank, lin, const, count, mu, m)
         if phi <= target:
