@@ -334,8 +334,15 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
     iterations = 0
     weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
     reduced = np.empty((n, factors.shape[2], m))        # rows r: L^{-1} F_k[:, r]
+    fresh = False                        # shifted, low, b and ytrial hold the accepted trial's dual
+    phi = np.inf
     for _ in range(max_iter):
-        ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
+        if fresh:
+            ok = True
+            for p in range(m):
+                y[p] = ytrial[p]
+        else:
+            ok, phi = _dual(gram, lin, const, live, mu, shifted, low, b, y)
         if not ok or phi <= prune_below:
             break
         _constraints(gram, lin, const, live, y, grad, v)
@@ -380,6 +387,7 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
                 alpha = min(alpha, -0.99 * mu[i] / step[i])
         value = phi - _barrier(mu, live, tau) - weight * tau * _logdet(low)
         accepted = False
+        phi_next = phi
         for _h in range(40):
             for i in range(n):
                 trial[i] = mu[i] + alpha * step[i]
@@ -389,10 +397,12 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
                 accepted = True
                 break
             alpha *= 0.5
-        if not accepted:
+        if accepted:
+            for i in range(n):
+                mu[i] = trial[i]
+            phi_next = phi_t
+        else:
             alpha = 0.0
-        for i in range(n):
-            mu[i] += alpha * step[i]
         iterations += 1
         # barrier parameter count: one per multiplier, plus m for the log det term
         count = n + (m if logdet else 0)
@@ -402,6 +412,7 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
             tau *= tau_factor
         if (centred and count * tau_old < path_gap * max(phi, floor)) or alpha == 0.0:
             break
+        fresh, phi = True, phi_next
         if centred and tau_old <= split_tau and phi - 2.0 * count * tau_old > split_above:
             break
         if centred and tau_old < polish_below:
@@ -410,6 +421,7 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
                 active[i] = live[i] and mu[i] > np.sqrt(tau_old)
             accepted, spent = _polish(gram, lin, const, live, mu, y, active, work_mm, work_m, work_nm,
                                       work_nn, work_n, 6)
+            fresh = False                # the polish used the scratch arrays
             iterations += spent
             if accepted:
                 break
