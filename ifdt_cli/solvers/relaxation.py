@@ -65,8 +65,7 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
 
     The compiled kernel (kernel.py) runs the Newton path of shor_bound_numpy sample by sample,
     by default with a -tau log det(M - I) barrier term too: where the relaxation is not tight the
-    dual optimum lies on the edge of M - I > 0, where the multiplier barrier alone stalls, and the
-    multipliers it ends with are a sound start for branch and bound. With logdet=False and
+    dual optimum lies on the edge of M - I > 0, where the multiplier barrier alone stalls. With logdet=False and
     max_iter=MAX_ITER it is the same path as the numpy reference. Newton steps stop when the
     barrier's own gap is below PATH_GAP x max(phi, FLOOR), so a bound of zero (no compensating force
     possible) is reached as closely as a bound of one.
