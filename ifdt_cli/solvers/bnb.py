@@ -297,6 +297,29 @@ def _concave_along(blocks, forces, z, active, mu):
 
 
 @njit(cache=True, error_model="numpy")
+def _local_maximum(blocks, forces, trial, active, mu, moved, at_least, strict):
+    """Whether trial, a point where Newton on the KKT system of its active set converged with
+    multipliers mu, is a local maximum: feasible as it stands (its ray to the boundary, into
+    moved, does not shorten it), multipliers non-negative (positive where strict), and no ascent
+    direction along the active surfaces. Returns (|moved|^2, whether); not checked (False) where
+    |moved|^2 is below at_least."""
+    n, m = active.shape[0], trial.shape[0]
+    reached = _ray(blocks, forces, trial, moved)
+    if reached < at_least:
+        return reached, False
+    length = 0.0
+    for p in range(m):
+        length += trial[p] ** 2
+    positive = reached >= length * (1.0 - 1e-9)
+    for i in range(n):
+        if active[i] and (not mu[i] > 0.0 if strict else mu[i] < 0.0):
+            positive = False
+    if positive:
+        positive = _concave_along(blocks, forces, moved, active, mu)
+    return reached, positive
+
+
+@njit(cache=True, error_model="numpy")
 def _ascend(blocks, forces, live, z, steps=40):
     """Polish a feasible point to a nearby local maximum (a KKT point); z is replaced by the best
     feasible point seen, never a worse one. Returns its squared length and whether it is a KKT
@@ -331,19 +354,9 @@ def _ascend(blocks, forces, live, z, steps=40):
             for p in range(m):
                 trial[p] = point[p]
             if _kkt_newton(blocks, forces, trial, active, mu, 12) <= 1e-10:
-                reached = _ray(blocks, forces, trial, moved)
-                length = 0.0
-                for p in range(m):
-                    length += trial[p] ** 2
+                reached, positive = _local_maximum(blocks, forces, trial, active, mu, moved, value * (1.0 - 1e-14),
+                                                   False)
                 if reached >= value * (1.0 - 1e-14):
-                    # a local maximum: feasible as it stands (the ray did not shorten it),
-                    # multipliers non-negative, and no ascent direction along the active surfaces
-                    positive = reached >= length * (1.0 - 1e-9)
-                    for i in range(n):
-                        if active[i] and mu[i] < 0.0:
-                            positive = False
-                    if positive:
-                        positive = _concave_along(blocks, forces, moved, active, mu)
                     if reached > value:
                         value = reached
                         for p in range(m):
@@ -395,15 +408,8 @@ def _follow(blocks, forces, live, z):
     if 0 < count <= m and _multipliers(v, trial, active, mu) and _kkt_newton(blocks, forces, trial, active, mu,
                                                                                12) <= 1e-10:
         moved = np.empty(m)
-        reached = _ray(blocks, forces, trial, moved)
-        length = 0.0
-        for p in range(m):
-            length += trial[p] ** 2
-        positive = reached >= length * (1.0 - 1e-9)
-        for i in range(n):
-            if active[i] and not mu[i] > 0.0:
-                positive = False
-        if positive and _concave_along(blocks, forces, moved, active, mu):
+        reached, positive = _local_maximum(blocks, forces, trial, active, mu, moved, -np.inf, True)
+        if positive:
             for p in range(m):
                 z[p] = moved[p]
             return reached, True
