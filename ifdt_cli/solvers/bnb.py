@@ -59,10 +59,15 @@ SAME_DIRECTION = 0.95
 THIN = 1e-3
 #: the middle piece of a slab cut around the best point spans this share of the slab's width
 TRISECT = 1.0 / 64.0
-#: tangent cuts per open sample at most (tangent_cuts), and their multipliers' start on a node's path
-CUTS, CUT_START = 24, 0.3
-#: the barrier weight the certificate with cuts starts at: cold, and warm from the previous sample
-CERT_TAU_COLD, CERT_TAU_WARM = 0.1, 1e-4
+#: tangent cuts per open sample at most (tangent_cuts), and their multipliers' start on a cold path
+CUTS, CUT_START = 24, 0.03
+#: the certificate's path (_certificate): the barrier weight it starts at, cold and warm from the
+#: previous sample, and the factor it falls by at each return to the path. The root's factor
+#: (0.01) is too fast here: the path with cuts then leaves the central path and stalls near
+#: tau = 1e-7, 1e-2 above the bound the cuts give (checked with an SDP solver). Measured on a
+#: simulated 20,000-sample dyad against the root's factor, cuts from 0.3 and a warm start at 1e-4:
+#: 12.2% of its samples need a tree instead of 13.5%, 8% fewer nodes.
+CERT_TAU_COLD, CERT_TAU_WARM, CERT_TAU_FACTOR = 0.1, 1e-3, 0.1
 #: Newton steps of that path at most: it certifies within these or (measured) hardly ever later
 CERT_STEPS = 15
 #: a node back on its path at barrier weight <= SPLIT_TAU whose bound, less twice the barrier's
@@ -439,7 +444,8 @@ def _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
 
 @njit(cache=True, error_model="numpy")
 def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate,
-                warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS, split_above=np.inf):
+                warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS, split_above=np.inf,
+                tau_factor=TAU_FACTOR):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
     candidate gets the boundary point of y. Returns (bound, candidate's squared length).
@@ -486,7 +492,7 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     work_nn = np.empty((2, count, count))
     work_n = np.empty((3, count))
     phi, _ = _solve_sample(gram, factor[:count], sign[:count], rank[:count], lin[:count], const[:count], live[:count],
-                           steps, NODE_PATH_GAP, FLOOR, TAU_FACTOR, tau_start, POLISH_BELOW, True, mus, y,
+                           steps, NODE_PATH_GAP, FLOOR, tau_factor, tau_start, POLISH_BELOW, True, mus, y,
                            work_mm, work_m, work_nm, work_nn, work_n, prune_below, True, split_above, SPLIT_TAU)
     for k in range(count):
         mu[k] = mus[k]
@@ -994,7 +1000,7 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
-                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS)
+                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, np.inf, CERT_TAU_FACTOR)
     return bound
 
 
