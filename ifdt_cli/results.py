@@ -96,8 +96,32 @@ def _categories(values: np.ndarray, repeat: int = 1, categories: list[str] | Non
             codes[values == name] = k
         uniques = categories
     codes = np.repeat(np.asarray(codes, dtype=np.int32), repeat)
-    indices = pa.array(codes, mask=codes < 0) if np.any(codes < 0) else pa.array(codes)
-    return pa.DictionaryArray.from_arrays(indices, pa.array(list(uniques), pa.string()))
+    return pa.DictionaryArray.from_arrays(_column(codes, valid=codes >= 0), _strings(list(uniques)))
+
+
+def _column(values: np.ndarray, kind: pa.DataType | None = None, valid: np.ndarray | None = None) -> pa.Array:
+    """A 1-d numpy column as an Arrow array of kind (default: of its dtype), null where not valid.
+
+    Built from its buffers: pa.array would import pandas to look for pandas types (about 0.25 s
+    at the start of every process), and writing results needs none."""
+    kind = kind or pa.from_numpy_dtype(values.dtype)
+    if pa.types.is_boolean(kind):
+        data = np.packbits(np.asarray(values, dtype=bool), bitorder="little")
+    else:
+        data = np.ascontiguousarray(values, dtype=kind.to_pandas_dtype())
+    if valid is None or valid.all():
+        return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(data)], null_count=0)
+    mask = pa.py_buffer(np.packbits(valid, bitorder="little"))
+    return pa.Array.from_buffers(kind, len(values), [mask, pa.py_buffer(data)], null_count=int(np.sum(~valid)))
+
+
+def _strings(values: list[str]) -> pa.Array:
+    """Python strings as an Arrow string array, from its buffers (see _column)."""
+    encoded = [v.encode() for v in values]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(e) for e in encoded], out=offsets[1:])
+    return pa.Array.from_buffers(pa.string(), len(values), [None, pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded))],
+                                 null_count=0)
 
 
 def _seconds_since(t_ns: np.ndarray, origin: int) -> np.ndarray:
@@ -119,28 +143,28 @@ def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[i
     t_ns = np.asarray(t_ns, dtype=np.int64)
     origin = first_ns if first_ns is not None else (int(t_ns[0]) if s else 0)
     columns: dict[str, pa.Array] = {
-        "sample": pa.array(np.repeat(np.arange(first_sample, first_sample + s, dtype=np.int64), n)),
-        "t": pa.array(np.repeat(_seconds_since(t_ns, origin), n)),
-        "t_ns": pa.array(np.repeat(t_ns, n)),
-        "method": pa.DictionaryArray.from_arrays(pa.array(np.zeros(s * n, np.int32)), pa.array([d.method])),
-        "contact": pa.array(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),
+        "sample": _column(np.repeat(np.arange(first_sample, first_sample + s, dtype=np.int64), n)),
+        "t": _column(np.repeat(_seconds_since(t_ns, origin), n)),
+        "t_ns": _column(np.repeat(t_ns, n)),
+        "method": pa.DictionaryArray.from_arrays(_column(np.zeros(s * n, np.int32)), _strings([d.method])),
+        "contact": _column(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),
     }
     positions = np.broadcast_to(_pad3(np.asarray(contact_positions, float)), (s, n, 3))
     for prefix, values in (("r", positions), ("f", _pad3(d.forces)), ("fc", _pad3(d.compensating)),
                            ("fm", _pad3(d.manipulating))):
         flat = values.reshape(s * n, 3)
         for k, axis in enumerate(AXES):
-            columns[f"{prefix}_{axis}"] = pa.array(np.ascontiguousarray(flat[:, k], dtype=np.float64))
+            columns[f"{prefix}_{axis}"] = _column(flat[:, k], pa.float64())
     columns["status"] = _categories(np.asarray(d.status, dtype=object), n, list(STATUSES))
     for name in ("objective", "bound_violation", "iterations", "solve_us"):
-        columns[name] = pa.array(np.repeat(getattr(d, name), n), TYPES.get(name, pa.float64()))
+        columns[name] = _column(np.repeat(getattr(d, name), n), TYPES.get(name, pa.float64()))
     for name, (kind, _) in DIAGNOSTICS.items():
         if name not in d.diagnostics:
             columns[name] = pa.nulls(s * n, kind)
         elif kind == CATEGORY:
             columns[name] = _categories(d.diagnostics[name], n)
         else:
-            columns[name] = pa.array(np.repeat(np.asarray(d.diagnostics[name]).astype(kind.to_pandas_dtype()), n), kind)
+            columns[name] = _column(np.repeat(np.asarray(d.diagnostics[name]), n), kind)
     extra = [k for k in d.diagnostics if k not in DIAGNOSTICS]   # a method registered by a user
     schema = SCHEMA
     for name in extra:
