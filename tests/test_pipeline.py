@@ -114,3 +114,34 @@ def test_a_saturated_reading_is_never_interpolated_into_a_sample(tmp_path):
     missing = ~np.all(np.isfinite(trial.forces), axis=(1, 2))
     assert np.all(missing[(t > 0.0) & (t < 0.02)])
     assert not np.any(missing[t >= 0.02])
+
+
+def test_result_columns_built_from_buffers_match_pyarrow():
+    """The writer's own Arrow columns (results._column, _strings) equal pyarrow's conversion,
+    nulls and bit-packed booleans across several bytes included."""
+    import pyarrow as pa
+
+    from ifdt_cli.results import _column, _strings
+
+    rng = np.random.default_rng(1)
+    cases = [(rng.normal(size=7), pa.float64()), (np.arange(7), pa.int64()), (np.arange(9, dtype=np.int32), None),
+             (rng.random(13) > 0.5, pa.bool_())]
+    for values, kind in cases:
+        valid = rng.random(len(values)) > 0.3
+        assert _column(values, kind).equals(pa.array(values, kind))
+        assert _column(values, kind, valid).equals(pa.array(values, kind, mask=~valid))
+    assert _strings(["ok", "", "naïve"]).equals(pa.array(["ok", "", "naïve"], pa.string()))
+
+
+def test_decomposing_a_log_does_not_import_pandas(tmp_path):
+    """Writing results needs no pandas (importing it costs about 0.25 s at every start)."""
+    import subprocess
+    import sys
+
+    script = ("import sys; from ifdt_cli.cli import main; sys.argv = ['ifdt', 'decompose', sys.argv[1], '-m', 'vl', "
+              "'-o', sys.argv[2], '--jobs', '1']\ntry:\n    main()\nexcept SystemExit:\n    pass\n"
+              "print('pandas' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", script, str(SAMPLES / "tripod_fast.mcap"), str(tmp_path / "r.parquet")],
+                         capture_output=True, text=True, check=True)
+    assert (tmp_path / "r.parquet").exists()
+    assert out.stdout.strip().splitlines()[-1] == "False"

@@ -453,7 +453,8 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     The path starts at mu = 2 (M - I = I + 2 sum of the slabs' v v^T, as the contacts' G_i sum to
     the identity), the cuts' multipliers at CUT_START (their G_k are indefinite), lowered until
     M - I is positive definite, at barrier weight tau_cold. warm: start from the given mu instead,
-    at tau_warm, where M - I is positive definite there."""
+    at tau_warm, where M - I is positive definite there. The weight falls by tau_factor at each
+    return to the path."""
     gram = np.zeros((count, m, m))
     mus = np.empty(count)
     for k in range(count):

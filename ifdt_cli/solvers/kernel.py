@@ -467,7 +467,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
 def warm_up() -> None:
     """Compile (or load from the cache) the kernel now, so that no timing includes it. The call
     has the argument types of relaxation.shor_bound (which always passes logdet): numba compiles
-    and caches one specialisation per pattern of types, and each one costs its load time (about
-    0.13 s) at every start of a process."""
+    and caches one specialisation per pattern of types, and loads each one at every start of a
+    process."""
     shor_path(np.eye(1)[None].copy(), np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_), 2, 1e-10,
               1e-12, 0.01, 0.1, 0.05, True)
