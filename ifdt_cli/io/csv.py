@@ -213,7 +213,8 @@ class CsvLog(LogReader):
         if missing:
             raise self._fail(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                              f"of a long CSV; the header is: {', '.join(header)}",
-                             fix="a long CSV has columns t or t_ns, pad, fx, fy, fz (fz optional).")
+                             fix="a long CSV has columns t or t_ns, pad, fx, fy and fz (the pad-frame force, fz its "
+                             "normal); add the missing ones.")
         columns = tuple(c for c in LONG_VALUE_COLUMNS if c in header)
         known = np.array(layout.pad_ids, dtype=np.int64)
         seen: set[int] = set()
