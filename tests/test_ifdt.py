@@ -260,3 +260,76 @@ def test_dyad_trajectory_certified_by_cuts_against_independent_solves():
         reference = multistart_ifdt(forces[k], positions, starts=20, seed=k)
         assert reference <= result.upper_bound[k] * (1 + 1e-7)
         assert objective[k] >= reference * (1 - 1e-6)
+
+
+def test_cone_constraints_hold_on_the_whole_feasible_set():
+    """Every SOC-RLT cone, with any multipliers lam >= |w|, adds a term <= 0 at every feasible
+    point, and 0 at the point it was made at."""
+    from ifdt_cli.solvers.bnb import CONES, _ascend, _constraint_store, _ray, cone_constraints, live_contacts_of
+    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+
+    rng = np.random.default_rng(8)
+    made = 0
+    for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
+        positions, forces = random_case(rng, n, d)
+        group = split_groups(forces[None], positions)[0]
+        blocks, f = group.blocks, group.forces[0]
+        m = blocks.shape[2]
+        live = live_contacts_of(blocks)
+        z = np.empty(m)
+        _ray(blocks, f, rng.normal(size=m), z)
+        _ascend(blocks, f, live, z)
+        capacity = n + CONES * (d + 1)
+        factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
+        cones, owner = np.full(capacity, -1), np.full(capacity, -1)
+        count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
+        width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
+        gram = np.einsum("kpr,kr,kqr->kpq", factor[:count], sign[:count] * width, factor[:count])
+        points = ray_to_boundary(blocks, f[None].repeat(300, 0), rng.normal(size=(300, m)))
+        points *= rng.uniform(0, 1, size=(300, 1)) ** 0.25
+        for head in np.flatnonzero(cones[:count] == np.arange(count)):
+            members = np.arange(head, head + d + 1)
+            made += 1
+            for _ in range(5):
+                w = rng.normal(size=d)
+                mu = np.r_[np.linalg.norm(w) * rng.uniform(1.0, 2.0), w]
+                terms = (np.einsum("sp,kpq,sq->sk", points, gram[members], points) - points @ lin[members].T
+                         + const[members]) @ mu
+                assert np.all(terms <= 1e-12)
+                at_z = (np.einsum("p,kpq,q->k", z, gram[members], z) - lin[members] @ z + const[members]) @ mu
+                assert abs(at_z) <= 1e-9
+    assert made > 0
+
+
+def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_independent_solves():
+    """Where the tangent cuts do not prove a dyad sample's optimum (four balls touched), the
+    SOC-RLT cones mostly do, and their bounds hold against an independent multi-start."""
+    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, live_contacts_of, tangent_cuts
+    from ifdt_cli.solvers.engine import solve_ifdt
+    from ifdt_cli.solvers.problem import split_groups
+
+    forces, positions = dyad_trial(2000, seed=1)
+    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    assert np.all(result.certified)
+    group = split_groups(forces, positions)[0]
+    blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
+    live = live_contacts_of(blocks)
+    z = (result.compensating.reshape(len(forces), -1) @ group.basis) / group.scale[:, None]
+    left, proven = 0, []
+    for k in range(0, len(forces), 4):
+        value = z[k] @ z[k]
+        cuts = (np.zeros((CUTS, m, 2)), np.zeros((CUTS, m)), np.zeros(CUTS))
+        pairs = np.zeros((CUTS, 2), dtype=np.int64)
+        ncut = tangent_cuts(blocks, group.forces[k], live, z[k], *cuts, pairs)
+        by_cuts = _certificate(blocks, group.forces[k], live, z[k], value, cuts, ncut, pairs, np.zeros(n + CUTS), False,
+                               1e-6)
+        if by_cuts <= value * (1 + 1e-6):
+            continue
+        left += 1
+        by_cones = _cone_certificate(blocks, group.forces[k], live, z[k], value, np.zeros(n + 100), False, 1e-6)
+        if by_cones <= value * (1 + 1e-6):
+            proven.append((k, by_cones))
+    assert left > 10 and len(proven) > 0.5 * left
+    for k, bound in proven[::max(1, len(proven) // 8)]:
+        reference = multistart_ifdt(forces[k], positions, starts=20, seed=k)
+        assert reference <= bound * group.scale[k] ** 2 * (1 + 1e-7)

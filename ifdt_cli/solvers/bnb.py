@@ -7,16 +7,22 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    cuts at that point (tangent_cuts: products of each touched ball's tangent half-space with the
    other balls' half-spaces c_j . z >= 0 and with each other, an RLT strengthening of the Shor
    relaxation). Where those make it tight, the point is proven globally optimal: most open
-   samples of a dyad (measured: 80% of them; the plain relaxation is tight on about a fifth of its
+   samples of a dyad (measured: 82% of them; the plain relaxation is tight on about a third of its
    samples). The certificate of one
    sample, fitted to the next one's KKT multipliers, usually still holds there (_rescale): then a
    sample costs one Cholesky factorisation.
-2. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
+2. **Certify with cones.** Where the cuts do not close (on a dyad: mostly where all four balls are
+   touched), the products of each touched ball's tangent half-space with every other ball whole,
+   as second-order cones of multipliers (SOC-RLT, cone_constraints), in the same dual with the
+   cones' own barrier (kernel._solve_sample). They prove most of those samples (measured: the
+   samples that need a tree fall from 12.2% to 5.7% of a 20 s dyad); their certificates are
+   carried from sample to sample like the cuts' (_cone_rescale).
+3. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
    spread of directions (each contact's own force direction, the basis vectors), pushed to the
    boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
    the constraints active there, with the active set adjusted until the multipliers are positive
    and every other constraint holds.
-3. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
+4. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
    M - I singular along some direction v, a slab l <= v . z <= u implies the valid quadratic
    constraint (v . z - l)(v . z - u) <= 0, whose multiplier adds curvature exactly along v. Nodes
    are cut into slabs along their least-curved direction, best bound first. Each node's dual runs
@@ -29,8 +35,9 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
 Constraints are kept as g_k(z) = z^T G_k z - c_k . z + e_k <= 0 with G_k by its signed rank
 factors F_k (A_k^T for a contact, v for a slab, two columns of opposite sign for a cut), so the
 barrier Hessian costs O(rank^2 m) per pair instead of full matrix products. Every bound is a value
-of the dual function at multipliers >= 0 where M - I is positive definite (checked by a Cholesky
-factorisation), so it is valid whatever the cuts and whatever path found the multipliers.
+of the dual function at valid multipliers (>= 0, or inside their cone) where M - I is positive
+definite (checked by a Cholesky factorisation), so it is valid whatever the cuts and whatever
+path found the multipliers.
 Everything is in normalised null-space coordinates (problem.py).
 """
 
@@ -39,7 +46,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cho_solve, _cholesky, _solve_sample, _solve_square
+from .kernel import _cho_solve, _cholesky, _cone_slack, _solve_sample, _solve_square
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
@@ -70,6 +77,18 @@ CUTS, CUT_START = 24, 0.03
 CERT_TAU_COLD, CERT_TAU_WARM, CERT_TAU_FACTOR = 0.1, 1e-3, 0.1
 #: Newton steps of that path at most: it certifies within these or (measured) hardly ever later
 CERT_STEPS = 15
+#: the certificate with SOC-RLT cones (_cone_certificate), where the cuts do not prove a sample:
+#: pairs (touched ball, other ball) at most, the cones' multiplier lam at the start of a cold
+#: path, the barrier weight cold and warm, its factor and the steps at most. Measured on a
+#: simulated 20 s dyad: cold paths from 0.3 or with a factor of 0.2 gave the same trees; 25 steps
+#: instead of 40 left 6.5% of the samples to a tree instead of 6.2%, 60 steps the same as 40
+CONES, CONE_START = 12, 0.3
+CONE_TAU_COLD, CONE_TAU_WARM, CONE_TAU_FACTOR, CONE_STEPS = 1.0, 1e-2, 0.3, 40
+#: after the cones fail on a sample (two local maxima compete, typically for a run of samples),
+#: they are skipped on the next CONE_RETRY with the same balls touched. Measured on the dyad
+#: (method alone, one run): 0 -> 3.93 s (5.2% of the samples to a tree), 3 -> 3.63 s (5.7%),
+#: 8 -> 3.71 s (6.2%), 30 -> 3.83 s (7.3%)
+CONE_RETRY = 3
 #: a node back on its path at barrier weight <= SPLIT_TAU whose bound, less twice the barrier's
 #: gap, is still above the best point cannot be pruned: it is cut at once, in the first
 #: EARLY_NODES nodes of a sample. Measured on a simulated dyad: 11% fewer nodes, each of fewer
@@ -445,7 +464,7 @@ def _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
 @njit(cache=True, error_model="numpy")
 def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate,
                 warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS, split_above=np.inf,
-                tau_factor=TAU_FACTOR):
+                tau_factor=TAU_FACTOR, cones=None):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
     candidate gets the boundary point of y. Returns (bound, candidate's squared length).
@@ -454,13 +473,16 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     the identity), the cuts' multipliers at CUT_START (their G_k are indefinite), lowered until
     M - I is positive definite, at barrier weight tau_cold. warm: start from the given mu instead,
     at tau_warm, where M - I is positive definite there. The weight falls by tau_factor at each
-    return to the path."""
+    return to the path. cones: the second-order cones of the multipliers (kernel._solve_sample),
+    None for none; the path is then not polished, and cold it starts with every cone at
+    (CONE_START, 0, ..., 0)."""
+    shape = np.full(count, -1, dtype=np.int64) if cones is None else cones[:count]
     gram = np.zeros((count, m, m))
     mus = np.empty(count)
     for k in range(count):
-        mus[k] = 2.0
+        mus[k] = 2.0 if shape[k] < 0 else (CONE_START if shape[k] == k else 0.0)
         for r in range(rank[k]):
-            if sign[k, r] < 0.0:
+            if sign[k, r] < 0.0 and shape[k] < 0:
                 mus[k] = CUT_START
             for p in range(m):
                 for q in range(m):
@@ -471,9 +493,14 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
         # a multiplier at (nearly) zero sits on the barrier's wall, where the path stalls
         top = 0.0
         for k in range(count):
-            top = max(top, mu[k])
+            if shape[k] < 0 or shape[k] == k:
+                top = max(top, mu[k])
         for k in range(count):
-            mu[k] = max(mu[k], WARM_FLOOR * top)
+            if shape[k] < 0:
+                mu[k] = max(mu[k], WARM_FLOOR * top)
+            elif shape[k] == k:    # strictly inside its cone
+                mu[k] = max(mu[k], np.sqrt(max(mu[k] ** 2 - _cone_slack(mu, shape, k), 0.0)) * (1.0 + WARM_FLOOR)
+                            + WARM_FLOOR * top)
         warm = top > 0.0 and _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)
     tau_start = tau_warm
     if warm:
@@ -493,8 +520,9 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     work_nn = np.empty((2, count, count))
     work_n = np.empty((3, count))
     phi, _ = _solve_sample(gram, factor[:count], sign[:count], rank[:count], lin[:count], const[:count], live[:count],
-                           steps, NODE_PATH_GAP, FLOOR, tau_factor, tau_start, POLISH_BELOW, True, mus, y,
-                           work_mm, work_m, work_nm, work_nn, work_n, prune_below, True, split_above, SPLIT_TAU)
+                           steps, NODE_PATH_GAP, FLOOR, tau_factor, tau_start, POLISH_BELOW if cones is None else 0.0,
+                           True, mus, y, work_mm, work_m, work_nm, work_nn, work_n, shape, prune_below, True,
+                           split_above, SPLIT_TAU)
     for k in range(count):
         mu[k] = mus[k]
     return phi, _ray(blocks, forces, y, candidate)
@@ -629,6 +657,38 @@ def _contact_force(blocks, i, z, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _tangent_planes(blocks, forces, live, z, touched, offset, normal):
+    """The balls the boundary point z touches (touched) and their tangent half-spaces there,
+    t_i(z') = r_i - w_i . (A_i z' - f_i/2) = offset_i + normal_i . z' >= 0 (w_i the ball's outward
+    normal at A_i z, r_i = |f_i|/2 its radius)."""
+    n, d, m = blocks.shape
+    u = np.empty(d)
+    for i in range(n):
+        touched[i] = False
+        if not live[i]:
+            continue
+        _contact_force(blocks, i, z, u)    # u = A_i z - f_i / 2, from the ball's centre
+        radius = 0.0
+        size = 0.0
+        for c in range(d):
+            u[c] -= 0.5 * forces[i, c]
+            radius += forces[i, c] ** 2
+            size += u[c] ** 2
+        radius, size = 0.5 * np.sqrt(radius), np.sqrt(size)
+        if not (size > 0.0 and abs(size - radius) <= ACTIVE * radius):
+            continue
+        touched[i] = True
+        offset[i] = radius
+        for c in range(d):
+            offset[i] += u[c] / size * 0.5 * forces[i, c]
+        for p in range(m):
+            s = 0.0
+            for c in range(d):
+                s += blocks[i, c, p] * u[c] / size
+            normal[i, p] = -s
+
+
+@njit(cache=True, error_model="numpy")
 def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs):
     """Valid quadratic constraints that tighten the Shor relaxation near z, a boundary point.
 
@@ -646,32 +706,10 @@ def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs)
     for (i, t_{j - N}). Returns the count, at most cut_factor.shape[0]."""
     n, d, m = blocks.shape
     count = 0
-    u = np.empty(d)
     touched = np.zeros(n, dtype=np.bool_)
     normal = np.zeros((n, m))          # a_i = -A_i^T w_i: t_i(z') = offset_i + a_i . z'
     offset = np.zeros(n)
-    for i in range(n):
-        if not live[i]:
-            continue
-        _contact_force(blocks, i, z, u)    # u = A_i z - f_i / 2, from the ball's centre
-        radius = 0.0
-        size = 0.0
-        for c in range(d):
-            u[c] -= 0.5 * forces[i, c]
-            radius += forces[i, c] ** 2
-            size += u[c] ** 2
-        radius, size = 0.5 * np.sqrt(radius), np.sqrt(size)
-        if not (size > 0.0 and abs(size - radius) <= ACTIVE * radius):
-            continue   # only the balls z touches
-        touched[i] = True
-        offset[i] = radius
-        for c in range(d):
-            offset[i] += u[c] / size * 0.5 * forces[i, c]
-        for p in range(m):
-            s = 0.0
-            for c in range(d):
-                s += blocks[i, c, p] * u[c] / size
-            normal[i, p] = -s
+    _tangent_planes(blocks, forces, live, z, touched, offset, normal)
     # (i, j): t_i (c_j . z); (i, n + k): t_i t_k, both touched (0 at z with a zero gradient)
     for i in range(n):
         for j in range(n + n):
@@ -1006,6 +1044,151 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
 
 
 @njit(cache=True, error_model="numpy")
+def cone_constraints(blocks, forces, live, z, factor, sign, rank, lin, const, flags, cones, owner):
+    """The Shor dual's constraints with the SOC-RLT products at the boundary point z: the contacts,
+    then for each touched ball i and each other live ball j (CONES pairs at most) one
+    second-order cone of d + 1 constraints. Returns the count (cones and owner filled: owner[k]
+    = i for a cone of ball i, -1 for a contact).
+
+    t_i(z') >= 0 (i's tangent half-space at z, tangent_cuts) and |u_j(z')| <= r_j (ball j, with
+    u_j = A_j z' - f_j/2) give t_i(z') (lam r_j - w . u_j(z')) >= 0 for every lam >= |w|: the
+    products of t_i with all of ball j's tangent half-spaces at once. As constraints g <= 0 with
+    multipliers (lam, w) in the cone: h_0 = -r_j t_i (linear) and h_c = t_i u_jc (c = 1..d, G of
+    rank 2 with signed factors (a + A_jc)/2 (+) and (a - A_jc)/2 (-), a = normal_i, A_jc the c-th
+    row of A_j). Measured with an SDP solver on simulated dyads, they close every open sample the
+    tangent cuts leave open with four balls touched, except where two local maxima compete."""
+    n, d, m = blocks.shape
+    none = np.zeros((0, m))
+    count = _load_node(blocks, forces, live, (np.zeros((0, m, 2)), none, np.zeros(0)), 0, none, np.zeros(0),
+                       np.zeros(0), 0, factor, sign, rank, lin, const, flags)
+    for k in range(count):
+        cones[k], owner[k] = -1, -1
+    touched = np.zeros(n, dtype=np.bool_)
+    offset = np.zeros(n)
+    normal = np.zeros((n, m))
+    _tangent_planes(blocks, forces, live, z, touched, offset, normal)
+    pairs = 0
+    for i in range(n):
+        for j in range(n):
+            if not touched[i] or j == i or not live[j] or pairs == CONES:
+                continue
+            pairs += 1
+            radius = 0.0
+            for c in range(d):
+                radius += forces[j, c] ** 2
+            radius = 0.5 * np.sqrt(radius)
+            head = count
+            for c in range(d + 1):
+                k = count
+                count += 1
+                cones[k], owner[k], flags[k] = head, i, True
+                sign[k, 0], sign[k, 1] = 1.0, -1.0
+                if c == 0:
+                    rank[k] = 0
+                    const[k] = -radius * offset[i]
+                    for p in range(m):
+                        lin[k, p] = radius * normal[i, p]
+                        factor[k, p, 0], factor[k, p, 1] = 0.0, 0.0
+                    continue
+                rank[k] = 2
+                gamma = -0.5 * forces[j, c - 1]
+                const[k] = offset[i] * gamma
+                for p in range(m):
+                    beta = blocks[j, c - 1, p]
+                    factor[k, p, 0] = 0.5 * (normal[i, p] + beta)
+                    factor[k, p, 1] = 0.5 * (normal[i, p] - beta)
+                    lin[k, p] = -(offset[i] * beta + gamma * normal[i, p])
+    return count
+
+
+@njit(cache=True, error_model="numpy")
+def _in_cones(mu, cones, count):
+    """Whether mu is a valid multiplier: >= 0 where plain, lam >= |w| in every cone."""
+    for k in range(count):
+        if cones[k] < 0 and not mu[k] >= 0.0:
+            return False
+        if cones[k] == k and not (mu[k] >= 0.0 and _cone_slack(mu, cones[:count], k) >= 0.0):
+            return False
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu):
+    """_rescale for the cones: at z every constraint of ball i's cones has a gradient parallel to
+    ball i's own (t_i(z) = 0), so each ball's multipliers, its cones' included, are scaled
+    together to this sample's KKT multipliers (a cone scaled stays a cone). False where z has
+    none that are positive."""
+    n, d, m = blocks.shape
+    g = np.empty(n)
+    v = np.empty((n, m))
+    _contact_terms(blocks, forces, z, g, v)
+    active = np.zeros(n, dtype=np.bool_)
+    for k in range(n, count):
+        active[owner[k]] = True
+    lam = np.zeros(n)
+    if not _multipliers(v, z, active, lam):
+        return False
+    gradient = np.empty(m)
+    for i in range(n):
+        if not active[i]:
+            mu[i] = 0.0
+            continue
+        size = 0.0
+        for p in range(m):
+            size += v[i, p] ** 2
+        # the multipliers' sum along v_i: mu_i v_i + sum_k mu_k (2 G_k z - c_k), each parallel to v_i
+        share = mu[i] * size
+        for k in range(n, count):
+            if owner[k] != i or mu[k] == 0.0:
+                continue
+            for p in range(m):
+                gradient[p] = -lin[k, p]
+            for r in range(rank[k]):
+                fz = 0.0
+                for p in range(m):
+                    fz += factor[k, p, r] * z[p]
+                for p in range(m):
+                    gradient[p] += 2.0 * sign[k, r] * fz * factor[k, p, r]
+            for p in range(m):
+                share += mu[k] * gradient[p] * v[i, p]
+        if not (lam[i] > 0.0 and share > 0.0):
+            return False
+        scale = lam[i] * size / share
+        mu[i] *= scale
+        for k in range(n, count):
+            if owner[k] == i:
+                mu[k] *= scale
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
+    """A bound on |z'|^2 from the Shor dual with the SOC-RLT cones at z (cone_constraints), where
+    the tangent cuts did not prove z: mu (N + CONES (d + 1)) holds the previous sample's
+    multipliers where reuse (the same balls touched), fitted to z first (_cone_rescale, one
+    Cholesky factorisation where it holds); else the barrier path with the cones' own barrier
+    -log(lam^2 - |w|^2), warm from them where possible. Returns the bound (inf where the path
+    broke down); mu gets its multipliers."""
+    n, d, m = blocks.shape
+    capacity = n + CONES * (d + 1)
+    factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
+    cones = np.full(capacity, -1, dtype=np.int64)
+    owner = np.full(capacity, -1, dtype=np.int64)
+    count = cone_constraints(blocks, forces, live, z, factor, sign, rank, lin, const, flags, cones, owner)
+    target = value * (1.0 + PRUNE_SHARE * gap)
+    warm = reuse and _cone_rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
+    if warm and _in_cones(mu, cones, count):
+        phi, _ = _bound_at(factor, sign, rank, lin, const, count, mu, m)
+        if phi <= target:
+            return phi
+    y = np.empty(m)
+    candidate = np.empty(m)
+    bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
+                           warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, np.inf, CONE_TAU_FACTOR, cones)
+    return bound if _in_cones(mu, cones, count) else np.inf
+
+
+@njit(cache=True, error_model="numpy")
 def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, nodes, gap):
     """Certify the open samples of one group, in order.
 
@@ -1015,9 +1198,10 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     root_candidate (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
 
     Each sample first follows the previous optimum (_follow) and tries the certificate with the
-    tangent cuts there (_certificate); where that does not close, a full search: local ascents
-    from the root's candidate and every carried maximum (or a spread of directions), then branch
-    and bound.
+    tangent cuts there (_certificate), then the one with the cones (_cone_certificate; first
+    where the previous sample was proven by them, skipped for CONE_RETRY samples after it
+    failed); where neither closes, a full search: local ascents from the root's candidate and
+    every carried maximum (or a spread of directions), then branch and bound.
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -1036,6 +1220,13 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     last_pairs = np.zeros((CUTS, 2), dtype=np.int64)
     last_ncut = -1
     cut_mu = np.zeros(n + CUTS)
+    cone_mu = np.zeros(n + CONES * (d + 1))
+    touched = np.zeros(n, dtype=np.bool_)
+    cone_touched = np.zeros(n, dtype=np.bool_)
+    offset, normal = np.zeros(n), np.zeros((n, m))
+    cone_ready = False    # cone_mu holds a certificate of the previous sample for cone_touched
+    by_cones = False      # the previous sample was proven by the cones
+    cone_skip = 0
     for k in range(k_open):
         s = open_index[k]
         f = forces[s]
@@ -1045,13 +1236,32 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
         best = pool[0].copy() if carried else root_candidate[s].copy()
         best_value, _ = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
         bound = root_bound[s]
-        if best_value > 0.0:
-            ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, cut_const, pairs)
-            reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
-            bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin, cut_const), ncut, pairs,
-                                            cut_mu, reuse, gap))
-            last_ncut = ncut if np.all(np.isfinite(cut_mu[:n + ncut])) else -1
-            last_pairs[:ncut] = pairs[:ncut]
+        # the cones cost more than the cuts: they come first only after a sample they proved
+        for stage in range(2 if best_value > 0.0 else 0):
+            if bound - best_value <= gap * max(bound, 1e-12):
+                break
+            if (stage == 0) != (carry[k] and by_cones):
+                ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, cut_const, pairs)
+                reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
+                bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin, cut_const),
+                                                ncut, pairs, cut_mu, reuse, gap))
+                last_ncut = ncut if np.all(np.isfinite(cut_mu[:n + ncut])) else -1
+                last_pairs[:ncut] = pairs[:ncut]
+                by_cones = False
+            else:
+                _tangent_planes(blocks, f, live, best, touched, offset, normal)
+                same = carry[k] and np.all(touched == cone_touched)
+                if same and cone_skip > 0:
+                    cone_skip -= 1
+                    continue
+                reuse = same and cone_ready
+                proof = _cone_certificate(blocks, f, live, best, best_value, cone_mu, reuse, gap)
+                if proof - best_value > gap * max(proof, 1e-12):
+                    cone_skip = CONE_RETRY
+                bound = min(bound, proof)
+                cone_touched[:] = touched
+                cone_ready = np.isfinite(proof) and np.all(np.isfinite(cone_mu))
+                by_cones = proof - best_value <= gap * max(proof, 1e-12)
         if bound - best_value <= gap * max(bound, 1e-12):
             pool[0] = best
             pool_size = max(pool_size, 1)

@@ -114,12 +114,34 @@ def _dual(gram, lin, const, live, mu, shifted, low, b, y):
 
 
 @njit(cache=True, error_model="numpy")
-def _barrier(mu, live, tau):
+def _barrier(mu, live, tau, cones):
+    """tau (sum of log mu_k over the plain multipliers + sum of log(lam^2 - |w|^2) over the cones);
+    -inf outside the cone of feasible multipliers (cones: see _solve_sample)."""
     s = 0.0
     for i in range(mu.shape[0]):
-        if live[i]:
+        if not live[i]:
+            continue
+        if cones[i] < 0:
+            if not mu[i] > 0.0:
+                return -np.inf
             s += np.log(mu[i])
+        elif cones[i] == i:
+            slack = _cone_slack(mu, cones, i)
+            if not (mu[i] > 0.0 and slack > 0.0):
+                return -np.inf
+            s += np.log(slack)
     return tau * s
+
+
+@njit(cache=True, error_model="numpy")
+def _cone_slack(mu, cones, head):
+    """lam^2 - |w|^2 of the cone whose multiplier lam is mu[head] (its w: the entries that follow)."""
+    slack = mu[head] ** 2
+    k = head + 1
+    while k < cones.shape[0] and cones[k] == head:
+        slack -= mu[k] ** 2
+        k += 1
+    return slack
 
 
 @njit(cache=True, error_model="numpy")
@@ -303,8 +325,31 @@ def _logdet(low):
 
 
 @njit(cache=True, error_model="numpy")
+def _cone_terms(mu, live, cones, tau, grad, hess):
+    """Add the gradient and Hessian of -tau log(lam^2 - |w|^2) of every cone (see _solve_sample)."""
+    n = mu.shape[0]
+    for h in range(n):
+        if not (live[h] and cones[h] == h):
+            continue
+        slack = _cone_slack(mu, cones, h)
+        end = h + 1
+        while end < n and cones[end] == h:
+            end += 1
+        # d/dx of -log(x^T J x), J = diag(1, -1, ..., -1): -2 J x / s; Hessian -2 J / s + 4 J x x^T J / s^2
+        for a in range(h, end):
+            ja = 1.0 if a == h else -1.0
+            grad[a] -= tau * 2.0 * ja * mu[a] / slack
+            for b in range(h, end):
+                jb = 1.0 if b == h else -1.0
+                term = 4.0 * ja * mu[a] * jb * mu[b] / slack ** 2
+                if a == b:
+                    term -= 2.0 * ja / slack
+                hess[a, b] += tau * term
+
+
+@njit(cache=True, error_model="numpy")
 def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start,
-                  polish_below, logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, prune_below=-np.inf,
+                  polish_below, logdet, mu, y, work_mm, work_m, work_nm, work_nn, work_n, cones, prune_below=-np.inf,
                   warm=False, split_above=np.inf, split_tau=0.0):
     """Newton path for one sample; mu and y are filled in place; returns (phi, iterations).
 
@@ -317,6 +362,10 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
     warm: start from the given mu (M - I must be positive definite there) instead of mu = 2.
     split_above, split_tau: stop once back on the path at a barrier weight <= split_tau where even
     the dual optimum, at least phi less twice the barrier's gap, is above split_above.
+    cones (n,): -1 for a constraint with its own multiplier mu_k >= 0; constraints k = h, h + 1,
+    ..., h + c with cones[k] = h share one second-order cone, mu_h >= |(mu_h+1, ..., mu_h+c)|
+    (their sum is >= 0 on the feasible set only inside it), with the barrier -tau log of
+    mu_h^2 - |w|^2. The path then starts inside the cone (warm) and is not polished.
     """
     n, m = lin.shape
     shifted, low = work_mm[0], work_mm[1]
@@ -330,6 +379,13 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
             mu[i] = 0.0
         elif not warm:
             mu[i] = 2.0
+    # barrier parameter count: one per multiplier, two per cone, plus m for the log det term
+    count = m if logdet else 0
+    for i in range(n):
+        if live[i] and cones[i] < 0:
+            count += 1
+        elif live[i] and cones[i] == i:
+            count += 2
     tau = tau_start
     iterations = 0
     weight = 1.0 if logdet else 0.0      # the -tau log det(M - I) barrier term, on or off
@@ -360,8 +416,10 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
             for r in range(ranks[i]):
                 for p in range(m):
                     trace += signs[i, r] * reduced[i, r, p] ** 2
-            grad[i] = -grad[i] - tau / mu[i] - weight * tau * trace
-            hess[i, i] += tau / mu[i] ** 2
+            grad[i] = -grad[i] - weight * tau * trace
+            if cones[i] < 0:
+                grad[i] -= tau / mu[i]
+                hess[i, i] += tau / mu[i] ** 2
             if logdet:
                 for j in range(i + 1):      # symmetric: the pair (j, i) gets the same term
                     if live[j]:
@@ -375,6 +433,7 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
                         hess[i, j] += tau * curvature
                         if j != i:
                             hess[j, i] += tau * curvature
+        _cone_terms(mu, live, cones, tau, grad, hess)
         if not _cholesky(hess, hlow):
             break
         _cho_solve(hlow, grad, step)
@@ -383,16 +442,16 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
         for i in range(n):
             step[i] = -step[i]
             decrement -= grad[i] * step[i]
-            if live[i] and step[i] < 0.0:
+            if live[i] and cones[i] < 0 and step[i] < 0.0:
                 alpha = min(alpha, -0.99 * mu[i] / step[i])
-        value = phi - _barrier(mu, live, tau) - weight * tau * _logdet(low)
+        value = phi - _barrier(mu, live, tau, cones) - weight * tau * _logdet(low)
         accepted = False
         phi_next = phi
         for _h in range(40):
             for i in range(n):
                 trial[i] = mu[i] + alpha * step[i]
             ok_t, phi_t = _dual(gram, lin, const, live, trial, shifted, low, b, ytrial)
-            if ok_t and (phi_t - _barrier(trial, live, tau) - weight * tau * _logdet(low)
+            if ok_t and (phi_t - _barrier(trial, live, tau, cones) - weight * tau * _logdet(low)
                          <= value - 1e-4 * alpha * decrement + 1e-15 * abs(value)):
                 accepted = True
                 break
@@ -404,8 +463,6 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
         else:
             alpha = 0.0
         iterations += 1
-        # barrier parameter count: one per multiplier, plus m for the log det term
-        count = n + (m if logdet else 0)
         centred = alpha == 1.0 and decrement <= count * tau
         tau_old = tau
         if centred:
@@ -449,6 +506,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
     work_nm = np.empty((2, n, m))
     work_nn = np.empty((2, n, n))
     work_n = np.empty((3, n))
+    plain = np.full(n, -1, dtype=np.int64)   # no cones (see _solve_sample)
     # G_k = F_k F_k^T, the same for every sample
     factors = np.zeros((n, m, m))
     signs = np.ones((n, m))
@@ -460,7 +518,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
     for k in range(s):
         phi[k], iterations[k] = _solve_sample(gram, factors, signs, ranks, lin[k], const[k], live, max_iter, path_gap,
                                               floor, tau_factor, tau_start, polish_below, logdet, mus[k], ys[k],
-                                              work_mm, work_m, work_nm, work_nn, work_n)
+                                              work_mm, work_m, work_nm, work_nn, work_n, plain)
     return phi, ys, mus, iterations
 
 
