@@ -379,12 +379,12 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
             mu[i] = 0.0
         elif not warm:
             mu[i] = 2.0
-    # barrier parameter count: one per multiplier, two per cone, plus m for the log det term
+    # barrier parameter count: one per plain multiplier, two per cone, plus m for the log det term
     count = m if logdet else 0
     for i in range(n):
-        if live[i] and cones[i] < 0:
+        if cones[i] < 0:
             count += 1
-        elif live[i] and cones[i] == i:
+        elif cones[i] == i:
             count += 2
     tau = tau_start
     iterations = 0
