@@ -16,7 +16,7 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    as second-order cones of multipliers (SOC-RLT, cone_constraints), in the same dual with the
    cones' own barrier (kernel._solve_sample). They prove most of those samples (measured: the
    samples that need a tree fall from 12.2% to 5.7% of a 20 s dyad); their certificates are
-   carried from sample to sample like the cuts' (_cone_rescale).
+   carried from sample to sample like the cuts' (_rescale).
 3. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
    spread of directions (each contact's own force direction, the basis vectors), pushed to the
    boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
@@ -943,52 +943,6 @@ def _start_points(blocks, forces, count):
 
 
 @njit(cache=True, error_model="numpy")
-def _rescale(blocks, forces, z, ncut, pairs, mu):
-    """Fit a certificate of an earlier sample (for the same cuts) to the local maximum z.
-
-    At z the cut (i, j) has gradient (c_j . z) A_i^T w_i, parallel to ball i's own 2 r_i A_i^T w_i,
-    so mu is a dual optimum exactly where, for each ball i touched, 2 r_i mu_i + sum_j mu_ij c_j . z
-    equals 2 r_i lambda_i (lambda the KKT multipliers of z): each ball's multipliers are scaled to
-    that, the untouched balls' set to 0; a product of two tangents has a zero gradient at z and
-    keeps its multiplier. False where z has no non-negative multipliers."""
-    n, d, m = blocks.shape
-    g = np.empty(n)
-    v = np.empty((n, m))
-    _contact_terms(blocks, forces, z, g, v)
-    active = np.zeros(n, dtype=np.bool_)
-    for c in range(ncut):
-        active[pairs[c, 0]] = True
-    lam = np.zeros(n)
-    if not _multipliers(v, z, active, lam):
-        return False
-    for i in range(n):
-        if not active[i]:
-            mu[i] = 0.0
-            continue
-        radius = 0.0
-        for a in range(d):
-            radius += forces[i, a] ** 2
-        radius = 0.5 * np.sqrt(radius)
-        share = 2.0 * radius * mu[i]
-        for c in range(ncut):
-            if pairs[c, 0] == i and pairs[c, 1] < n:
-                j = pairs[c, 1]
-                cz = 0.0
-                for a in range(d):
-                    for p in range(m):
-                        cz += forces[j, a] * blocks[j, a, p] * z[p]
-                share += mu[n + c] * cz
-        if not (lam[i] > 0.0 and share > 0.0):
-            return False
-        scale = 2.0 * radius * lam[i] / share
-        mu[i] *= scale
-        for c in range(ncut):
-            if pairs[c, 0] == i and pairs[c, 1] < n:
-                mu[n + c] *= scale
-    return True
-
-
-@njit(cache=True, error_model="numpy")
 def _bound_at(factor, sign, rank, lin, const, count, mu, m):
     """phi(mu) of the constraints without a Newton step; inf where M - I is not positive
     definite, and then the smallest eigenvalue of M - I as second value."""
@@ -1027,7 +981,10 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     _load_node(blocks, forces, live, cuts, ncut, np.zeros((0, m)), np.zeros(0), np.zeros(0), 0, factor, sign, rank,
                lin, const, flags)
     target = value * (1.0 + PRUNE_SHARE * gap)
-    warm = reuse and _rescale(blocks, forces, z, ncut, pairs, mu)
+    owner = np.full(count, -1, dtype=np.int64)
+    for c in range(ncut):
+        owner[n + c] = pairs[c, 0]
+    warm = reuse and _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
     if warm:
         phi, lowest = _bound_at(factor, sign, rank, lin, const, count, mu, m)
         if phi <= target:
@@ -1113,11 +1070,15 @@ def _in_cones(mu, cones, count):
 
 
 @njit(cache=True, error_model="numpy")
-def _cone_rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu):
-    """_rescale for the cones: at z every constraint of ball i's cones has a gradient parallel to
-    ball i's own (t_i(z) = 0), so each ball's multipliers, its cones' included, are scaled
-    together to this sample's KKT multipliers (a cone scaled stays a cone). False where z has
-    none that are positive."""
+def _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu):
+    """Fit a certificate of an earlier sample (for the same constraints) to the local maximum z.
+
+    Constraint k >= N (a cut or a cone's) is a product with the tangent half-space t_i of its ball
+    i = owner[k] at z, so at z (t_i(z) = 0) its gradient is parallel to ball i's own, v_i: mu is
+    a dual optimum exactly where, along each touched ball's v_i, the multipliers' gradients sum
+    to this sample's KKT multiplier lambda_i times v_i. Each ball's multipliers, those of its cuts
+    and cones included, are scaled together to that (a cone scaled stays a cone); the untouched
+    balls' are set to 0. False where z has no positive multipliers."""
     n, d, m = blocks.shape
     g = np.empty(n)
     v = np.empty((n, m))
@@ -1165,7 +1126,7 @@ def _cone_rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu):
 def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
     """A bound on |z'|^2 from the Shor dual with the SOC-RLT cones at z (cone_constraints), where
     the tangent cuts did not prove z: mu (N + CONES (d + 1)) holds the previous sample's
-    multipliers where reuse (the same balls touched), fitted to z first (_cone_rescale, one
+    multipliers where reuse (the same balls touched), fitted to z first (_rescale, one
     Cholesky factorisation where it holds); else the barrier path with the cones' own barrier
     -log(lam^2 - |w|^2), warm from them where possible. Returns the bound (inf where the path
     broke down); mu gets its multipliers."""
@@ -1176,7 +1137,7 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
     owner = np.full(capacity, -1, dtype=np.int64)
     count = cone_constraints(blocks, forces, live, z, factor, sign, rank, lin, const, flags, cones, owner)
     target = value * (1.0 + PRUNE_SHARE * gap)
-    warm = reuse and _cone_rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
+    warm = reuse and _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
     if warm and _in_cones(mu, cones, count):
         phi, _ = _bound_at(factor, sign, rank, lin, const, count, mu, m)
         if phi <= target:
