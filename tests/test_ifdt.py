@@ -206,31 +206,41 @@ def dyad_trial(samples: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
     return forces, layout.contact_positions
 
 
+def boundary_maximum_case(rng, n: int, d: int, points: int):
+    """A random n-contact case (normalised): blocks, forces, live contacts, a local maximum z
+    reached from a random boundary point, and feasible points (boundary points along random rays
+    and points inside them)."""
+    from ifdt_cli.solvers.bnb import _ascend, _ray, live_contacts_of
+    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+
+    positions, forces = random_case(rng, n, d)
+    group = split_groups(forces[None], positions)[0]
+    blocks, f = group.blocks, group.forces[0]
+    m = blocks.shape[2]
+    live = live_contacts_of(blocks)
+    z = np.empty(m)
+    _ray(blocks, f, rng.normal(size=m), z)
+    _ascend(blocks, f, live, z)
+    feasible = ray_to_boundary(blocks, f[None].repeat(points, 0), rng.normal(size=(points, m)))
+    feasible *= rng.uniform(0, 1, size=(points, 1)) ** 0.25
+    return blocks, f, live, z, feasible
+
+
 def test_tangent_cuts_hold_on_the_whole_feasible_set():
     """Every cut is <= 0 at every feasible point and 0 at the point it was made at."""
-    from ifdt_cli.solvers.bnb import _ascend, _ray, live_contacts_of, tangent_cuts
-    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+    from ifdt_cli.solvers.bnb import tangent_cuts
 
     rng = np.random.default_rng(5)
     made = 0
     for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
-        positions, forces = random_case(rng, n, d)
-        group = split_groups(forces[None], positions)[0]
-        blocks, f = group.blocks, group.forces[0]
+        blocks, f, live, z, points = boundary_maximum_case(rng, n, d, 400)
         m = blocks.shape[2]
-        live = live_contacts_of(blocks)
-        z = np.empty(m)
-        _ray(blocks, f, rng.normal(size=m), z)
-        _ascend(blocks, f, live, z)
         factors, lin, const = np.zeros((40, m, 2)), np.zeros((40, m)), np.zeros(40)
         pairs = np.zeros((40, 2), dtype=np.int64)
         count = tangent_cuts(blocks, f, live, z, factors, lin, const, pairs)
         made += count
         gram = np.einsum("kp,kq->kpq", factors[:count, :, 0], factors[:count, :, 0]) - np.einsum(
             "kp,kq->kpq", factors[:count, :, 1], factors[:count, :, 1])
-        # feasible points: boundary points along random rays, and points inside them
-        points = ray_to_boundary(blocks, f[None].repeat(400, 0), rng.normal(size=(400, m)))
-        points *= rng.uniform(0, 1, size=(400, 1)) ** 0.25
         values = np.einsum("sp,kpq,sq->sk", points, gram, points) - points @ lin[:count].T + const[:count]
         assert np.all(values <= 1e-12)
         at_z = np.einsum("p,kpq,q->k", z, gram, z) - lin[:count] @ z + const[:count]
@@ -265,28 +275,19 @@ def test_dyad_trajectory_certified_by_cuts_against_independent_solves():
 def test_cone_constraints_hold_on_the_whole_feasible_set():
     """Every SOC-RLT cone, with any multipliers lam >= |w|, adds a term <= 0 at every feasible
     point, and 0 at the point it was made at."""
-    from ifdt_cli.solvers.bnb import CONES, _ascend, _constraint_store, _ray, cone_constraints, live_contacts_of
-    from ifdt_cli.solvers.problem import ray_to_boundary, split_groups
+    from ifdt_cli.solvers.bnb import CONES, _constraint_store, cone_constraints
 
     rng = np.random.default_rng(8)
     made = 0
     for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
-        positions, forces = random_case(rng, n, d)
-        group = split_groups(forces[None], positions)[0]
-        blocks, f = group.blocks, group.forces[0]
+        blocks, f, live, z, points = boundary_maximum_case(rng, n, d, 300)
         m = blocks.shape[2]
-        live = live_contacts_of(blocks)
-        z = np.empty(m)
-        _ray(blocks, f, rng.normal(size=m), z)
-        _ascend(blocks, f, live, z)
         capacity = n + CONES * (d + 1)
         factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
         cones, owner = np.full(capacity, -1), np.full(capacity, -1)
         count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
         width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
         gram = np.einsum("kpr,kr,kqr->kpq", factor[:count], sign[:count] * width, factor[:count])
-        points = ray_to_boundary(blocks, f[None].repeat(300, 0), rng.normal(size=(300, m)))
-        points *= rng.uniform(0, 1, size=(300, 1)) ** 0.25
         for head in np.flatnonzero(cones[:count] == np.arange(count)):
             members = np.arange(head, head + d + 1)
             made += 1
