@@ -81,9 +81,11 @@ CERT_STEPS = 15
 #: pairs (touched ball, other ball) at most, the cones' multiplier lam at the start of a cold
 #: path, the barrier weight cold and warm, its factor and the steps at most. Measured on a
 #: simulated 20 s dyad: cold paths from 0.3 or with a factor of 0.2 gave the same trees; 25 steps
-#: instead of 40 left 6.5% of the samples to a tree instead of 6.2%, 60 steps the same as 40
+#: instead of 40 left 6.5% of the samples to a tree instead of 6.2%, 60 steps the same as 40. A
+#: warm path (from the previous sample's cones, _carried_bound) at 1e-4 instead of 1e-2 or 1e-3:
+#: 165 us instead of 240 us (and 167 us) per such sample, the same trees
 CONES, CONE_START = 12, 0.3
-CONE_TAU_COLD, CONE_TAU_WARM, CONE_TAU_FACTOR, CONE_STEPS = 1.0, 1e-2, 0.3, 40
+CONE_TAU_COLD, CONE_TAU_WARM, CONE_TAU_FACTOR, CONE_STEPS = 1.0, 1e-4, 0.3, 40
 #: after the cones fail on a sample (two local maxima compete, typically for a run of samples),
 #: they are skipped on the next CONE_RETRY with the same balls touched. Measured on the dyad
 #: (method alone, one run): 0 -> 3.93 s (5.2% of the samples to a tree), 3 -> 3.63 s (5.7%),
@@ -106,6 +108,8 @@ ACTIVE = 1e-7
 FOLLOW_ACTIVE = 5e-2
 #: local maxima carried from one sample to the next
 POOL = 4
+#: rounds of a local ascent (_ascend) at most
+ASCENT_ROUNDS = 40
 
 
 @njit(cache=True, error_model="numpy")
@@ -344,7 +348,7 @@ def _local_maximum(blocks, forces, trial, active, mu, moved, at_least, strict):
 
 
 @njit(cache=True, error_model="numpy")
-def _ascend(blocks, forces, live, z, steps=40):
+def _ascend(blocks, forces, live, z, steps=ASCENT_ROUNDS):
     """Polish a feasible point to a nearby local maximum (a KKT point); z is replaced by the best
     feasible point seen, never a worse one. Returns its squared length and whether it is a KKT
     point (Newton converged on its active set, multipliers non-negative, every constraint met).
@@ -405,12 +409,13 @@ def _ascend(blocks, forces, live, z, steps=40):
 
 
 @njit(cache=True, error_model="numpy")
-def _follow(blocks, forces, live, z):
+def _follow(blocks, forces, live, z, polish=ASCENT_ROUNDS):
     """Follow a local maximum of the previous sample to this one: Newton on the KKT system of the
     balls it touched, from where it was (its active set rarely changes from one sample to the
     next, while the tolerance-based guess of _ascend from its boundary point often misses one
-    under sensor noise); the polish of _ascend where that does not land on a verified KKT point.
-    z is replaced by the point reached. Returns (its squared length, whether it is a KKT point)."""
+    under sensor noise); the polish of _ascend (at most polish rounds) where that does not land on
+    a verified KKT point. z is replaced by the point reached. Returns (its squared length, whether
+    it is a KKT point)."""
     n, d, m = blocks.shape
     g = np.empty(n)
     v = np.empty((n, m))
@@ -429,18 +434,35 @@ def _follow(blocks, forces, live, z):
         count += active[i]
     mu = np.zeros(n)
     trial = z.copy()
-    if 0 < count <= m and _multipliers(v, trial, active, mu) and _kkt_newton(blocks, forces, trial, active, mu,
-                                                                               12) <= 1e-10:
-        moved = np.empty(m)
-        reached, positive = _local_maximum(blocks, forces, trial, active, mu, moved, -np.inf, True)
-        if positive:
-            for p in range(m):
-                z[p] = moved[p]
-            return reached, True
+    moved = np.empty(m)
+    # a ball near its boundary that the optimum has left shows as a multiplier <= 0, or makes Newton
+    # fail: it is dropped and Newton runs again, far cheaper than the polish (measured on 3,000
+    # samples of a dyad: 358 follows went on to the polish, 3 after the drops; 15.6 -> 10.8 us)
+    while 0 < count <= m and _multipliers(v, trial, active, mu):
+        worst = -1
+        if _kkt_newton(blocks, forces, trial, active, mu, 12) <= 1e-10:
+            reached, positive = _local_maximum(blocks, forces, trial, active, mu, moved, -np.inf, True)
+            if positive:
+                for p in range(m):
+                    z[p] = moved[p]
+                return reached, True
+            for i in range(n):
+                if active[i] and not mu[i] > 0.0 and (worst < 0 or mu[i] < mu[worst]):
+                    worst = i
+        else:
+            for i in range(n):
+                if active[i] and (worst < 0 or abs(g[i]) > abs(g[worst])):
+                    worst = i
+        if worst < 0:
+            break
+        active[worst] = False
+        count -= 1
+        for p in range(m):
+            trial[p] = z[p]
     _ray(blocks, forces, z, trial)
     for p in range(m):
         z[p] = trial[p]
-    return _ascend(blocks, forces, live, z)
+    return _ascend(blocks, forces, live, z, polish)
 
 
 @njit(cache=True, error_model="numpy")
@@ -967,13 +989,26 @@ def _bound_at(factor, sign, rank, lin, const, count, mu, m):
 
 
 @njit(cache=True, error_model="numpy")
+def _carried_bound(factor, sign, rank, lin, const, count, live, mu, m):
+    """phi at a certificate carried from the previous sample (fitted by _rescale); where M - I is
+    not positive definite there (mostly so), the contacts' multipliers, whose G_i sum to I, are
+    first raised past its smallest eigenvalue, so that mu is a warm start for the path either way.
+    Returns phi (inf where M - I was not positive definite)."""
+    phi, lowest = _bound_at(factor, sign, rank, lin, const, count, mu, m)
+    if not np.isfinite(phi):
+        for i in range(live.shape[0]):
+            if live[i]:
+                mu[i] += 1e-3 - 1.5 * lowest
+    return phi
+
+
+@njit(cache=True, error_model="numpy")
 def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap):
     """A bound on |z'|^2 that proves the local maximum z (value = |z|^2) globally optimal where the
     Shor relaxation with the tangent cuts at z (tangent_cuts) is tight: its dual over the contacts
     and the cuts. reuse: mu (N + ncut) holds the previous sample's certificate for the same cuts;
     fitted to z (_rescale), it often still holds (one Cholesky factorisation); else the Newton
-    path runs, warm from it where possible (its M - I shifted to positive definite by raising the
-    contacts' multipliers, whose G_i sum to I), cold otherwise. mu gets the multipliers of the
+    path runs, warm from it where possible (_carried_bound), cold otherwise. mu gets the multipliers of the
     bound returned (inf where the path broke down)."""
     n, d, m = blocks.shape
     count = n + ncut
@@ -986,13 +1021,9 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
         owner[n + c] = pairs[c, 0]
     warm = reuse and _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
     if warm:
-        phi, lowest = _bound_at(factor, sign, rank, lin, const, count, mu, m)
+        phi = _carried_bound(factor, sign, rank, lin, const, count, live, mu, m)
         if phi <= target:
             return phi
-        if not np.isfinite(phi):
-            for i in range(n):
-                if live[i]:
-                    mu[i] += 1e-3 - 1.5 * lowest
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
@@ -1128,8 +1159,8 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
     the tangent cuts did not prove z: mu (N + CONES (d + 1)) holds the previous sample's
     multipliers where reuse (the same balls touched), fitted to z first (_rescale, one
     Cholesky factorisation where it holds); else the barrier path with the cones' own barrier
-    -log(lam^2 - |w|^2), warm from them where possible. Returns the bound (inf where the path
-    broke down); mu gets its multipliers."""
+    -log(lam^2 - |w|^2), warm from them (_carried_bound) where possible. Returns the bound (inf
+    where the path broke down); mu gets its multipliers."""
     n, d, m = blocks.shape
     capacity = n + CONES * (d + 1)
     factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
@@ -1137,9 +1168,10 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
     owner = np.full(capacity, -1, dtype=np.int64)
     count = cone_constraints(blocks, forces, live, z, factor, sign, rank, lin, const, flags, cones, owner)
     target = value * (1.0 + PRUNE_SHARE * gap)
-    warm = reuse and _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu)
-    if warm and _in_cones(mu, cones, count):
-        phi, _ = _bound_at(factor, sign, rank, lin, const, count, mu, m)
+    warm = reuse and _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu) and _in_cones(mu, cones,
+                                                                                                        count)
+    if warm:
+        phi = _carried_bound(factor, sign, rank, lin, const, count, live, mu, m)
         if phi <= target:
             return phi
     y = np.empty(m)
@@ -1238,8 +1270,11 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 point[:] = root_candidate[s]
                 value, _ = _ascend(blocks, f, live, point)
             elif carried:
+                # the other carried maxima only seed the tree's incumbents: one that Newton does
+                # not follow is taken as its boundary point, not polished (measured on a 20 s
+                # dyad: polishing them cost 0.28 s for 1% fewer nodes)
                 point[:] = starts[j]
-                value, _ = _follow(blocks, f, live, point)
+                value, _ = _follow(blocks, f, live, point, 0)
             else:
                 _ray(blocks, f, starts[j], point)
                 value, _ = _ascend(blocks, f, live, point)
