@@ -139,12 +139,12 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     for group in split_groups(forces, contact_positions):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
-        start = time.perf_counter()
-        relaxation = shor_bound(group.blocks, group.forces)
-        shared = (time.perf_counter() - start) / group.index.size
         # a sample follows the previous one of its group only if nothing lies between them
         follows = np.r_[False, np.diff(group.index) == 1]
         group_restart = restart[group.index] | ~follows
+        start = time.perf_counter()
+        relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart)
+        shared = (time.perf_counter() - start) / group.index.size
         proposal = propose(group, relaxation, group_restart)
         ok = proposal.status == "ok"
         z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0)

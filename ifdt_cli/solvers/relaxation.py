@@ -57,10 +57,16 @@ MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
 #: 1 kHz trials: 12 steps certify 100% of a symmetric tripod, 98.6% of an uneven one (99.9% with
 #: 30) and 22.1% of a dyad (22.3%), at 27 us per dyad sample instead of 63
 ROOT_STEPS = 12
+#: a sample that continues a trial right after one where those steps did not make the relaxation
+#: tight gets LITE_STEPS only (its bound matters only where bnb.py's certificate fails, and there
+#: the tree has its own root), except every FULL_EVERY-th such sample in a row. Measured on a
+#: simulated 20 s dyad: the method alone 2.01 s instead of 2.34 s, the same trees; an uneven
+#: tripod the same
+LITE_STEPS, FULL_EVERY = 2, 16
 
 
 def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
-               max_iter: int = ROOT_STEPS) -> RelaxationResult:
+               max_iter: int = ROOT_STEPS, follows: np.ndarray | None = None) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
     The compiled kernel (kernel.py) runs the Newton path of shor_bound_numpy sample by sample,
@@ -68,7 +74,9 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     dual optimum lies on the edge of M - I > 0, where the multiplier barrier alone stalls. With logdet=False and
     max_iter=MAX_ITER it is the same path as the numpy reference. Newton steps stop when the
     barrier's own gap is below PATH_GAP x max(phi, FLOOR), so a bound of zero (no compensating force
-    possible) is reached as closely as a bound of one.
+    possible) is reached as closely as a bound of one. follows (S,): True where a sample continues
+    the previous one's trial; those after a sample the path did not make tight get fewer steps
+    (LITE_STEPS). None: every sample gets max_iter.
     """
     from .kernel import shor_path
 
@@ -77,7 +85,9 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     live = np.einsum("nmm->n", gram) > 1e-14
     const = np.zeros(lin.shape[:2])
     phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
-                                       POLISH_BELOW if polish else 0.0, logdet)
+                                       POLISH_BELOW if polish else 0.0, logdet,
+                                       np.zeros(forces.shape[0], dtype=bool) if follows is None else follows,
+                                       LITE_STEPS, FULL_EVERY)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
