@@ -334,3 +334,59 @@ def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_indepe
     for k, bound in proven[::max(1, len(proven) // 8)]:
         reference = multistart_ifdt(forces[k], positions, starts=20, seed=k)
         assert reference <= bound * group.scale[k] ** 2 * (1 + 1e-7)
+
+
+def test_follow_tracks_the_optimum_from_sample_to_sample_of_a_dyad():
+    """Newton from the previous sample's optimum, dropping a ball the optimum has left, lands on a
+    verified local maximum (no polish) for nearly every sample of a dyad, and that point is the
+    certified optimum wherever the optimum stays in its basin."""
+    from ifdt_cli.solvers.bnb import _contact_terms, _follow, live_contacts_of
+    from ifdt_cli.solvers.engine import solve_ifdt
+    from ifdt_cli.solvers.problem import split_groups
+
+    forces, positions = dyad_trial(1500, seed=2)
+    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    assert np.all(result.certified)
+    group = split_groups(forces, positions)[0]
+    blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
+    live = live_contacts_of(blocks)
+    z = (result.compensating.reshape(len(forces), -1) @ group.basis) / group.scale[:, None]
+    followed, same, kept = 0, 0, 0
+    g, v = np.empty(n), np.empty((n, m))
+    for k in range(len(forces) - 1):
+        point = z[k].copy()
+        value, verified = _follow(blocks, group.forces[k + 1], live, point, 0)
+        if not verified:
+            continue
+        followed += 1
+        _contact_terms(blocks, group.forces[k + 1], point, g, v)
+        assert np.all(g <= 1e-9 * value)                      # feasible
+        if not result.switch[k + 1]:
+            kept += 1
+            same += abs(value - z[k + 1] @ z[k + 1]) <= 1e-9 * value
+    assert followed >= 0.98 * (len(forces) - 1)
+    assert same >= 0.98 * kept
+
+
+def test_lite_root_steps_keep_valid_bounds_and_the_tight_samples():
+    """Samples after one where the root relaxation is not tight get a few steps only: their
+    bounds still hold against the certified optimum, and a sample after a tight one gets the
+    whole path (tight where the whole path is)."""
+    from ifdt_cli.solvers.engine import solve_ifdt
+    from ifdt_cli.solvers.problem import relative_gap, split_groups
+    from ifdt_cli.solvers.relaxation import shor_bound
+
+    forces, positions = dyad_trial(800, seed=4)
+    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    group = split_groups(forces, positions)[0]
+    optimum = np.sum(result.compensating**2, axis=(1, 2)) / group.scale**2
+    follows = np.r_[False, np.ones(len(forces) - 1, dtype=bool)]
+    whole = shor_bound(group.blocks, group.forces)
+    lite = shor_bound(group.blocks, group.forces, follows=follows)
+    assert np.all(lite.upper_bound >= optimum * (1 - 1e-9))
+    assert np.mean(lite.iterations < whole.iterations) > 0.5
+    tight_whole = relative_gap(whole.upper_bound, np.sum(whole.candidate**2, axis=1)) <= 1e-6
+    tight_lite = relative_gap(lite.upper_bound, np.sum(lite.candidate**2, axis=1)) <= 1e-6
+    after_tight = np.r_[False, tight_lite[:-1]]
+    assert np.any(after_tight & tight_whole)
+    assert np.all(tight_lite[after_tight & tight_whole])

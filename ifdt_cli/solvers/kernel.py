@@ -490,13 +490,14 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
 
 @njit(cache=True, error_model="numpy")
 def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
-              logdet, follows, lite_steps, full_every):
+              logdet, follows, lite_steps, full_every, tight_gap):
     """Run the Newton path for every sample: constraints k = 1..K of the form
     z^T G_k z - c_k . z + e_k <= 0 with gram (K, m, m), lin (S, K, m), const (S, K), live (K,).
 
     follows (S,): True where a sample continues the previous one's trial. Such a sample after one
-    whose path ran out of its steps (not tight there) gets lite_steps only, except every
-    full_every-th in a row, which gets max_iter: a return to a tight relaxation is then noticed.
+    where the path did not end tight (phi and |y|^2 further apart than tight_gap, relative) gets
+    lite_steps only, except every full_every-th in a row, which gets max_iter: a return to a
+    tight relaxation is then noticed.
     Returns phi (S,), y (S, m), mu (S, N), iterations (S,).
     """
     s, n, m = lin.shape
@@ -518,15 +519,16 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         for i in range(n):
             if live[i]:
                 ranks[i] = _psd_factor(gram[i], factors[i])
-    steps = max_iter
     lite_run = 0
     for k in range(s):
-        if follows[k] and k > 0 and iterations[k - 1] >= steps and lite_run < full_every:
-            steps = lite_steps
-            lite_run += 1
-        else:
-            steps = max_iter
-            lite_run = 0
+        steps = max_iter
+        if follows[k] and k > 0 and lite_run < full_every:
+            size = 0.0
+            for p in range(m):
+                size += ys[k - 1, p] ** 2
+            if not abs(phi[k - 1] - size) <= tight_gap * max(phi[k - 1], floor):
+                steps = lite_steps
+        lite_run = lite_run + 1 if steps < max_iter else 0
         phi[k], iterations[k] = _solve_sample(gram, factors, signs, ranks, lin[k], const[k], live, steps, path_gap,
                                               floor, tau_factor, tau_start, polish_below, logdet, mus[k], ys[k],
                                               work_mm, work_m, work_nm, work_nn, work_n, plain)
@@ -539,4 +541,4 @@ def warm_up() -> None:
     and caches one specialisation per pattern of types, and loads each one at every start of a
     process."""
     shor_path(np.eye(1)[None].copy(), np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_), 2, 1e-10,
-              1e-12, 0.01, 0.1, 0.05, True, np.zeros(1, dtype=np.bool_), 2, 16)
+              1e-12, 0.01, 0.1, 0.05, True, np.zeros(1, dtype=np.bool_), 2, 16, 1e-6)

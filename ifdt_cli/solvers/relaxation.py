@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .problem import ray_to_boundary
+from .problem import CERTIFIED_GAP, ray_to_boundary
 
 
 #: Newton path settings, chosen by measurement (scripts/bench.py): the barrier weight starts at
@@ -57,8 +57,8 @@ MAX_ITER, PATH_GAP, FLOOR = 80, 1e-10, 1e-12
 #: 1 kHz trials: 12 steps certify 100% of a symmetric tripod, 98.6% of an uneven one (99.9% with
 #: 30) and 22.1% of a dyad (22.3%), at 27 us per dyad sample instead of 63
 ROOT_STEPS = 12
-#: a sample that continues a trial right after one where those steps did not make the relaxation
-#: tight gets LITE_STEPS only (its bound matters only where bnb.py's certificate fails, and there
+#: a sample that continues a trial right after one where the relaxation did not end tight (bound
+#: and maximiser further apart than the certificate's gap) gets LITE_STEPS only (its bound matters only where bnb.py's certificate fails, and there
 #: the tree has its own root), except every FULL_EVERY-th such sample in a row. Measured on a
 #: simulated 20 s dyad: the method alone 2.01 s instead of 2.34 s, the same trees; an uneven
 #: tripod the same
@@ -87,7 +87,7 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
                                        POLISH_BELOW if polish else 0.0, logdet,
                                        np.zeros(forces.shape[0], dtype=bool) if follows is None else follows,
-                                       LITE_STEPS, FULL_EVERY)
+                                       LITE_STEPS, FULL_EVERY, CERTIFIED_GAP)
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
