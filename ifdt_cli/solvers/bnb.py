@@ -3,20 +3,20 @@
 For every sample the root relaxation left open, one numba call runs, with no Python per node:
 
 1. **Follow and certify.** The previous sample's optimum is followed to this one (Newton on the
-   KKT system of the balls it touched, _follow), and the relaxation is solved again with valid
+   KKT system of the balls it touched, dropping one it has left, _follow), and the relaxation is solved again with valid
    cuts at that point (tangent_cuts: products of each touched ball's tangent half-space with the
    other balls' half-spaces c_j . z >= 0 and with each other, an RLT strengthening of the Shor
    relaxation). Where those make it tight, the point is proven globally optimal: most open
-   samples of a dyad (measured: 82% of them; the plain relaxation is tight on about a third of its
-   samples). The certificate of one
+   samples of a dyad (measured: 81% of them; the root relaxation is tight on about a quarter of
+   its samples). The certificate of one
    sample, fitted to the next one's KKT multipliers, usually still holds there (_rescale): then a
    sample costs one Cholesky factorisation.
 2. **Certify with cones.** Where the cuts do not close (on a dyad: mostly where all four balls are
    touched), the products of each touched ball's tangent half-space with every other ball whole,
    as second-order cones of multipliers (SOC-RLT, cone_constraints), in the same dual with the
-   cones' own barrier (kernel._solve_sample). They prove most of those samples (measured: the
-   samples that need a tree fall from 12.2% to 5.7% of a 20 s dyad); their certificates are
-   carried from sample to sample like the cuts' (_rescale).
+   cones' own barrier (kernel._solve_sample). They prove most of those samples (measured on a
+   20 s dyad: nine in ten; 2.5% of its samples need a tree); their certificates are carried
+   from sample to sample like the cuts' (_rescale, _carried_bound).
 3. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
    spread of directions (each contact's own force direction, the basis vectors), pushed to the
    boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
