@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .bnb import POOL, _ascend, _ray, _remember, _start_points, live_contacts_of
+from .bnb import POOL, _ascend, _follow, _ray, _remember, _start_points, live_contacts_of
 
 #: two local maxima closer than this fraction of the optimum's length are the same basin
 BASIN_TOL = 1e-3
@@ -107,7 +107,7 @@ def track_basins(blocks, forces, best, restart, exact):
         for p in range(m):
             value += optimum[p] ** 2
         if not exact[k] and value > 0.0:
-            polished, _ = _ascend(blocks, f, live, optimum)
+            polished, _ = _follow(blocks, f, live, optimum)
             if polished > value:
                 value = polished
                 for p in range(m):
@@ -128,7 +128,9 @@ def track_basins(blocks, forces, best, restart, exact):
         if follows:
             _ray(blocks, f, previous, tracked)
             if _distance(tracked, optimum) > NEAR * np.sqrt(value):
-                reached, tracked_kkt = _ascend(blocks, f, live, tracked)
+                for p in range(m):
+                    tracked[p] = previous[p]
+                reached, tracked_kkt = _follow(blocks, f, live, tracked)
                 if tracked_kkt:
                     size = _remember(fresh, size, tracked, reached)
         # the other basins known from the previous sample, and a cold multi-start now and then
