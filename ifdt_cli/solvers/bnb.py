@@ -1193,8 +1193,8 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     Each sample first follows the previous optimum (_follow) and tries the certificate with the
     tangent cuts there (_certificate), then the one with the cones (_cone_certificate; first
     where the previous sample was proven by them, skipped for CONE_RETRY samples after it
-    failed); where neither closes, a full search: local ascents from the root's candidate and
-    every carried maximum (or a spread of directions), then branch and bound.
+    failed); where neither closes, a full search: local ascents from every carried maximum (or
+    the root's candidate and a spread of directions), then branch and bound.
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
@@ -1261,11 +1261,13 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
             out_z[k] = best
             out_bound[k] = max(bound, best_value)
             continue
-        # the full search: ascents from the root's candidate and the other carried maxima (or a
-        # spread of directions), then branch and bound
+        # the full search: ascents from the other carried maxima (or from the root's candidate
+        # and a spread of directions), then branch and bound. With carried maxima the root's
+        # candidate adds nothing (measured on a 100 Hz dyad: its ascents took 0.15 s, and the
+        # trees 34,893 nodes without them, 35,138 with), the less so after lite root steps
         fresh_size = _remember(fresh, 0, best, best_value) if best_value > 0.0 else 0
         starts = pool[1:pool_size].copy() if carried else _start_points(blocks, f, n + 2 * m)
-        for j in range(-1, starts.shape[0]):
+        for j in range(0 if carried else -1, starts.shape[0]):
             if j < 0:
                 point[:] = root_candidate[s]
                 value, _ = _ascend(blocks, f, live, point)
