@@ -3,8 +3,9 @@
 IFDT maximises a convex function over a convex set, so a sample can have several local maxima
 (KKT points: where the local ascent of bnb.py ends), and along a trial the global one can change
 basin while the measured forces move smoothly: f_c and f_m then jump. Each basin's maximum moves
-little from one sample to the next, so the local maxima of the previous sample, polished on this
-one, follow their basins; a cold multi-start at every restart and every REFRESH samples finds
+little from one sample to the next, so the local maxima of the previous sample, followed to this
+one (Newton on their KKT systems, bnb._follow, for the optimum; ascents for the others), follow
+their basins; a cold multi-start at every restart and every REFRESH samples finds
 basins that appear. Only points where the ascent ends at a verified KKT point count as local
 maxima, and two of them are different basins when they differ by more than BASIN_TOL of the
 optimum's length (in normalised null-space coordinates, problem.py).
@@ -121,8 +122,11 @@ def track_basins(blocks, forces, best, restart, exact):
         follows = k > 0 and not restart[k]
         tolerance = BASIN_TOL * np.sqrt(value)
         size = _remember(fresh, 0, optimum, value)
-        # the previous optimum's basin here: where its boundary point is next to this optimum, the
-        # ascent from it would end there (no switch); elsewhere the ascent says where it ends
+        # the previous optimum's basin here: where its boundary point is next to this optimum, it
+        # would be followed there (no switch); elsewhere following it says where it goes. Newton
+        # from the previous optimum, not an ascent from its boundary point, which can slide into
+        # the other basin (measured on a 100 Hz dyad: 94 switches flagged on steps of f_c below
+        # 20% with the ascent, 3 so; 0.21 s instead of 0.67 s)
         reached = 0.0
         tracked_kkt = False
         if follows:
