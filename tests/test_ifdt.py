@@ -206,6 +206,22 @@ def dyad_trial(samples: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
     return forces, layout.contact_positions
 
 
+def certified_dyad(samples: int, seed: int):
+    """A simulated dyad solved by solve_ifdt (every sample certified): forces [N], positions [m],
+    the result, its one group, the group's live contacts and the optima z (normalised)."""
+    from ifdt_cli.solvers.bnb import live_contacts_of
+    from ifdt_cli.solvers.engine import solve_ifdt
+    from ifdt_cli.solvers.problem import split_groups
+
+    forces, positions = dyad_trial(samples, seed=seed)
+    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
+    assert np.all(result.certified)
+    group = split_groups(forces, positions)[0]
+    assert group.index.size == len(forces)
+    z = (result.compensating.reshape(len(forces), -1) @ group.basis) / group.scale[:, None]
+    return forces, positions, result, group, live_contacts_of(group.blocks), z
+
+
 def boundary_maximum_case(rng, n: int, d: int, points: int):
     """A random n-contact case (normalised): blocks, forces, live contacts, a local maximum z
     reached from a random boundary point, and feasible points (boundary points along random rays
@@ -305,17 +321,10 @@ def test_cone_constraints_hold_on_the_whole_feasible_set():
 def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_independent_solves():
     """Where the tangent cuts do not prove a dyad sample's optimum (four balls touched), the
     SOC-RLT cones mostly do, and their bounds hold against an independent multi-start."""
-    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, live_contacts_of, tangent_cuts
-    from ifdt_cli.solvers.engine import solve_ifdt
-    from ifdt_cli.solvers.problem import split_groups
+    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, tangent_cuts
 
-    forces, positions = dyad_trial(2000, seed=1)
-    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
-    assert np.all(result.certified)
-    group = split_groups(forces, positions)[0]
+    forces, positions, result, group, live, z = certified_dyad(2000, seed=1)
     blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
-    live = live_contacts_of(blocks)
-    z = (result.compensating.reshape(len(forces), -1) @ group.basis) / group.scale[:, None]
     left, proven = 0, []
     for k in range(0, len(forces), 4):
         value = z[k] @ z[k]
@@ -340,17 +349,10 @@ def test_follow_tracks_the_optimum_from_sample_to_sample_of_a_dyad():
     """Newton from the previous sample's optimum, dropping a ball the optimum has left, lands on a
     verified local maximum (no polish) for nearly every sample of a dyad, and that point is the
     certified optimum wherever the optimum stays in its basin."""
-    from ifdt_cli.solvers.bnb import _contact_terms, _follow, live_contacts_of
-    from ifdt_cli.solvers.engine import solve_ifdt
-    from ifdt_cli.solvers.problem import split_groups
+    from ifdt_cli.solvers.bnb import _contact_terms, _follow
 
-    forces, positions = dyad_trial(1500, seed=2)
-    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
-    assert np.all(result.certified)
-    group = split_groups(forces, positions)[0]
+    forces, positions, result, group, live, z = certified_dyad(1500, seed=2)
     blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
-    live = live_contacts_of(blocks)
-    z = (result.compensating.reshape(len(forces), -1) @ group.basis) / group.scale[:, None]
     followed, same, kept = 0, 0, 0
     g, v = np.empty(n), np.empty((n, m))
     for k in range(len(forces) - 1):
@@ -372,14 +374,11 @@ def test_lite_root_steps_keep_valid_bounds_and_the_tight_samples():
     """Samples after one where the root relaxation is not tight get a few steps only: their
     bounds still hold against the certified optimum, and a sample after a tight one gets the
     whole path (tight where the whole path is)."""
-    from ifdt_cli.solvers.engine import solve_ifdt
-    from ifdt_cli.solvers.problem import relative_gap, split_groups
+    from ifdt_cli.solvers.problem import relative_gap
     from ifdt_cli.solvers.relaxation import shor_bound
 
-    forces, positions = dyad_trial(800, seed=4)
-    result = solve_ifdt(forces, positions, np.zeros(len(forces), dtype=bool))
-    group = split_groups(forces, positions)[0]
-    optimum = np.sum(result.compensating**2, axis=(1, 2)) / group.scale**2
+    forces, _, _, group, _, z = certified_dyad(800, seed=4)
+    optimum = np.sum(z**2, axis=1)
     follows = np.r_[False, np.ones(len(forces) - 1, dtype=bool)]
     whole = shor_bound(group.blocks, group.forces)
     lite = shor_bound(group.blocks, group.forces, follows=follows)
