@@ -345,6 +345,92 @@ def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_indepe
         assert reference <= bound * group.scale[k] ** 2 * (1 + 1e-7)
 
 
+def _terms(points, factor, sign, lin, const, mu):
+    """sum_k mu_k g_k(z') at each point, g_k from its signed rank factors (the solver's store)."""
+    gram = np.einsum("kpr,kr,kqr->kpq", factor, sign, factor)
+    return (np.einsum("sp,kpq,sq->sk", points, gram, points) - points @ lin.T + const) @ mu
+
+
+def test_directed_cuts_hold_and_carry_the_cones_lagrangian():
+    """The cones of any valid multipliers, as directed cuts at z: every cut is <= 0 at every feasible
+    point and 0 at z, the cuts' multipliers give the cones' Lagrangian at every point, and the
+    cones mapped back from them (_cones_from_cuts) are valid and give it too."""
+    from ifdt_cli.solvers.bnb import (CONES, _cones_from_cuts, _constraint_store, _in_cones, cone_constraints,
+                                      directed_cuts)
+
+    rng = np.random.default_rng(12)
+    made = 0
+    for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
+        blocks, f, live, z, points = boundary_maximum_case(rng, n, d, 300)
+        m = blocks.shape[2]
+        capacity = n + CONES * (d + 1)
+        factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
+        cones, owner = np.full(capacity, -1), np.full(capacity, -1)
+        count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
+        if count == n:
+            continue
+        width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
+        cone_mu = np.zeros(capacity)
+        cone_mu[:n] = rng.uniform(0.1, 1.0, n)
+        for head in np.flatnonzero(cones[:count] == np.arange(count)):
+            w = rng.normal(size=d) * (rng.uniform() > 0.2)          # some cones with w = 0
+            cone_mu[head:head + d + 1] = np.r_[np.linalg.norm(w) * rng.uniform(1.0, 1.5) + 0.1 * (w @ w == 0), w]
+        store = (np.zeros((CONES + n, m, 2)), np.zeros((CONES + n, m)), np.zeros(CONES + n))
+        pairs = np.zeros((CONES + n, 2), dtype=np.int64)
+        directions, mu = np.zeros((CONES, d)), np.zeros(n + CONES + n)
+        pieces, ncut = directed_cuts(blocks, f, live, z, cone_mu, *store, pairs, directions, mu)
+        made += pieces
+        signs = np.tile([1.0, -1.0], (ncut, 1))
+        cut_values = _terms(points, store[0][:ncut], signs, store[1][:ncut], store[2][:ncut], np.eye(ncut))
+        assert np.all(cut_values <= 1e-12)
+        assert np.allclose(_terms(z[None], store[0][:ncut], signs, store[1][:ncut], store[2][:ncut], np.eye(ncut)),
+                           0.0, atol=1e-9)
+        assert np.all(mu[:n + ncut] >= 0.0)
+        wide = np.r_[points, rng.normal(size=(50, m))]                  # the identity holds everywhere
+        by_cones = _terms(wide, factor[n:count], (sign[:count] * width)[n:count], lin[n:count], const[n:count],
+                          cone_mu[n:count])
+        by_cuts = _terms(wide, store[0][:ncut], signs, store[1][:ncut], store[2][:ncut], mu[n:n + ncut])
+        assert np.allclose(by_cuts, by_cones, rtol=1e-9, atol=1e-9)
+        back = np.zeros(capacity)
+        _cones_from_cuts(f, pairs, pieces, ncut, directions, mu, back)
+        assert _in_cones(back, cones, count)
+        again = _terms(wide, factor[n:count], (sign[:count] * width)[n:count], lin[n:count], const[n:count], back[n:count])
+        assert np.allclose(again, by_cones, rtol=1e-9, atol=1e-9)
+    assert made > 0
+
+
+def test_previous_cones_as_directed_cuts_prove_most_next_samples_against_independent_solves():
+    """Along a dyad, where the cones prove a sample, the next one is mostly proven by those cones
+    as directed cuts (_directed_certificate), and those bounds hold against a multi-start."""
+    from ifdt_cli.solvers.bnb import CONES, _cone_certificate, _directed_certificate, _tangent_planes
+
+    forces, positions, result, group, live, z = certified_dyad(2000, seed=1)
+    blocks, n, d, m = group.blocks, *group.blocks.shape
+    work = (np.zeros((CONES + n, m, 2)), np.zeros((CONES + n, m)), np.zeros(CONES + n),
+            np.zeros((CONES + n, 2), dtype=np.int64), np.zeros((CONES, d)), np.zeros(n + CONES + n))
+    touched, other = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+    offset, normal = np.zeros(n), np.zeros((n, m))
+    tried, proven = 0, []
+    for k in range(0, len(forces) - 1, 3):
+        value, following = z[k] @ z[k], z[k + 1] @ z[k + 1]
+        cone_mu = np.zeros(n + CONES * (d + 1))
+        if not _cone_certificate(blocks, group.forces[k], live, z[k], value, cone_mu, False, 1e-6) <= value * (1 + 1e-6):
+            continue
+        _tangent_planes(blocks, group.forces[k], live, z[k], touched, offset, normal)
+        _tangent_planes(blocks, group.forces[k + 1], live, z[k + 1], other, offset, normal)
+        if not np.array_equal(touched, other):
+            continue
+        tried += 1
+        bound = _directed_certificate(blocks, group.forces[k + 1], live, z[k + 1], following, cone_mu, work, 1e-6)
+        assert bound >= following * (1 - 1e-9)
+        if bound <= following * (1 + 1e-6):
+            proven.append((k + 1, bound))
+    assert tried > 10 and len(proven) > 0.7 * tried
+    for k, bound in proven[::max(1, len(proven) // 6)]:
+        reference = multistart_ifdt(forces[k], positions, starts=20, seed=k)
+        assert reference <= bound * group.scale[k] ** 2 * (1 + 1e-7)
+
+
 def test_follow_tracks_the_optimum_from_sample_to_sample_of_a_dyad():
     """Newton from the previous sample's optimum, dropping a ball the optimum has left, lands on a
     verified local maximum (no polish) for nearly every sample of a dyad, and that point is the

@@ -113,6 +113,12 @@ ASCENT_ROUNDS = 40
 
 
 @njit(cache=True, error_model="numpy")
+def _closes(bound, value, gap):
+    """Whether a bound proves value within the relative gap (an infinite bound never does)."""
+    return np.isfinite(bound) and bound - value <= gap * max(bound, 1e-12)
+
+
+@njit(cache=True, error_model="numpy")
 def live_contacts_of(blocks):
     """Contacts whose block A_i is not zero (a zero-force contact's is): those that constrain z."""
     n, d, m = blocks.shape
@@ -818,7 +824,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     ends = np.empty(2)
     while size > 0 and spent < nodes and used + 3 <= capacity:
         top = keys[0]
-        if top - best_value <= gap * max(top, 1e-12):
+        if _closes(top, best_value, gap):
             break
         top, parent, size = _heap_pop(keys, items, size)
         if top <= best_value * (1.0 + PRUNE_SHARE * gap):
@@ -1182,6 +1188,122 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
 
 
 @njit(cache=True, error_model="numpy")
+def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_const, pairs, directions, mu):
+    """An earlier sample's SOC-RLT certificate (cone_mu, for the cones of the same touched balls,
+    cone_constraints) as plain cuts at z, with the cones' directions held fixed: a dual of
+    N + pairs + touched multipliers instead of N + pairs (d + 1), on which a Newton step is about
+    six times cheaper. Returns the count of cuts; mu gets multipliers with the same Lagrangian as
+    cone_mu at z (_certificate starts from them), directions the unit w of each pair.
+
+    The cone of (i, j) with multipliers (lam, w) adds -t_i(z') (lam r_j - w . u_j(z')) to the
+    Lagrangian. With w = |w| w_hat that is |w| times the cut -t_i (r_j - w_hat . u_j) <= 0 (the
+    product of t_i >= 0 with ball j's tangent half-space whose normal is w_hat) plus
+    (lam - |w|) r_j times -t_i <= 0, the tangent half-space itself (a product with 1). Valid on
+    the feasible set whatever w_hat, so every bound from them is valid."""
+    n, d, m = blocks.shape
+    touched = np.zeros(n, dtype=np.bool_)
+    offset, normal = np.zeros(n), np.zeros((n, m))
+    _tangent_planes(blocks, forces, live, z, touched, offset, normal)
+    spare = np.zeros(n)                 # sum_j (lam - |w|) r_j of each touched ball's cones
+    u = np.empty(d)
+    count = 0
+    for i in range(n):
+        mu[i] = cone_mu[i]
+        for j in range(n):
+            if not touched[i] or j == i or not live[j] or count == CONES:
+                continue
+            head = n + count * (d + 1)
+            size = 0.0
+            for c in range(d):
+                size += cone_mu[head + 1 + c] ** 2
+            size = np.sqrt(size)
+            radius = 0.0
+            for c in range(d):
+                radius += forces[j, c] ** 2
+            radius = 0.5 * np.sqrt(radius)
+            if size > 0.0:
+                for c in range(d):
+                    directions[count, c] = cone_mu[head + 1 + c] / size
+            else:                       # no direction carried: ball j's outward normal at A_j z
+                _contact_force(blocks, j, z, u)
+                length = 0.0
+                for c in range(d):
+                    u[c] -= 0.5 * forces[j, c]
+                    length += u[c] ** 2
+                for c in range(d):
+                    directions[count, c] = u[c] / np.sqrt(length) if length > 0.0 else (1.0 if c == 0 else 0.0)
+            # the second factor r_j - w_hat . (A_j z' - f_j/2) = b0 + b . z'
+            b0 = radius
+            for c in range(d):
+                b0 += 0.5 * directions[count, c] * forces[j, c]
+            for p in range(m):
+                b = 0.0
+                for c in range(d):
+                    b -= blocks[j, c, p] * directions[count, c]
+                cut_factor[count, p, 0] = 0.5 * (normal[i, p] - b)
+                cut_factor[count, p, 1] = 0.5 * (normal[i, p] + b)
+                cut_lin[count, p] = offset[i] * b + b0 * normal[i, p]
+            cut_const[count] = -offset[i] * b0
+            pairs[count, 0], pairs[count, 1] = i, j
+            mu[n + count] = size
+            spare[i] += max(cone_mu[head] - size, 0.0) * radius
+            count += 1
+    pieces = count
+    for i in range(n):
+        if not touched[i]:
+            continue
+        for p in range(m):           # -t_i <= 0: the product of t_i with 1
+            cut_factor[count, p, 0] = 0.5 * normal[i, p]
+            cut_factor[count, p, 1] = 0.5 * normal[i, p]
+            cut_lin[count, p] = normal[i, p]
+        cut_const[count] = -offset[i]
+        pairs[count, 0], pairs[count, 1] = i, -1
+        mu[n + count] = spare[i]
+        count += 1
+    return pieces, count
+
+
+@njit(cache=True, error_model="numpy")
+def _cones_from_cuts(forces, pairs, pieces, count, directions, mu, cone_mu):
+    """The cone multipliers with the Lagrangian of the directed cuts' mu (directed_cuts): w =
+    mu_cut w_hat, and each touched ball's t_i multiplier shared out over its cones' lam."""
+    n, d = forces.shape
+    cones_of = np.zeros(n)
+    for c in range(pieces):
+        cones_of[pairs[c, 0]] += 1.0
+    for i in range(n):
+        cone_mu[i] = mu[i]
+    for c in range(pieces):
+        i, j = pairs[c, 0], pairs[c, 1]
+        own = 0.0
+        for k in range(pieces, count):
+            if pairs[k, 0] == i:
+                own = mu[n + k]
+        radius = 0.0
+        for a in range(d):
+            radius += forces[j, a] ** 2
+        radius = 0.5 * np.sqrt(radius)
+        head = n + c * (d + 1)
+        cone_mu[head] = mu[n + c] + (own / (cones_of[i] * radius) if radius > 0.0 else 0.0)
+        for a in range(d):
+            cone_mu[head + 1 + a] = mu[n + c] * directions[c, a]
+
+
+@njit(cache=True, error_model="numpy")
+def _directed_certificate(blocks, forces, live, z, value, cone_mu, work, gap):
+    """The certificate with the cones of cone_mu as directed cuts at z (directed_cuts, then
+    _certificate warm from their multipliers); where it proves z, cone_mu gets its multipliers
+    as cones. work: the cuts' store, pairs, directions and multipliers. Returns the bound."""
+    cut_factor, cut_lin, cut_const, pairs, directions, mu = work
+    pieces, count = directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_const, pairs, directions,
+                                  mu)
+    proof = _certificate(blocks, forces, live, z, value, (cut_factor, cut_lin, cut_const), count, pairs, mu, True, gap)
+    if _closes(proof, value, gap):
+        _cones_from_cuts(forces, pairs, pieces, count, directions, mu, cone_mu)
+    return proof
+
+
+@njit(cache=True, error_model="numpy")
 def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, nodes, gap):
     """Certify the open samples of one group, in order.
 
@@ -1214,6 +1336,8 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     last_ncut = -1
     cut_mu = np.zeros(n + CUTS)
     cone_mu = np.zeros(n + CONES * (d + 1))
+    directed = (np.zeros((CONES + n, m, 2)), np.zeros((CONES + n, m)), np.zeros(CONES + n),
+                np.zeros((CONES + n, 2), dtype=np.int64), np.zeros((CONES, d)), np.zeros(n + CONES + n))
     touched = np.zeros(n, dtype=np.bool_)
     cone_touched = np.zeros(n, dtype=np.bool_)
     offset, normal = np.zeros(n), np.zeros((n, m))
@@ -1230,10 +1354,11 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
         best_value, _ = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
         bound = root_bound[s]
         # the cones cost more than the cuts: they come first only after a sample they proved
+        cones_first = carry[k] and by_cones
         for stage in range(2 if best_value > 0.0 else 0):
-            if bound - best_value <= gap * max(bound, 1e-12):
+            if _closes(bound, best_value, gap):
                 break
-            if (stage == 0) != (carry[k] and by_cones):
+            if (stage == 0) != cones_first:
                 ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, cut_const, pairs)
                 reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
                 bound = min(bound, _certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin, cut_const),
@@ -1244,18 +1369,30 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
             else:
                 _tangent_planes(blocks, f, live, best, touched, offset, normal)
                 same = carry[k] and np.all(touched == cone_touched)
-                if same and cone_skip > 0:
-                    cone_skip -= 1
-                    continue
                 reuse = same and cone_ready
-                proof = _cone_certificate(blocks, f, live, best, best_value, cone_mu, reuse, gap)
-                if proof - best_value > gap * max(proof, 1e-12):
-                    cone_skip = CONE_RETRY
+                # after the cones failed, the next CONE_RETRY samples try only the cheap directed cuts
+                skip = same and cone_skip > 0
+                cone_skip -= 1 if skip else 0
+                if skip and not reuse:
+                    continue
+                # first the previous cones as cuts in their directions (a smaller dual)
+                proof = _directed_certificate(blocks, f, live, best, best_value, cone_mu, directed, gap) if reuse \
+                    else np.inf
+                proven = _closes(proof, best_value, gap)
+                if skip and not proven:
+                    bound = min(bound, proof)
+                    continue
+                if not proven:
+                    proof = min(proof, _cone_certificate(blocks, f, live, best, best_value, cone_mu, reuse, gap))
+                    proven = _closes(proof, best_value, gap)
+                cone_skip = 0 if proven else (cone_skip if skip else CONE_RETRY)
                 bound = min(bound, proof)
                 cone_touched[:] = touched
                 cone_ready = np.isfinite(proof) and np.all(np.isfinite(cone_mu))
-                by_cones = proof - best_value <= gap * max(proof, 1e-12)
-        if bound - best_value <= gap * max(bound, 1e-12):
+                by_cones = proven
+                if not proven:
+                    break        # the cones hold every tangent cut: where they fail, so do the cuts
+        if _closes(bound, best_value, gap):
             pool[0] = best
             pool_size = max(pool_size, 1)
             out_z[k] = best
@@ -1287,10 +1424,10 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 for p in range(m):
                     best[p] = point[p]
         spent = 0
-        if bound - best_value > gap * max(bound, 1e-12):
+        if not _closes(bound, best_value, gap):
             best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
                                                                     (nodes + 1) // 2, gap, fresh, fresh_size)
-            if bound - best_value > gap * max(bound, 1e-12) and nodes > spent:
+            if not _closes(bound, best_value, gap) and nodes > spent:
                 # the early cuts can shape a tree that does not close: the rest of the budget
                 # goes to a tree without them
                 best_value, again, more, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
