@@ -16,7 +16,9 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    as second-order cones of multipliers (SOC-RLT, cone_constraints), in the same dual with the
    cones' own barrier (kernel._solve_sample). They prove most of those samples (measured on a
    20 s dyad: nine in ten; 2.5% of its samples need a tree); their certificates are carried
-   from sample to sample like the cuts' (_rescale, _carried_bound).
+   from sample to sample like the cuts', as plain cuts in the cones' directions first
+   (directed_cuts: the same Lagrangian with 20 multipliers instead of 52), the full cone path
+   only where those do not close (it finds new directions).
 3. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
    spread of directions (each contact's own force direction, the basis vectors), pushed to the
    boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
@@ -87,9 +89,11 @@ CERT_STEPS = 15
 CONES, CONE_START = 12, 0.3
 CONE_TAU_COLD, CONE_TAU_WARM, CONE_TAU_FACTOR, CONE_STEPS = 1.0, 1e-4, 0.3, 40
 #: after the cones fail on a sample (two local maxima compete, typically for a run of samples),
-#: they are skipped on the next CONE_RETRY with the same balls touched. Measured on the dyad
-#: (method alone, one run): 0 -> 3.93 s (5.2% of the samples to a tree), 3 -> 3.63 s (5.7%),
-#: 8 -> 3.71 s (6.2%), 30 -> 3.83 s (7.3%)
+#: the next CONE_RETRY with the same balls touched try only the directed cuts (directed_cuts),
+#: not the full cone path. Measured on a dyad before the directed cuts (method alone, one run):
+#: 0 -> 3.93 s (5.2% of the samples to a tree), 3 -> 3.63 s (5.7%), 8 -> 3.71 s (6.2%), 30 ->
+#: 3.83 s (7.3%). On the 100 Hz dyad of 10 kg, trying the directed cuts there cut the samples
+#: that need a tree from 5.1% to 4.1%
 CONE_RETRY = 3
 #: a node back on its path at barrier weight <= SPLIT_TAU whose bound, less twice the barrier's
 #: gap, is still above the best point cannot be pruned: it is cut at once, in the first
@@ -1191,9 +1195,10 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
 def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_const, pairs, directions, mu):
     """An earlier sample's SOC-RLT certificate (cone_mu, for the cones of the same touched balls,
     cone_constraints) as plain cuts at z, with the cones' directions held fixed: a dual of
-    N + pairs + touched multipliers instead of N + pairs (d + 1), on which a Newton step is about
-    six times cheaper. Returns the count of cuts; mu gets multipliers with the same Lagrangian as
-    cone_mu at z (_certificate starts from them), directions the unit w of each pair.
+    N + pairs + touched multipliers instead of N + pairs (d + 1) (measured on a 100 Hz dyad: a
+    warm certificate in about 140 us instead of 750 us). Returns (products, count): the products
+    come first, then one t_i >= 0 per touched ball; mu gets multipliers with the same Lagrangian
+    as cone_mu at z (_certificate starts from them), directions the unit w of each product.
 
     The cone of (i, j) with multipliers (lam, w) adds -t_i(z') (lam r_j - w . u_j(z')) to the
     Lagrangian. With w = |w| w_hat that is |w| times the cut -t_i (r_j - w_hat . u_j) <= 0 (the
@@ -1313,10 +1318,11 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     root_candidate (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
 
     Each sample first follows the previous optimum (_follow) and tries the certificate with the
-    tangent cuts there (_certificate), then the one with the cones (_cone_certificate; first
-    where the previous sample was proven by them, skipped for CONE_RETRY samples after it
-    failed); where neither closes, a full search: local ascents from every carried maximum (or
-    the root's candidate and a spread of directions), then branch and bound.
+    tangent cuts there (_certificate), then the one with the cones (first where the previous
+    sample was proven by them): the previous cones as directed cuts (_directed_certificate),
+    then the full cone path (_cone_certificate; not for CONE_RETRY samples after it failed);
+    where none closes, a full search: local ascents from every carried maximum (or the root's
+    candidate and a spread of directions), then branch and bound.
     """
     n, d, m = blocks.shape
     k_open = open_index.shape[0]
