@@ -288,22 +288,30 @@ def test_dyad_trajectory_certified_by_cuts_against_independent_solves():
         assert objective[k] >= reference * (1 - 1e-6)
 
 
+def cone_case(blocks, f, live, z):
+    """The SOC-RLT cone constraints at z (cone_constraints): (factors, signs with the unused
+    factor columns zeroed, linear terms, constants) of the count constraints, the cone heads
+    (capacity,) and the count."""
+    from ifdt_cli.solvers.bnb import CONES, _constraint_store, cone_constraints
+
+    n, d, m = blocks.shape
+    capacity = n + CONES * (d + 1)
+    factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
+    cones, owner = np.full(capacity, -1), np.full(capacity, -1)
+    count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
+    width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
+    return (factor[:count], sign[:count] * width, lin[:count], const[:count]), cones, count
+
+
 def test_cone_constraints_hold_on_the_whole_feasible_set():
     """Every SOC-RLT cone, with any multipliers lam >= |w|, adds a term <= 0 at every feasible
     point, and 0 at the point it was made at."""
-    from ifdt_cli.solvers.bnb import CONES, _constraint_store, cone_constraints
-
     rng = np.random.default_rng(8)
     made = 0
     for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
         blocks, f, live, z, points = boundary_maximum_case(rng, n, d, 300)
-        m = blocks.shape[2]
-        capacity = n + CONES * (d + 1)
-        factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
-        cones, owner = np.full(capacity, -1), np.full(capacity, -1)
-        count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
-        width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
-        gram = np.einsum("kpr,kr,kqr->kpq", factor[:count], sign[:count] * width, factor[:count])
+        (factor, sign, lin, const), cones, count = cone_case(blocks, f, live, z)
+        gram = np.einsum("kpr,kr,kqr->kpq", factor, sign, factor)
         for head in np.flatnonzero(cones[:count] == np.arange(count)):
             members = np.arange(head, head + d + 1)
             made += 1
@@ -355,21 +363,17 @@ def test_directed_cuts_hold_and_carry_the_cones_lagrangian():
     """The cones of any valid multipliers, as directed cuts at z: every cut is <= 0 at every feasible
     point and 0 at z, the cuts' multipliers give the cones' Lagrangian at every point, and the
     cones mapped back from them (_cones_from_cuts) are valid and give it too."""
-    from ifdt_cli.solvers.bnb import (CONES, _cones_from_cuts, _constraint_store, _in_cones, cone_constraints,
-                                      directed_cuts)
+    from ifdt_cli.solvers.bnb import CONES, _cones_from_cuts, _in_cones, directed_cuts
 
     rng = np.random.default_rng(12)
     made = 0
     for n, d in [(3, 3), (4, 3), (4, 2), (5, 3)]:
         blocks, f, live, z, points = boundary_maximum_case(rng, n, d, 300)
         m = blocks.shape[2]
-        capacity = n + CONES * (d + 1)
-        factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
-        cones, owner = np.full(capacity, -1), np.full(capacity, -1)
-        count = cone_constraints(blocks, f, live, z, factor, sign, rank, lin, const, flags, cones, owner)
+        (factor, sign, lin, const), cones, count = cone_case(blocks, f, live, z)
         if count == n:
             continue
-        width = np.arange(factor.shape[2])[None, :] < rank[:count, None]
+        capacity = n + CONES * (d + 1)
         cone_mu = np.zeros(capacity)
         cone_mu[:n] = rng.uniform(0.1, 1.0, n)
         for head in np.flatnonzero(cones[:count] == np.arange(count)):
@@ -387,14 +391,13 @@ def test_directed_cuts_hold_and_carry_the_cones_lagrangian():
                            0.0, atol=1e-9)
         assert np.all(mu[:n + ncut] >= 0.0)
         wide = np.r_[points, rng.normal(size=(50, m))]                  # the identity holds everywhere
-        by_cones = _terms(wide, factor[n:count], (sign[:count] * width)[n:count], lin[n:count], const[n:count],
-                          cone_mu[n:count])
+        by_cones = _terms(wide, factor[n:], sign[n:], lin[n:], const[n:], cone_mu[n:count])
         by_cuts = _terms(wide, store[0][:ncut], signs, store[1][:ncut], store[2][:ncut], mu[n:n + ncut])
         assert np.allclose(by_cuts, by_cones, rtol=1e-9, atol=1e-9)
         back = np.zeros(capacity)
         _cones_from_cuts(f, pairs, pieces, ncut, directions, mu, back)
         assert _in_cones(back, cones, count)
-        again = _terms(wide, factor[n:count], (sign[:count] * width)[n:count], lin[n:count], const[n:count], back[n:count])
+        again = _terms(wide, factor[n:], sign[n:], lin[n:], const[n:], back[n:count])
         assert np.allclose(again, by_cones, rtol=1e-9, atol=1e-9)
     assert made > 0
 
