@@ -721,6 +721,27 @@ def _tangent_planes(blocks, forces, live, z, touched, offset, normal):
 
 
 @njit(cache=True, error_model="numpy")
+def _store_product(a0, a, b0, b, k, cut_factor, cut_lin, cut_const):
+    """Cut k: -(a0 + a . z')(b0 + b . z') <= 0, the product of two half-spaces valid on the
+    feasible set, as G = -(a b^T + b a^T)/2 by its signed rank factors (a - b)/2 (+) and
+    (a + b)/2 (-), linear term a0 b + b0 a and constant -a0 b0."""
+    for p in range(a.shape[0]):
+        cut_factor[k, p, 0] = 0.5 * (a[p] - b[p])
+        cut_factor[k, p, 1] = 0.5 * (a[p] + b[p])
+        cut_lin[k, p] = a0 * b[p] + b0 * a[p]
+    cut_const[k] = -a0 * b0
+
+
+@njit(cache=True, error_model="numpy")
+def _ball_radius(forces, j):
+    """r_j = |f_j|/2: the radius of contact j's ball |A_j z - f_j/2| <= r_j (normalised)."""
+    radius = 0.0
+    for c in range(forces.shape[1]):
+        radius += forces[j, c] ** 2
+    return 0.5 * np.sqrt(radius)
+
+
+@njit(cache=True, error_model="numpy")
 def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs):
     """Valid quadratic constraints that tighten the Shor relaxation near z, a boundary point.
 
@@ -742,6 +763,7 @@ def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs)
     normal = np.zeros((n, m))          # a_i = -A_i^T w_i: t_i(z') = offset_i + a_i . z'
     offset = np.zeros(n)
     _tangent_planes(blocks, forces, live, z, touched, offset, normal)
+    second = np.empty(m)
     # (i, j): t_i (c_j . z); (i, n + k): t_i t_k, both touched (0 at z with a zero gradient)
     for i in range(n):
         for j in range(n + n):
@@ -751,16 +773,13 @@ def tangent_cuts(blocks, forces, live, z, cut_factor, cut_lin, cut_const, pairs)
             if not touched[i] or j == i or (j < n and not live[j]) or (j >= n and not (k > i and touched[k])):
                 continue
             pairs[count, 0], pairs[count, 1] = i, j
-            b0 = offset[k] if j >= n else 0.0
             for p in range(m):
-                b = normal[k, p] if j >= n else 0.0
+                second[p] = normal[k, p] if j >= n else 0.0
                 if j < n:
                     for c in range(d):
-                        b += blocks[j, c, p] * forces[j, c]
-                cut_factor[count, p, 0] = 0.5 * (normal[i, p] - b)
-                cut_factor[count, p, 1] = 0.5 * (normal[i, p] + b)
-                cut_lin[count, p] = offset[i] * b + b0 * normal[i, p]
-            cut_const[count] = -offset[i] * b0
+                        second[p] += blocks[j, c, p] * forces[j, c]
+            _store_product(offset[i], normal[i], offset[k] if j >= n else 0.0, second, count, cut_factor, cut_lin,
+                           cut_const)
             count += 1
     return count
 
@@ -1071,10 +1090,7 @@ def cone_constraints(blocks, forces, live, z, factor, sign, rank, lin, const, fl
             if not touched[i] or j == i or not live[j] or pairs == CONES:
                 continue
             pairs += 1
-            radius = 0.0
-            for c in range(d):
-                radius += forces[j, c] ** 2
-            radius = 0.5 * np.sqrt(radius)
+            radius = _ball_radius(forces, j)
             head = count
             for c in range(d + 1):
                 k = count
@@ -1211,6 +1227,7 @@ def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_con
     _tangent_planes(blocks, forces, live, z, touched, offset, normal)
     spare = np.zeros(n)                 # sum_j (lam - |w|) r_j of each touched ball's cones
     u = np.empty(d)
+    second = np.zeros(m)
     count = 0
     for i in range(n):
         mu[i] = cone_mu[i]
@@ -1222,10 +1239,7 @@ def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_con
             for c in range(d):
                 size += cone_mu[head + 1 + c] ** 2
             size = np.sqrt(size)
-            radius = 0.0
-            for c in range(d):
-                radius += forces[j, c] ** 2
-            radius = 0.5 * np.sqrt(radius)
+            radius = _ball_radius(forces, j)
             if size > 0.0:
                 for c in range(d):
                     directions[count, c] = cone_mu[head + 1 + c] / size
@@ -1242,13 +1256,10 @@ def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_con
             for c in range(d):
                 b0 += 0.5 * directions[count, c] * forces[j, c]
             for p in range(m):
-                b = 0.0
+                second[p] = 0.0
                 for c in range(d):
-                    b -= blocks[j, c, p] * directions[count, c]
-                cut_factor[count, p, 0] = 0.5 * (normal[i, p] - b)
-                cut_factor[count, p, 1] = 0.5 * (normal[i, p] + b)
-                cut_lin[count, p] = offset[i] * b + b0 * normal[i, p]
-            cut_const[count] = -offset[i] * b0
+                    second[p] -= blocks[j, c, p] * directions[count, c]
+            _store_product(offset[i], normal[i], b0, second, count, cut_factor, cut_lin, cut_const)
             pairs[count, 0], pairs[count, 1] = i, j
             mu[n + count] = size
             spare[i] += max(cone_mu[head] - size, 0.0) * radius
@@ -1257,11 +1268,8 @@ def directed_cuts(blocks, forces, live, z, cone_mu, cut_factor, cut_lin, cut_con
     for i in range(n):
         if not touched[i]:
             continue
-        for p in range(m):           # -t_i <= 0: the product of t_i with 1
-            cut_factor[count, p, 0] = 0.5 * normal[i, p]
-            cut_factor[count, p, 1] = 0.5 * normal[i, p]
-            cut_lin[count, p] = normal[i, p]
-        cut_const[count] = -offset[i]
+        second[:] = 0.0              # -t_i <= 0: the product of t_i with 1
+        _store_product(offset[i], normal[i], 1.0, second, count, cut_factor, cut_lin, cut_const)
         pairs[count, 0], pairs[count, 1] = i, -1
         mu[n + count] = spare[i]
         count += 1
@@ -1274,22 +1282,18 @@ def _cones_from_cuts(forces, pairs, pieces, count, directions, mu, cone_mu):
     mu_cut w_hat, and each touched ball's t_i multiplier shared out over its cones' lam."""
     n, d = forces.shape
     cones_of = np.zeros(n)
+    own = np.zeros(n)                   # each touched ball's multiplier of -t_i <= 0
     for c in range(pieces):
         cones_of[pairs[c, 0]] += 1.0
+    for k in range(pieces, count):
+        own[pairs[k, 0]] = mu[n + k]
     for i in range(n):
         cone_mu[i] = mu[i]
     for c in range(pieces):
         i, j = pairs[c, 0], pairs[c, 1]
-        own = 0.0
-        for k in range(pieces, count):
-            if pairs[k, 0] == i:
-                own = mu[n + k]
-        radius = 0.0
-        for a in range(d):
-            radius += forces[j, a] ** 2
-        radius = 0.5 * np.sqrt(radius)
+        radius = _ball_radius(forces, j)
         head = n + c * (d + 1)
-        cone_mu[head] = mu[n + c] + (own / (cones_of[i] * radius) if radius > 0.0 else 0.0)
+        cone_mu[head] = mu[n + c] + (own[i] / (cones_of[i] * radius) if radius > 0.0 else 0.0)
         for a in range(d):
             cone_mu[head + 1 + a] = mu[n + c] * directions[c, a]
 
@@ -1378,7 +1382,8 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 reuse = same and cone_ready
                 # after the cones failed, the next CONE_RETRY samples try only the cheap directed cuts
                 skip = same and cone_skip > 0
-                cone_skip -= 1 if skip else 0
+                if skip:
+                    cone_skip -= 1
                 if skip and not reuse:
                     continue
                 # first the previous cones as cuts in their directions (a smaller dual)
@@ -1397,7 +1402,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 cone_ready = np.isfinite(proof) and np.all(np.isfinite(cone_mu))
                 by_cones = proven
                 if not proven:
-                    break        # the cones hold every tangent cut: where they fail, so do the cuts
+                    break   # the cones hold every tangent cut (all pairs fit in CONES on 4 pads): so do the cuts
         if _closes(bound, best_value, gap):
             pool[0] = best
             pool_size = max(pool_size, 1)
