@@ -80,15 +80,16 @@ def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target
               options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter,
               max_chunk_mb: int) -> list:
     """Decompose the logs; a RunSummary or a Failure per log, in order."""
-    from .parallel import default_jobs, local_executor, run_batch, run_on_dask
+    from .parallel import default_jobs, local_executor, run_batch, run_on_dask, threads_per_log
     from .pipeline import RunPlan
 
+    jobs = jobs or default_jobs()
     plan = RunPlan(method=method, layout=layout, options=options, rate_hz=rate, output_dir=target.folder,
-                   max_chunk_bytes=max_chunk_mb * MIB)
+                   max_chunk_bytes=max_chunk_mb * MIB, threads=1 if dask_scheduler else threads_per_log(jobs, len(paths)))
     outputs = [target.file] if target.file is not None else None
     if dask_scheduler:
         return run_on_dask(dask_scheduler, paths, plan, outputs=outputs, progress=reporter)
-    with local_executor(jobs or default_jobs(), len(paths)) as executor:
+    with local_executor(jobs, len(paths)) as executor:
         return run_batch(paths, plan, executor, outputs=outputs, progress=reporter, on_total=reporter.set_total)
 
 
@@ -133,7 +134,8 @@ def decompose(
     mu: MuOption = None,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Also write <result>.png beside each result.")] = False,
     jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, show_default=False, metavar="N",
-                                             help="Parallel processes. Default: the number of cores.")] = None,
+                                             help="Cores to use: logs run in parallel processes, the chunks of a "
+                                                  "single log in parallel threads. Default: the number of cores.")] = None,
     dask_scheduler: Annotated[str | None, typer.Option(
         "--dask-scheduler", show_default=False, metavar="ADDRESS",
         help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log.")] = None,

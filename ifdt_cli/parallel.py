@@ -144,6 +144,13 @@ def _context():
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 
 
+def threads_per_log(jobs: int, logs: int) -> int:
+    """The threads each log's chunks get when ``jobs`` cores share ``logs`` logs: the cores the
+    processes of :func:`local_executor` leave over (one log and 2 jobs: 2 threads)."""
+    processes = min(jobs, logs) if jobs > 1 and logs > 1 else 1
+    return max(1, jobs // processes)
+
+
 @contextmanager
 def local_executor(jobs: int, logs: int) -> Iterator[Executor | None]:
     """A pool of ``jobs`` processes for ``logs`` logs, or None (run here) when one would do.

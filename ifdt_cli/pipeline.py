@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Mapping
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -60,7 +61,9 @@ class RunPlan:
     log's own (embedded, else sidecar); options: method option overrides by name (None = unset);
     rate_hz: resample at this rate [Hz], None for the first pad's clock; output_dir: where
     results go, None for beside each log; block_readings: readings read per block (memory);
-    max_chunk_bytes: the largest MCAP chunk decompressed [bytes, uncompressed] (memory).
+    max_chunk_bytes: the largest MCAP chunk decompressed [bytes, uncompressed] (memory);
+    threads: chunks of a log decomposed at once, in threads of this process, where the method
+    allows it (:meth:`Method.concurrent`); the results are the same for any number.
     """
 
     method: str = "ifdt"
@@ -70,6 +73,7 @@ class RunPlan:
     output_dir: Path | None = None
     block_readings: int = BLOCK_READINGS
     max_chunk_bytes: int = MAX_CHUNK_BYTES
+    threads: int = 1
 
     def output_for(self, log: str | Path) -> Path:
         """The results file of a log: `<stem>.ifdt.parquet` beside it or in output_dir."""
@@ -301,6 +305,57 @@ class _Tally:
         return {s: self.statuses[s] for s in STATUSES if s in self.statuses}
 
 
+def _samples_by_chunk(trial: TrialStream) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """A trial's samples as (t [ns], forces (S, N, d) [N, object frame]) of CHUNK samples each,
+    whatever the size of the blocks read, the rest last; an empty trial gives one empty chunk."""
+    held_t: list[np.ndarray] = []
+    held_f: list[np.ndarray] = []
+    held = 0
+    given = False
+    for t, forces in trial.chunks():
+        held_t.append(t)
+        held_f.append(forces)
+        held += t.size
+        if held < CHUNK:
+            continue
+        t_all, f_all = np.concatenate(held_t), np.concatenate(held_f)
+        cut = held // CHUNK * CHUNK
+        for k in range(0, cut, CHUNK):
+            yield t_all[k:k + CHUNK], f_all[k:k + CHUNK]
+            given = True
+        held_t, held_f, held = [t_all[cut:]], [f_all[cut:]], held - cut
+    if held or not given:
+        yield (np.concatenate(held_t) if held_t else np.empty(0, np.int64),
+               np.concatenate(held_f) if held_f else np.empty((0, len(trial.layout.pad_ids), trial.layout.dims)))
+
+
+def _decomposed(chunks: Iterator[tuple[np.ndarray, np.ndarray]], solve: Callable[[np.ndarray], Decomposition],
+                threads: int) -> Iterator[tuple[np.ndarray, Decomposition]]:
+    """(t, solve(forces)) per chunk, in order. With threads > 1 up to that many chunks are solved
+    at once while the next is read; the chunks do not depend on each other (each starts cold)."""
+    if threads <= 1:
+        for t, forces in chunks:
+            yield t, solve(forces)
+        return
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ifdt-chunk")
+    pending: deque = deque()
+    try:
+        for t, forces in chunks:
+            pending.append((t, pool.submit(solve, forces)))
+            if len(pending) > threads:      # at most threads + 1 chunks held, whatever the log's length
+                t_done, future = pending.popleft()
+                yield t_done, future.result()
+        while pending:
+            t_done, future = pending.popleft()
+            yield t_done, future.result()
+    finally:
+        # on an error or Ctrl-C: drop the chunks not started, let the running ones end
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None,
                 progress: Progress | None = None, on_total: Callable[[int], None] | None = None) -> RunSummary:
     """Decompose one log with the plan's method and write its results file (streaming).
@@ -320,37 +375,21 @@ def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None
     positions = trial.layout.contact_positions
     pad_ids = trial.layout.pad_ids
     tally = _Tally()
-    first_ns: int | None = None
-    held_t: list[np.ndarray] = []
-    held_f: list[np.ndarray] = []
-    held = 0
+    threads = plan.threads if get_method(plan.method).concurrent(options) else 1
 
-    def run(t: np.ndarray, forces: np.ndarray) -> None:
-        result = decompose(forces, positions, plan.method, **options)
-        sink.write(result_batch(result, t, pad_ids, positions, first_sample=tally.samples,
-                                first_ns=first_ns))
-        tally.add(result)
-        if progress is not None:
-            progress(result.n_samples)
+    def solve(forces: np.ndarray) -> Decomposition:
+        return decompose(forces, positions, plan.method, **options)
 
-    with result_file(target, meta) as sink:
-        for t, forces in trial.chunks():
+    # closing: an error while writing stops the threads' queued chunks at once, not when collected
+    with result_file(target, meta) as sink, closing(_decomposed(_samples_by_chunk(trial), solve, threads)) as done:
+        first_ns: int | None = None
+        for t, result in done:
             if first_ns is None:
-                first_ns = int(t[0])
-            held_t.append(t)
-            held_f.append(forces)
-            held += t.size
-            if held < CHUNK:
-                continue
-            t_all, f_all = np.concatenate(held_t), np.concatenate(held_f)
-            cut = held // CHUNK * CHUNK
-            for k in range(0, cut, CHUNK):
-                run(t_all[k:k + CHUNK], f_all[k:k + CHUNK])
-            held_t, held_f, held = [t_all[cut:]], [f_all[cut:]], held - cut
-        if held or tally.samples == 0:   # the rest; an empty trial still has its (empty) result
-            d = trial.layout.dims
-            run(np.concatenate(held_t) if held_t else np.empty(0, np.int64),
-                np.concatenate(held_f) if held_f else np.empty((0, len(pad_ids), d)))
+                first_ns = int(t[0]) if t.size else None
+            sink.write(result_batch(result, t, pad_ids, positions, first_sample=tally.samples, first_ns=first_ns))
+            tally.add(result)
+            if progress is not None:
+                progress(result.n_samples)
         sink.close(trial.damage)
     return RunSummary(source=trial.source, output=target, method=plan.method, samples=tally.samples,
                       statuses=tally.ordered(), seconds=time.perf_counter() - start,

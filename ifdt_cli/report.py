@@ -20,7 +20,8 @@ from .progress import Timing
 @dataclass(frozen=True)
 class LogRecord:
     """One log of a decompose run. wall_s: from the start of its work to its file being
-    written [s]; method_s: time the method spent on its samples, summed over processes [s]."""
+    written [s]; method_s: time the method spent on its samples, summed over the threads that
+    decomposed them [s]."""
 
     path: str
     output: str | None = None
@@ -46,7 +47,7 @@ class LogRecord:
     def timing_line(self) -> str:
         per_sample = (self.method_s or 0.0) / max(self.samples, 1) * 1e6
         return (f"wrote {self.output} ({self.wall_s:.2f} s; method {self.method_s:.2f} s summed over "
-                f"processes, {per_sample:.0f} us per sample)")
+                f"threads, {per_sample:.0f} us per sample)")
 
 
 def status_text(samples: int, statuses: dict[str, int], certified: int | None = None,

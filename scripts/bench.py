@@ -1,5 +1,6 @@
 """`make bench`, solver internals and parallel jobs: the compiled relaxation kernel against its
-numpy reference, and `--jobs 1` against `--jobs 2` on the bundled logs (`make bench` runs
+numpy reference, `--jobs 1` against `--jobs 2` on the bundled logs, and one long log's chunks in
+1 and 2 threads (`make bench` runs
 scripts/bench_solver.py and scripts/bench_io.py first). Ratios are what to read: the machines
 are shared and noisy.
 
@@ -102,6 +103,30 @@ def jobs_table() -> str:
     return table(["solver", "jobs", "samples", "samples/s", "speed-up"], rows)
 
 
+def threads_table(samples: int) -> str:
+    """One simulated 1 kHz dyad log, its chunks in 1 and in 2 threads of this process (what
+    `--jobs 1` and `--jobs 2` give a single log), alternating, the best of two runs each."""
+    from ifdt_cli.io import write_log
+    from ifdt_cli.pipeline import RunPlan, process_log
+
+    layout = load_layout("dyad-120-60-120-60")
+    rows = []
+    with tempfile.TemporaryDirectory() as folder:
+        log = Path(folder) / "dyad.mcap"
+        write_log(log, simulate_trial(layout, duration_s=samples / 1000.0, rate_hz=1000.0, mass_kg=10.0, seed=1),
+                  layout)
+        best: dict[int, float] = {}
+        for _ in range(2):
+            for threads in (1, 2):
+                start = time.perf_counter()
+                summary = process_log(log, RunPlan(threads=threads), Path(folder) / f"out{threads}.parquet")
+                best[threads] = min(best.get(threads, np.inf), time.perf_counter() - start)
+        for threads in (1, 2):
+            rows.append([threads, summary.samples, f"{summary.samples / best[threads]:,.0f}",
+                         f"{best[1] / best[threads]:.2f}x"])
+    return table(["threads", "samples", "samples/s", "speed-up"], rows)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--samples", type=int, default=20000)
@@ -113,7 +138,9 @@ def main() -> None:
           "its numpy reference")
     print(kernel_table(args.samples), flush=True)
     print("\nParallel jobs on the bundled sample logs (ifdt, all logs in one call)")
-    print(jobs_table())
+    print(jobs_table(), flush=True)
+    print(f"\nOne log in threads: a simulated dyad ({args.samples:,} samples), ifdt, read to written")
+    print(threads_table(args.samples))
 
 
 if __name__ == "__main__":

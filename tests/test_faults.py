@@ -22,6 +22,7 @@ import ifdt_cli.methods.ifdt as ifdt_method
 import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
 import ifdt_cli.solvers.engine as engine
+import ifdt_cli.solvers.ipopt as ipopt
 from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.layout import load_layout, parse_layout
 from ifdt_cli.methods import METHODS, decompose
@@ -153,7 +154,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     # The IPOPT proposer warm-starts each sample from the previous one; after a failure it must
     # start cold (no multipliers), never from the failed point.
     calls: list[bool] = []
-    real = engine.solve_local
+    real = ipopt.solve_local
     proposing: list[bool] = []                          # set while the IPOPT proposer runs
     propose_ipopt = engine.SOLVERS["ipopt"]
 
@@ -175,7 +176,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
         return local
 
     monkeypatch.setitem(engine.SOLVERS, "ipopt", tracked)
-    monkeypatch.setattr(engine, "solve_local", flaky)
+    monkeypatch.setattr(ipopt, "solve_local", flaky)
     log = write_log(tmp_path / "f.mcap", sim, TRIPOD)
     frame = decompose_cli(log, tmp_path / "f.parquet", "--solver", "ipopt")
     assert len(calls) >= 50
@@ -183,7 +184,7 @@ def test_ipopt_failure_on_one_sample_does_not_stop_the_run_and_the_next_starts_c
     # The engine keeps the relaxation's (feasible) candidate for the failed sample and certifies
     # it where the bound is met, so the sample is not lost; every row stays feasible.
     assert_rows_consistent(frame)
-    monkeypatch.setattr(engine, "solve_local", real)
+    monkeypatch.setattr(ipopt, "solve_local", real)
     reference = decompose_cli(log, tmp_path / "ref.parquet", "--solver", "ipopt")
     np.testing.assert_array_equal(statuses(frame), statuses(reference))
     later = frame["sample"] > 8

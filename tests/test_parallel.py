@@ -1,18 +1,21 @@
-"""--jobs and Dask give the same data as one process; folders and globs expand to their logs."""
+"""--jobs (processes over logs, threads over one log's chunks) and Dask give the same data as one
+process; folders and globs expand to their logs."""
 
 from __future__ import annotations
 
 import shutil
+import threading
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from ifdt_cli.errors import InputError
+import ifdt_cli.pipeline as pipeline
+from ifdt_cli.errors import InputError, MethodError
 from ifdt_cli.layout import load_layout
-from ifdt_cli.parallel import Failure, expand_inputs, local_executor, run_batch, run_on_dask
-from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial
+from ifdt_cli.parallel import Failure, expand_inputs, local_executor, run_batch, run_on_dask, threads_per_log
+from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial, process_log
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.io import write_log
@@ -89,3 +92,65 @@ def test_dask_cluster_gives_the_local_result(trials, tmp_path):
         remote = frames(run_on_dask(cluster.scheduler_address, logs, RunPlan(output_dir=tmp_path / "dask")))
     for name in local:
         pd.testing.assert_frame_equal(local[name].drop(columns="solve_us"), remote[name].drop(columns="solve_us"))
+
+
+@pytest.mark.parametrize(("jobs", "logs", "threads"), [(1, 1, 1), (2, 1, 2), (2, 2, 1), (4, 2, 2), (2, 3, 1)])
+def test_cores_left_over_by_the_processes_go_to_each_logs_threads(jobs, logs, threads):
+    assert threads_per_log(jobs, logs) == threads
+
+
+def tracked_decompose(monkeypatch, before=None):
+    """pipeline.decompose, recording the threads it ran in; before() runs first in each call."""
+    real = pipeline.decompose
+    names: list[str] = []
+
+    def tracked(*args, **kwargs):
+        names.append(threading.current_thread().name)
+        if before is not None:
+            before()
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "decompose", tracked)
+    return names
+
+
+def test_one_logs_chunks_in_threads_run_at_once_and_give_the_same_rows(trials, tmp_path, monkeypatch):
+    log = trials / "long.mcap"                # 3 chunks
+    one = process_log(log, RunPlan(), tmp_path / "one.parquet")
+    # the first two chunks must be decomposed at the same time, or the barrier breaks
+    meet = threading.Barrier(2, timeout=60)
+    calls = []
+
+    def both_at_once():
+        calls.append(None)
+        if len(calls) <= 2:
+            meet.wait()
+
+    names = tracked_decompose(monkeypatch, both_at_once)
+    two = process_log(log, RunPlan(threads=2), tmp_path / "two.parquet")
+    assert len(names) == 3 and len(set(names)) == 2 and threading.current_thread().name not in names
+    assert two.samples == one.samples and two.statuses == one.statuses and two.certified == one.certified
+    pd.testing.assert_frame_equal(read_results(one.output)[0].drop(columns="solve_us"),
+                                  read_results(two.output)[0].drop(columns="solve_us"))
+
+
+def test_ipopt_is_never_called_from_two_threads(trials, tmp_path, monkeypatch):
+    # one CasADi function per problem shape serves every call: the chunks stay in this thread
+    names = tracked_decompose(monkeypatch)
+    process_log(trials / "long.mcap", RunPlan(threads=2, options={"solver": "ipopt"}), tmp_path / "ipopt.parquet")
+    assert set(names) == {threading.current_thread().name}
+
+
+def test_a_chunk_that_fails_in_a_thread_fails_the_log_and_leaves_no_result(trials, tmp_path, monkeypatch):
+    calls = []
+
+    def second_fails():
+        calls.append(None)
+        if len(calls) == 2:
+            raise MethodError("a chunk that cannot be decomposed", fix="none needed: a test")
+
+    tracked_decompose(monkeypatch, second_fails)
+    target = tmp_path / "failed.parquet"
+    with pytest.raises(MethodError, match="cannot be decomposed"):
+        process_log(trials / "long.mcap", RunPlan(threads=2), target)
+    assert not target.exists() and list(tmp_path.iterdir()) == []

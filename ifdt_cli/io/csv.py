@@ -24,7 +24,6 @@ from typing import IO, TypeVar
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
 from ..errors import InputError, OutputError
@@ -361,6 +360,9 @@ def _arrow_blocks(path: Path, ask: _Ask, rows: int) -> Iterator[_Block]:
 
 
 def _typed_batch(batch: pa.RecordBatch, ask: _Ask) -> _Block:
+    # pyarrow.compute takes ~0.1 s to import: only a CSV run pays it, not every run of the CLI
+    import pyarrow.compute as pc
+
     time = batch.column(ask.time)
     if time.null_count:
         raise _HandOver
@@ -389,6 +391,8 @@ def _typed_batch(batch: pa.RecordBatch, ask: _Ask) -> _Block:
 
 def _seconds_ns(column: pa.Array) -> np.ndarray:
     """Times in seconds written as plain decimals to int64 [ns], exactly (no float rounding)."""
+    import pyarrow.compute as pc
+
     parts = pc.extract_regex(column, SECONDS_PATTERN)
     if parts.null_count:
         raise _HandOver       # an exponent, more than 9 decimals, spaces: the csv module decides

@@ -52,6 +52,12 @@ class Method(ABC):
     def check(self, n_contacts: int, dims: int) -> None:
         """Raise MethodError if this method cannot handle the problem shape at all."""
 
+    def concurrent(self, options: Mapping[str, Any]) -> bool:
+        """Whether, with these options, several chunks of samples may be decomposed at once in
+        threads of one process: only where the method's work releases the GIL (compiled code) and
+        its calls share no state. The default is no; one thread is never wrong."""
+        return False
+
     def layout_options(self, layout: Any) -> dict[str, Any]:
         """Options this method takes from a sensor layout (e.g. normals and friction)."""
         return {}

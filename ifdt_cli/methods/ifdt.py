@@ -16,6 +16,11 @@ class Ifdt(Method):
     diagnostic_columns = {"upper_bound": float, "gap": float, "certified": bool, "runner_up": float,
                           "margin": float, "switch": bool}
 
+    def concurrent(self, options):
+        # the batch solver's kernels release the GIL (solvers/kernel.py, bnb.py, basins.py); an
+        # IPOPT solver is one CasADi function per problem shape, shared by every call
+        return (options.get("solver") or "batch") != "ipopt"
+
     def solve(self, forces, contact_positions, restart, solver="batch", branch_nodes=BRANCH_NODES):
         if solver not in SOLVERS:
             raise MethodError(f"unknown IFDT solver '{solver}'", fix=f"use one of: {', '.join(SOLVERS)}.")

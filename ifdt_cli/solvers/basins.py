@@ -80,7 +80,8 @@ def _follow_back(blocks, forces, best, restart, live, k, optimum, runner_up):
             point[p] = moved[p]
 
 
-@njit(cache=True, error_model="numpy")
+# nogil: the chunks of one log may run in threads at once (pipeline.py)
+@njit(cache=True, error_model="numpy", nogil=True)
 def track_basins(blocks, forces, best, restart, exact):
     """Runner-up and basin switches for one group of normalised samples, in order.
 

@@ -1312,7 +1312,8 @@ def _directed_certificate(blocks, forces, live, z, value, cone_mu, work, gap):
     return proof
 
 
-@njit(cache=True, error_model="numpy")
+# nogil: the chunks of one log may run in threads at once (pipeline.py)
+@njit(cache=True, error_model="numpy", nogil=True)
 def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, nodes, gap):
     """Certify the open samples of one group, in order.
 

@@ -13,7 +13,6 @@ from typing import Callable
 
 import numpy as np
 
-from .ipopt import solve_local
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
 from .relaxation import RelaxationResult, shor_bound, zero_bound
 
@@ -45,6 +44,8 @@ def propose_ipopt(group: Group, relaxation: RelaxationResult, restart: np.ndarra
     A sample that follows a gap or a failure starts cold from the projection of its forces onto
     the null space, pushed to the boundary (never from f_c = 0, a stationary point).
     """
+    from .ipopt import solve_local      # CasADi loads only for the runs that ask for IPOPT
+
     s, m = group.index.size, group.basis.shape[1]
     z = np.zeros((s, m))
     status = np.full(s, "failed", dtype=object)

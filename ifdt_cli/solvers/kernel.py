@@ -488,7 +488,8 @@ def _solve_sample(gram, factors, signs, ranks, lin, const, live, max_iter, path_
     return phi if ok else np.inf, iterations
 
 
-@njit(cache=True, error_model="numpy")
+# nogil: the chunks of one log may run in threads at once (pipeline.py)
+@njit(cache=True, error_model="numpy", nogil=True)
 def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
               logdet, follows, lite_steps, full_every, tight_gap):
     """Run the Newton path for every sample: constraints k = 1..K of the form
