@@ -135,7 +135,8 @@ def decompose(
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Also write <result>.png beside each result.")] = False,
     jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, show_default=False, metavar="N",
                                              help="Cores to use: logs run in parallel processes, the chunks of a "
-                                                  "single log in parallel threads. Default: the number of cores.")] = None,
+                                                  "single log in parallel threads (IFDT's batch solver). "
+                                                  "Default: the number of cores.")] = None,
     dask_scheduler: Annotated[str | None, typer.Option(
         "--dask-scheduler", show_default=False, metavar="ADDRESS",
         help="Run on this Dask cluster (e.g. tcp://host:8786), one task per log.")] = None,

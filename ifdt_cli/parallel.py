@@ -139,7 +139,7 @@ def _worker_signals(parent: int) -> None:
 
 
 def _context():
-    # fork shares the parent's imports (CasADi, numba cache) for free where it exists
+    # fork shares the parent's imports (numba and its loaded kernels) for free where it exists
     methods = multiprocessing.get_all_start_methods()
     return multiprocessing.get_context("fork" if "fork" in methods else "spawn")
 

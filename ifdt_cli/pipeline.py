@@ -5,7 +5,8 @@ the process pool, Dask and the scripts alike. It streams: blocks of readings are
 they are read, decomposed CHUNK samples at a time and written row group by row group, so its
 memory does not grow with the length of the log. The chunks are cut at the same samples
 whatever the size of the blocks read (sample 0, CHUNK, 2 CHUNK, ...), and each starts cold as
-:func:`decompose_trial` does in memory: the results do not depend on how the log was read.
+:func:`decompose_trial` does in memory: the results do not depend on how the log was read, nor
+on how many chunks run at once (``RunPlan.threads``, for methods whose work releases the GIL).
 
 >>> summary = process_log("sample_logs/dyad.mcap", RunPlan(method="vl"))    # doctest: +SKIP
 >>> trial = load_trial("sample_logs/dyad.mcap")                            # doctest: +SKIP
@@ -62,8 +63,9 @@ class RunPlan:
     rate_hz: resample at this rate [Hz], None for the first pad's clock; output_dir: where
     results go, None for beside each log; block_readings: readings read per block (memory);
     max_chunk_bytes: the largest MCAP chunk decompressed [bytes, uncompressed] (memory);
-    threads: chunks of a log decomposed at once, in threads of this process, where the method
-    allows it (:meth:`Method.concurrent`); the results are the same for any number.
+    threads: chunks of a log decomposed at once, in threads of the process that runs it, where
+    the method allows it (:meth:`Method.concurrent`); the results are the same for any number
+    (the CLI sets it for local runs, 1 on a Dask cluster, whose workers have threads of their own).
     """
 
     method: str = "ifdt"
@@ -342,8 +344,19 @@ def _decomposed(chunks: Iterator[tuple[np.ndarray, np.ndarray]], solve: Callable
 
     pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="ifdt-chunk")
     pending: deque = deque()
+    reading = iter(chunks)
     try:
-        for t, forces in chunks:
+        while True:
+            try:
+                t, forces = next(reading)
+            except StopIteration:
+                break
+            except Exception:
+                # the reader runs ahead: a chunk before its error may have failed, and that error
+                # comes first, as it would in one thread
+                for _, future in pending:
+                    future.result()
+                raise
             pending.append((t, pool.submit(solve, forces)))
             if len(pending) > threads:      # at most threads + 1 chunks held, whatever the log's length
                 t_done, future = pending.popleft()
@@ -352,7 +365,9 @@ def _decomposed(chunks: Iterator[tuple[np.ndarray, np.ndarray]], solve: Callable
             t_done, future = pending.popleft()
             yield t_done, future.result()
     finally:
-        # on an error or Ctrl-C: drop the chunks not started, let the running ones end
+        # on an error or Ctrl-C: drop the chunks not started; the running ones end first (compiled
+        # code cannot be interrupted: a chunk takes well under a second on a dyad, up to its
+        # nodes' budget at worst), as the one compiled call of a single thread would
         pool.shutdown(wait=True, cancel_futures=True)
 
 

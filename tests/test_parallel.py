@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import shutil
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -154,3 +155,20 @@ def test_a_chunk_that_fails_in_a_thread_fails_the_log_and_leaves_no_result(trial
     with pytest.raises(MethodError, match="cannot be decomposed"):
         process_log(trials / "long.mcap", RunPlan(threads=2), target)
     assert not target.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_failed_chunk_is_reported_before_a_later_read_error_whatever_the_threads(threads):
+    # the reader runs ahead of the threads; the error reported must be the one a single thread
+    # meets first: the chunk's, not the bad block's after it
+    def chunks():
+        yield np.zeros(1, np.int64), np.zeros((1, 3, 2))
+        raise InputError("a bad block after the first chunk", fix="none needed: a test")
+
+    def solve(forces):
+        time.sleep(0.2)        # the read error comes while the chunk is still being solved
+        raise MethodError("the first chunk cannot be decomposed", fix="none needed: a test")
+
+    with pytest.raises(MethodError, match="first chunk"):
+        list(pipeline._decomposed(chunks(), solve, threads))
+    assert not [t for t in threading.enumerate() if t.name.startswith("ifdt-chunk")]
