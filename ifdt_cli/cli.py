@@ -238,6 +238,9 @@ def compare(
     solver: SolverOption = None,
     fmt: FormatOption = Format.text,
     plot: Annotated[bool, typer.Option("--plot/--no-plot", help="Write the compare figure.")] = True,
+    jobs: Annotated[int | None, typer.Option("--jobs", "-j", min=1, show_default=False, metavar="N",
+                                             help="Cores to use: the log's chunks in parallel threads "
+                                                  "(IFDT's batch solver). Default: the number of cores.")] = None,
     progress: ProgressOption = True,
     max_chunk_mb: MaxChunkOption = MAX_CHUNK_MIB,
 ) -> None:
@@ -250,6 +253,7 @@ def compare(
       ifdt compare sample_logs/tripod_fast.mcap --methods vl,yn,ifdt -o out/
     """
     from .compare import render_csv, render_json, render_table
+    from .parallel import default_jobs
     from .pipeline import run_compare
     from .progress import RunClock, progress_bar
 
@@ -265,7 +269,7 @@ def compare(
         run = run_compare(log, layout, names, target.folder, rate,
                           {"mu": mu, "solver": solver.value if solver else None}, figure=plot,
                           progress=reporter, on_total=reporter.set_total, output=target.file,
-                          max_chunk_bytes=max_chunk_mb * MIB)
+                          max_chunk_bytes=max_chunk_mb * MIB, threads=jobs or default_jobs())
     if fmt is Format.json:
         typer.echo(render_json(run.summaries))
     elif fmt is Format.csv:

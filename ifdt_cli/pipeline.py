@@ -223,16 +223,22 @@ def recorded_options(method: str, options: Mapping[str, Any]) -> dict[str, Any]:
 
 def decompose_trial(trial: Trial, method: str = "ifdt", options: Mapping[str, Any] | None = None,
                     progress: Progress | None = None, chunk: int | None = None,
-                    strict: bool = False) -> Decomposition:
+                    strict: bool = False, threads: int = 1) -> Decomposition:
     """Decompose every sample of a trial in memory, CHUNK samples at a time (each chunk starts
-    cold), as :func:`process_log` does while streaming."""
+    cold), as :func:`process_log` does while streaming; threads as in RunPlan."""
     opts = method_options(method, trial.layout, options, strict)
     size = chunk or CHUNK
+    slices = ((trial.t_ns[k:k + size], trial.forces[k:k + size]) for k in range(0, max(trial.n_samples, 1), size))
+
+    def solve(forces: np.ndarray) -> Decomposition:
+        return decompose(forces, trial.contact_positions, method, **opts)
+
     parts = []
-    for start in range(0, max(trial.n_samples, 1), size):
-        parts.append(decompose(trial.forces[start:start + size], trial.contact_positions, method, **opts))
-        if progress is not None:
-            progress(parts[-1].n_samples)
+    with closing(_decomposed(slices, solve, threads if get_method(method).concurrent(opts) else 1)) as done:
+        for _, part in done:
+            parts.append(part)
+            if progress is not None:
+                progress(part.n_samples)
     return Decomposition.concatenate(parts)
 
 
@@ -460,12 +466,13 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                 output_dir: str | Path | None = None, rate_hz: float | None = None,
                 options: dict[str, Any] | None = None, figure: bool = True,
                 progress: Progress | None = None, on_total: Callable[[int], None] | None = None,
-                output: str | Path | None = None, max_chunk_bytes: int = MAX_CHUNK_BYTES) -> CompareRun:
+                output: str | Path | None = None, max_chunk_bytes: int = MAX_CHUNK_BYTES,
+                threads: int = 1) -> CompareRun:
     """Run several methods on the same aligned samples; write <stem>.compare.parquet (+ .png).
 
     output: the results file instead (its folder must exist); the figure goes beside it;
-    max_chunk_bytes: as in RunPlan. In memory: the comparison table and the figure need every
-    sample of every method."""
+    max_chunk_bytes, threads: as in RunPlan. In memory: the comparison table and the figure need
+    every sample of every method."""
     from .compare import summarise
 
     methods = methods or ["vl", "yn", "ifdt"]
@@ -486,7 +493,7 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
     refuse_clashes([trial.source], [out], layout)
     if on_total is not None:
         on_total(trial.n_samples * len(methods))
-    results = [decompose_trial(trial, name, options, progress=progress) for name in methods]
+    results = [decompose_trial(trial, name, options, progress=progress, threads=threads) for name in methods]
     frame = results_frame(trial, results)
     settings = {"methods": methods, "options": {r.method: recorded_options(r.method, r.options) for r in results}}
     write_results(out, frame, provenance(trial.source, trial.layout, trial.layout_origin, rate_hz, settings,

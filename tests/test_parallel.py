@@ -16,7 +16,7 @@ import ifdt_cli.pipeline as pipeline
 from ifdt_cli.errors import InputError, MethodError
 from ifdt_cli.layout import load_layout
 from ifdt_cli.parallel import Failure, expand_inputs, local_executor, run_batch, run_on_dask, threads_per_log
-from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial, process_log
+from ifdt_cli.pipeline import RunPlan, decompose_trial, load_trial, process_log, run_compare
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.io import write_log
@@ -172,3 +172,24 @@ def test_a_failed_chunk_is_reported_before_a_later_read_error_whatever_the_threa
     with pytest.raises(MethodError, match="first chunk"):
         list(pipeline._decomposed(chunks(), solve, threads))
     assert not [t for t in threading.enumerate() if t.name.startswith("ifdt-chunk")]
+
+
+def test_compare_in_threads_gives_the_same_table(trials, tmp_path, monkeypatch):
+    log = trials / "long.mcap"
+    one = run_compare(log, methods=["vl", "ifdt"], output=tmp_path / "one.parquet", figure=False)
+    meet = threading.Barrier(2, timeout=60)
+    calls = []
+
+    def ifdt_chunks_meet(*args, **kwargs):
+        if args[2] == "ifdt":
+            calls.append(threading.current_thread().name)
+            if len(calls) <= 2:
+                meet.wait()
+        return real(*args, **kwargs)
+
+    real = pipeline.decompose
+    monkeypatch.setattr(pipeline, "decompose", ifdt_chunks_meet)
+    two = run_compare(log, methods=["vl", "ifdt"], output=tmp_path / "two.parquet", figure=False, threads=2)
+    assert len(calls) == 3 and len(set(calls)) == 2
+    pd.testing.assert_frame_equal(read_results(one.output)[0].drop(columns="solve_us"),
+                                  read_results(two.output)[0].drop(columns="solve_us"))
