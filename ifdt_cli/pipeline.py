@@ -371,9 +371,9 @@ def _decomposed(chunks: Iterator[tuple[np.ndarray, np.ndarray]], solve: Callable
             t_done, future = pending.popleft()
             yield t_done, future.result()
     finally:
-        # on an error or Ctrl-C: drop the chunks not started; the running ones end first (compiled
-        # code cannot be interrupted: a chunk takes well under a second on a dyad, up to its
-        # nodes' budget at worst), as the one compiled call of a single thread would
+        # on an error or Ctrl-C: drop the chunks not started; the running ones end first, as the
+        # one compiled call of a single thread would (compiled code cannot be interrupted; a
+        # dyad's chunk takes about half a second here, more only where trees use their budget)
         pool.shutdown(wait=True, cancel_futures=True)
 
 
