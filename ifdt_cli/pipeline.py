@@ -234,7 +234,7 @@ def decompose_trial(trial: Trial, method: str = "ifdt", options: Mapping[str, An
         return decompose(forces, trial.contact_positions, method, **opts)
 
     parts = []
-    with closing(_decomposed(slices, solve, threads if get_method(method).concurrent(opts) else 1)) as done:
+    with closing(_decomposed(slices, solve, _threads_for(method, opts, threads))) as done:
         for _, part in done:
             parts.append(part)
             if progress is not None:
@@ -337,6 +337,11 @@ def _samples_by_chunk(trial: TrialStream) -> Iterator[tuple[np.ndarray, np.ndarr
                np.concatenate(held_f) if held_f else np.empty((0, len(trial.layout.pad_ids), trial.layout.dims)))
 
 
+def _threads_for(method: str, options: Mapping[str, Any], threads: int) -> int:
+    """The threads a method's chunks get: those asked for where it may run chunks at once, else 1."""
+    return threads if get_method(method).concurrent(options) else 1
+
+
 def _decomposed(chunks: Iterator[tuple[np.ndarray, np.ndarray]], solve: Callable[[np.ndarray], Decomposition],
                 threads: int) -> Iterator[tuple[np.ndarray, Decomposition]]:
     """(t, solve(forces)) per chunk, in order. With threads > 1 up to that many chunks are solved
@@ -396,7 +401,7 @@ def process_log(log: str | Path, plan: RunPlan, output: str | Path | None = None
     positions = trial.layout.contact_positions
     pad_ids = trial.layout.pad_ids
     tally = _Tally()
-    threads = plan.threads if get_method(plan.method).concurrent(options) else 1
+    threads = _threads_for(plan.method, options, plan.threads)
 
     def solve(forces: np.ndarray) -> Decomposition:
         return decompose(forces, positions, plan.method, **options)

@@ -100,34 +100,41 @@ def test_cores_left_over_by_the_processes_go_to_each_logs_threads(jobs, logs, th
     assert threads_per_log(jobs, logs) == threads
 
 
-def tracked_decompose(monkeypatch, before=None):
-    """pipeline.decompose, recording the threads it ran in; before() runs first in each call."""
+def tracked_decompose(monkeypatch, before=None, method=None):
+    """pipeline.decompose, recording the threads its calls (of one method, if given) ran in;
+    before() runs first in each of those calls."""
     real = pipeline.decompose
     names: list[str] = []
 
-    def tracked(*args, **kwargs):
-        names.append(threading.current_thread().name)
-        if before is not None:
-            before()
-        return real(*args, **kwargs)
+    def tracked(forces, positions, name, **options):
+        if method is None or name == method:
+            names.append(threading.current_thread().name)
+            if before is not None:
+                before()
+        return real(forces, positions, name, **options)
 
     monkeypatch.setattr(pipeline, "decompose", tracked)
     return names
 
 
-def test_one_logs_chunks_in_threads_run_at_once_and_give_the_same_rows(trials, tmp_path, monkeypatch):
-    log = trials / "long.mcap"                # 3 chunks
-    one = process_log(log, RunPlan(), tmp_path / "one.parquet")
-    # the first two chunks must be decomposed at the same time, or the barrier breaks
+def first_two_meet():
+    """A before() for tracked_decompose: the first two calls wait for each other, so the
+    barrier breaks (and the test fails) unless two chunks are decomposed at the same time."""
     meet = threading.Barrier(2, timeout=60)
     calls = []
 
-    def both_at_once():
+    def wait():
         calls.append(None)
         if len(calls) <= 2:
             meet.wait()
 
-    names = tracked_decompose(monkeypatch, both_at_once)
+    return wait
+
+
+def test_one_logs_chunks_in_threads_run_at_once_and_give_the_same_rows(trials, tmp_path, monkeypatch):
+    log = trials / "long.mcap"                # 3 chunks
+    one = process_log(log, RunPlan(), tmp_path / "one.parquet")
+    names = tracked_decompose(monkeypatch, first_two_meet())
     two = process_log(log, RunPlan(threads=2), tmp_path / "two.parquet")
     assert len(names) == 3 and len(set(names)) == 2 and threading.current_thread().name not in names
     assert two.samples == one.samples and two.statuses == one.statuses and two.certified == one.certified
@@ -177,19 +184,8 @@ def test_a_failed_chunk_is_reported_before_a_later_read_error_whatever_the_threa
 def test_compare_in_threads_gives_the_same_table(trials, tmp_path, monkeypatch):
     log = trials / "long.mcap"
     one = run_compare(log, methods=["vl", "ifdt"], output=tmp_path / "one.parquet", figure=False)
-    meet = threading.Barrier(2, timeout=60)
-    calls = []
-
-    def ifdt_chunks_meet(*args, **kwargs):
-        if args[2] == "ifdt":
-            calls.append(threading.current_thread().name)
-            if len(calls) <= 2:
-                meet.wait()
-        return real(*args, **kwargs)
-
-    real = pipeline.decompose
-    monkeypatch.setattr(pipeline, "decompose", ifdt_chunks_meet)
+    names = tracked_decompose(monkeypatch, first_two_meet(), method="ifdt")
     two = run_compare(log, methods=["vl", "ifdt"], output=tmp_path / "two.parquet", figure=False, threads=2)
-    assert len(calls) == 3 and len(set(calls)) == 2
+    assert len(names) == 3 and len(set(names)) == 2
     pd.testing.assert_frame_equal(read_results(one.output)[0].drop(columns="solve_us"),
                                   read_results(two.output)[0].drop(columns="solve_us"))
