@@ -353,6 +353,39 @@ def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_indepe
         assert reference <= bound * group.scale[k] ** 2 * (1 + 1e-7)
 
 
+def test_a_certificate_gives_up_only_where_its_path_could_not_close():
+    """A certificate's path stops once it proves that its constraints cannot close the gap
+    (bnb._gives_up). Along a dyad, both certificates (the cuts', the cones'), cold, close exactly
+    where their paths run to the end close; every bound stays valid (at least the certified
+    optimum); and the stop does happen (some bounds are left higher)."""
+    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, tangent_cuts
+
+    forces, positions, result, group, live, z = certified_dyad(2000, seed=1)
+    blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
+    compared = stopped = closed = 0
+    for k in range(0, len(forces), 2):
+        value = z[k] @ z[k]
+        cuts = (np.zeros((CUTS, m, 2)), np.zeros((CUTS, m)), np.zeros(CUTS))
+        pairs = np.zeros((CUTS, 2), dtype=np.int64)
+        ncut = tangent_cuts(blocks, group.forces[k], live, z[k], *cuts, pairs)
+        bounds = {}
+        for give_up in (True, False):
+            by_cuts = _certificate(blocks, group.forces[k], live, z[k], value, cuts, ncut, pairs, np.zeros(n + CUTS),
+                                   False, 1e-6, give_up)
+            by_cones = _cone_certificate(blocks, group.forces[k], live, z[k], value, np.zeros(n + 100), False, 1e-6,
+                                         give_up)
+            bounds[give_up] = (by_cuts, by_cones)
+        for early, full in zip(bounds[True], bounds[False]):
+            if not np.isfinite(full):
+                continue
+            compared += 1
+            assert early >= value * (1 - 1e-9)
+            assert (early <= value * (1 + 1e-6)) == (full <= value * (1 + 1e-6))
+            closed += full <= value * (1 + 1e-6)
+            stopped += early > full * (1 + 1e-9)
+    assert compared > 1000 and closed > 100 and stopped > 10
+
+
 def _terms(points, factor, sign, lin, const, mu):
     """sum_k mu_k g_k(z') at each point, g_k from its signed rank factors (the solver's store)."""
     gram = np.einsum("kpr,kr,kqr->kpq", factor, sign, factor)

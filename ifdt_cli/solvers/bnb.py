@@ -18,7 +18,8 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    20 s dyad: nine in ten; 2.5% of its samples need a tree); their certificates are carried
    from sample to sample like the cuts', as plain cuts in the cones' directions first
    (directed_cuts: the same Lagrangian with 20 multipliers instead of 52), the full cone path
-   only where those do not close (it finds new directions).
+   only where those do not close (it finds new directions). The path of either certificate stops
+   as soon as it proves that its constraints cannot close the gap (_gives_up).
 3. **Incumbents.** Elsewhere: the previous sample's other local maxima, or on a cold start a
    spread of directions (each contact's own force direction, the basis vectors), pushed to the
    boundary along their ray and polished by a local ascent: Newton's method on the KKT system of
@@ -27,7 +28,9 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
 4. **Branch and bound** on the Shor dual (relaxation.py). Where the root's multipliers leave
    M - I singular along some direction v, a slab l <= v . z <= u implies the valid quadratic
    constraint (v . z - l)(v . z - u) <= 0, whose multiplier adds curvature exactly along v. Nodes
-   are cut into slabs along their least-curved direction, best bound first. Each node's dual runs
+   are cut into slabs along their least-curved direction, best bound first: a narrow middle
+   piece around the best point and two outer ones where it lies inside the slab, else in two.
+   Each node's dual runs
    the barrier path of kernel.py (log det term, dual polish, corner snap) from mu = 2 at barrier
    weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
    node stops as soon as its bound falls below the best point (pruned), or, in the first nodes
@@ -66,7 +69,10 @@ PRUNE_SHARE = 0.5
 SAME_DIRECTION = 0.95
 #: a slab narrower than this fraction of the search radius is not cut again along its direction
 THIN = 1e-3
-#: the middle piece of a slab cut around the best point spans this share of the slab's width
+#: the middle piece of a slab cut around the best point spans this share of the slab's width (a
+#: new slab's: 2 radius). Measured on the 100 Hz dyad of 10 kg and a 500 Hz one, cutting new slabs
+#: so too, not only existing ones: 22,466 and 16,320 nodes instead of 28,415 and 23,171; with a
+#: new slab's middle piece at 1/128 or 1/32: 23,597 and 17,141, 22,873 and 18,718
 TRISECT = 1.0 / 64.0
 #: tangent cuts per open sample at most (tangent_cuts), and their multipliers' start on a cold path
 CUTS, CUT_START = 24, 0.03
@@ -496,7 +502,7 @@ def _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
 @njit(cache=True, error_model="numpy")
 def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below, y, blocks, forces, candidate,
                 warm=False, tau_warm=NODE_TAU_START, tau_cold=NODE_TAU_START, steps=NODE_STEPS, split_above=np.inf,
-                tau_factor=TAU_FACTOR, cones=None):
+                tau_factor=TAU_FACTOR, cones=None, split_tau=SPLIT_TAU):
     """Shor bound of a node by the Newton path of kernel.py (log det barrier, dual polish, corner
     snap), stopped early once the bound is below prune_below; mu and y are filled in place,
     candidate gets the boundary point of y. Returns (bound, candidate's squared length).
@@ -554,7 +560,7 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     phi, _ = _solve_sample(gram, factor[:count], sign[:count], rank[:count], lin[:count], const[:count], live[:count],
                            steps, NODE_PATH_GAP, FLOOR, tau_factor, tau_start, POLISH_BELOW if cones is None else 0.0,
                            True, mus, y, work_mm, work_m, work_nm, work_nn, work_n, shape, prune_below, True,
-                           split_above, SPLIT_TAU)
+                           split_above, split_tau)
     for k in range(count):
         mu[k] = mus[k]
     return phi, _ray(blocks, forces, y, candidate)
@@ -845,6 +851,7 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     used = 1
     pruned = -np.inf
     ends = np.empty(2)
+    axis = np.empty(m)          # the unit direction of the slab being cut
     while size > 0 and spent < nodes and used + 3 <= capacity:
         top = keys[0]
         if _closes(top, best_value, gap):
@@ -870,22 +877,30 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
             for j in range(1, slabs):
                 if node_hi[parent, j] - node_lo[parent, j] > node_hi[parent, existing] - node_lo[parent, existing]:
                     existing = j
-        # where to cut: an existing slab around the best point if it lies inside (a narrow middle
-        # piece that closes at once and two outer pieces without it), else in halves; a new slab at
-        # the maximiser
+        # where to cut: around the best point where it lies inside the slab (a narrow middle piece
+        # that closes at once and two outer pieces without it), the slab an existing one or new;
+        # else an existing slab in halves, a new one at the maximiser
+        norm = 0.0
+        for p in range(m):
+            norm += direction[p] ** 2
+        norm = np.sqrt(norm)
         if existing >= 0:
             lower, upper = node_lo[parent, existing], node_hi[parent, existing]
-            inside = 0.0
             for p in range(m):
-                inside += node_dir[parent, existing, p] * best[p]
-            margin = TRISECT * (upper - lower)
-            if best_value > 0.0 and lower + 2.0 * margin < inside < upper - 2.0 * margin:
-                ends[0], ends[1], pieces = inside - margin, inside + margin, 3
-            else:
-                ends[0], pieces = 0.5 * (lower + upper), 2
+                axis[p] = node_dir[parent, existing, p]
+            ends[0] = 0.5 * (lower + upper)
         else:
             lower, upper = -radius, radius
-            ends[0], pieces = min(max(at, -0.9 * radius), 0.9 * radius), 2
+            for p in range(m):
+                axis[p] = direction[p] / norm
+            ends[0] = min(max(at, -0.9 * radius), 0.9 * radius)
+        inside = 0.0
+        for p in range(m):
+            inside += axis[p] * best[p]
+        margin = TRISECT * (upper - lower)
+        pieces = 2
+        if best_value > 0.0 and lower + 2.0 * margin < inside < upper - 2.0 * margin:
+            ends[0], ends[1], pieces = inside - margin, inside + margin, 3
         for side in range(pieces):
             child = used
             used += 1
@@ -901,12 +916,8 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
                 node_lo[child, existing] = low_end
                 node_hi[child, existing] = high_end
             else:
-                norm = 0.0
                 for p in range(m):
-                    norm += direction[p] ** 2
-                norm = np.sqrt(norm)
-                for p in range(m):
-                    node_dir[child, k_slabs, p] = direction[p] / norm
+                    node_dir[child, k_slabs, p] = axis[p]
                 node_lo[child, k_slabs] = low_end
                 node_hi[child, k_slabs] = high_end
                 k_slabs += 1
@@ -1032,13 +1043,26 @@ def _carried_bound(factor, sign, rank, lin, const, count, live, mu, m):
 
 
 @njit(cache=True, error_model="numpy")
-def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap):
+def _gives_up(target, give_up):
+    """The value a certificate's path stops above (split_above of kernel._solve_sample), at any
+    return to the central path: there phi - nu tau <= phi* (nu the barrier's parameter), so
+    where phi less twice that is still above the target, no multipliers of these constraints
+    bring the bound down to it; inf (never) where give_up is False. Measured on simulated dyads
+    (alternating with the path run to its end, in one process): the certification took 7-10%
+    less on three of them, the same on three others, though the failed paths' multipliers carried
+    to the next sample are poorer starts (6-11% more nodes)."""
+    return target if give_up else np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap, give_up=True):
     """A bound on |z'|^2 that proves the local maximum z (value = |z|^2) globally optimal where the
     Shor relaxation with the tangent cuts at z (tangent_cuts) is tight: its dual over the contacts
     and the cuts. reuse: mu (N + ncut) holds the previous sample's certificate for the same cuts;
     fitted to z (_rescale), it often still holds (one Cholesky factorisation); else the Newton
-    path runs, warm from it where possible (_carried_bound), cold otherwise. mu gets the multipliers of the
-    bound returned (inf where the path broke down)."""
+    path runs, warm from it where possible (_carried_bound), cold otherwise. give_up: the path
+    stops once it proves that its cuts cannot certify z (_gives_up). mu gets the multipliers of
+    the bound returned (inf where the path broke down)."""
     n, d, m = blocks.shape
     count = n + ncut
     factor, sign, rank, lin, const, flags = _constraint_store(count, m, d)
@@ -1056,7 +1080,8 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
-                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, np.inf, CERT_TAU_FACTOR)
+                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, _gives_up(target, give_up),
+                           CERT_TAU_FACTOR, None, np.inf)
     return bound
 
 
@@ -1180,13 +1205,13 @@ def _rescale(blocks, forces, z, factor, sign, rank, lin, count, owner, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
+def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap, give_up=True):
     """A bound on |z'|^2 from the Shor dual with the SOC-RLT cones at z (cone_constraints), where
     the tangent cuts did not prove z: mu (N + CONES (d + 1)) holds the previous sample's
     multipliers where reuse (the same balls touched), fitted to z first (_rescale, one
     Cholesky factorisation where it holds); else the barrier path with the cones' own barrier
-    -log(lam^2 - |w|^2), warm from them (_carried_bound) where possible. Returns the bound (inf
-    where the path broke down); mu gets its multipliers."""
+    -log(lam^2 - |w|^2), warm from them (_carried_bound) where possible; give_up as for
+    _certificate. Returns the bound (inf where the path broke down); mu gets its multipliers."""
     n, d, m = blocks.shape
     capacity = n + CONES * (d + 1)
     factor, sign, rank, lin, const, flags = _constraint_store(capacity, m, d)
@@ -1203,7 +1228,8 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap):
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
-                           warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, np.inf, CONE_TAU_FACTOR, cones)
+                           warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, _gives_up(target, give_up),
+                           CONE_TAU_FACTOR, cones, np.inf)
     return bound if _in_cones(mu, cones, count) else np.inf
 
 
