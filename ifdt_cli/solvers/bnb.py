@@ -513,7 +513,9 @@ def _node_bound(factor, sign, rank, lin, const, live, count, m, mu, prune_below,
     at tau_warm, where M - I is positive definite there. The weight falls by tau_factor at each
     return to the path. cones: the second-order cones of the multipliers (kernel._solve_sample),
     None for none; the path is then not polished, and cold it starts with every cone at
-    (CONE_START, 0, ..., 0)."""
+    (CONE_START, 0, ..., 0). split_above, split_tau: the path stops once back on it at a weight
+    <= split_tau with its bound, less twice the barrier's gap, above split_above (it cannot
+    get below that)."""
     shape = np.full(count, -1, dtype=np.int64) if cones is None else cones[:count]
     gram = np.zeros((count, m, m))
     mus = np.empty(count)
@@ -1049,8 +1051,8 @@ def _gives_up(target, give_up):
     where phi less twice that is still above the target, no multipliers of these constraints
     bring the bound down to it; inf (never) where give_up is False. Measured on simulated dyads
     (alternating with the path run to its end, in one process): the certification took 7-10%
-    less on three of them, the same on three others, though the failed paths' multipliers carried
-    to the next sample are poorer starts (6-11% more nodes)."""
+    less on four of them, 0-4% less on three others, though the failed paths' multipliers
+    carried to the next sample are poorer starts (6-11% more nodes)."""
     return target if give_up else np.inf
 
 
