@@ -1045,15 +1045,16 @@ def _carried_bound(factor, sign, rank, lin, const, count, live, mu, m):
 
 
 @njit(cache=True, error_model="numpy")
-def _gives_up(target, give_up):
-    """The value a certificate's path stops above (split_above of kernel._solve_sample), at any
-    return to the central path: there phi - nu tau <= phi* (nu the barrier's parameter), so
-    where phi less twice that is still above the target, no multipliers of these constraints
-    bring the bound down to it; inf (never) where give_up is False. Measured on simulated dyads
-    (alternating with the path run to its end, in one process): the certification took 7-10%
-    less on four of them, 0-4% less on three others, though the failed paths' multipliers
-    carried to the next sample are poorer starts (6-11% more nodes)."""
-    return target if give_up else np.inf
+def _gives_up(value, gap, give_up):
+    """The value a certificate's path for a point of squared length value stops above
+    (split_above of kernel._solve_sample), at any return to the central path: there
+    phi - nu tau <= phi* (nu the barrier's parameter), so where phi less twice that is still
+    above the largest bound that proves the point within the relative gap (_closes), no
+    multipliers of these constraints prove it; inf (never) where give_up is False. Measured on
+    simulated dyads (alternating with the path run to its end, in one process): the
+    certification took 7-10% less on four of them, 0-4% less on three others, though the failed
+    paths' multipliers carried to the next sample are poorer starts (6-11% more nodes)."""
+    return value / (1.0 - gap) if give_up else np.inf
 
 
 @njit(cache=True, error_model="numpy")
@@ -1082,7 +1083,7 @@ def _certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, g
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
-                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, _gives_up(target, give_up),
+                           warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, _gives_up(value, gap, give_up),
                            CERT_TAU_FACTOR, None, np.inf)
     return bound
 
@@ -1230,7 +1231,7 @@ def _cone_certificate(blocks, forces, live, z, value, mu, reuse, gap, give_up=Tr
     y = np.empty(m)
     candidate = np.empty(m)
     bound, _ = _node_bound(factor, sign, rank, lin, const, flags, count, m, mu, target, y, blocks, forces, candidate,
-                           warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, _gives_up(target, give_up),
+                           warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, _gives_up(value, gap, give_up),
                            CONE_TAU_FACTOR, cones, np.inf)
     return bound if _in_cones(mu, cones, count) else np.inf
 
