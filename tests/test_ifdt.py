@@ -326,22 +326,29 @@ def test_cone_constraints_hold_on_the_whole_feasible_set():
     assert made > 0
 
 
+def cut_certificate(group, live, z, k, give_up=True):
+    """bnb._certificate of sample k's optimum z[k] with the tangent cuts at it, cold."""
+    from ifdt_cli.solvers.bnb import CUTS, _certificate, tangent_cuts
+
+    n, m = group.blocks.shape[0], group.blocks.shape[2]
+    cuts = (np.zeros((CUTS, m, 2)), np.zeros((CUTS, m)), np.zeros(CUTS))
+    pairs = np.zeros((CUTS, 2), dtype=np.int64)
+    ncut = tangent_cuts(group.blocks, group.forces[k], live, z[k], *cuts, pairs)
+    return _certificate(group.blocks, group.forces[k], live, z[k], z[k] @ z[k], cuts, ncut, pairs, np.zeros(n + CUTS),
+                        False, 1e-6, give_up)
+
+
 def test_dyad_samples_the_cuts_leave_open_are_proven_by_the_cones_against_independent_solves():
     """Where the tangent cuts do not prove a dyad sample's optimum (four balls touched), the
     SOC-RLT cones mostly do, and their bounds hold against an independent multi-start."""
-    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, tangent_cuts
+    from ifdt_cli.solvers.bnb import _cone_certificate
 
     forces, positions, result, group, live, z = certified_dyad(2000, seed=1)
-    blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
+    blocks, n = group.blocks, group.blocks.shape[0]
     left, proven = 0, []
     for k in range(0, len(forces), 4):
         value = z[k] @ z[k]
-        cuts = (np.zeros((CUTS, m, 2)), np.zeros((CUTS, m)), np.zeros(CUTS))
-        pairs = np.zeros((CUTS, 2), dtype=np.int64)
-        ncut = tangent_cuts(blocks, group.forces[k], live, z[k], *cuts, pairs)
-        by_cuts = _certificate(blocks, group.forces[k], live, z[k], value, cuts, ncut, pairs, np.zeros(n + CUTS), False,
-                               1e-6)
-        if by_cuts <= value * (1 + 1e-6):
+        if cut_certificate(group, live, z, k) <= value * (1 + 1e-6):
             continue
         left += 1
         by_cones = _cone_certificate(blocks, group.forces[k], live, z[k], value, np.zeros(n + 100), False, 1e-6)
@@ -358,23 +365,17 @@ def test_a_certificate_gives_up_only_where_its_path_could_not_close():
     (bnb._gives_up). Along a dyad, both certificates (the cuts', the cones'), cold, close exactly
     where their paths run to the end close; every bound stays valid (at least the certified
     optimum); and the stop does happen (some bounds are left higher)."""
-    from ifdt_cli.solvers.bnb import CUTS, _certificate, _cone_certificate, tangent_cuts
+    from ifdt_cli.solvers.bnb import _cone_certificate
 
     forces, positions, result, group, live, z = certified_dyad(2000, seed=1)
-    blocks, n, m = group.blocks, group.blocks.shape[0], group.blocks.shape[2]
+    blocks, n = group.blocks, group.blocks.shape[0]
     compared = stopped = closed = 0
     for k in range(0, len(forces), 2):
         value = z[k] @ z[k]
-        cuts = (np.zeros((CUTS, m, 2)), np.zeros((CUTS, m)), np.zeros(CUTS))
-        pairs = np.zeros((CUTS, 2), dtype=np.int64)
-        ncut = tangent_cuts(blocks, group.forces[k], live, z[k], *cuts, pairs)
-        bounds = {}
-        for give_up in (True, False):
-            by_cuts = _certificate(blocks, group.forces[k], live, z[k], value, cuts, ncut, pairs, np.zeros(n + CUTS),
-                                   False, 1e-6, give_up)
-            by_cones = _cone_certificate(blocks, group.forces[k], live, z[k], value, np.zeros(n + 100), False, 1e-6,
-                                         give_up)
-            bounds[give_up] = (by_cuts, by_cones)
+        bounds = {give_up: (cut_certificate(group, live, z, k, give_up),
+                            _cone_certificate(blocks, group.forces[k], live, z[k], value, np.zeros(n + 100), False,
+                                              1e-6, give_up))
+                  for give_up in (True, False)}
         for early, full in zip(bounds[True], bounds[False]):
             if not np.isfinite(full):
                 continue

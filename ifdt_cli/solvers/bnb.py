@@ -30,9 +30,8 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    constraint (v . z - l)(v . z - u) <= 0, whose multiplier adds curvature exactly along v. Nodes
    are cut into slabs along their least-curved direction, best bound first: a narrow middle
    piece around the best point and two outer ones where it lies inside the slab, else in two.
-   Each node's dual runs
-   the barrier path of kernel.py (log det term, dual polish, corner snap) from mu = 2 at barrier
-   weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
+   Each node's dual runs the barrier path of kernel.py (log det term, dual polish, corner snap)
+   from mu = 2 at barrier weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
    node stops as soon as its bound falls below the best point (pruned), or, in the first nodes
    of a tree, as soon as it provably cannot be (then it is cut at once). The largest of the open
    nodes' bounds, the pruned ones' and the best point's value is the proven bound.
@@ -882,10 +881,6 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
         # where to cut: around the best point where it lies inside the slab (a narrow middle piece
         # that closes at once and two outer pieces without it), the slab an existing one or new;
         # else an existing slab in halves, a new one at the maximiser
-        norm = 0.0
-        for p in range(m):
-            norm += direction[p] ** 2
-        norm = np.sqrt(norm)
         if existing >= 0:
             lower, upper = node_lo[parent, existing], node_hi[parent, existing]
             for p in range(m):
@@ -893,8 +888,11 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
             ends[0] = 0.5 * (lower + upper)
         else:
             lower, upper = -radius, radius
+            norm = 0.0
             for p in range(m):
-                axis[p] = direction[p] / norm
+                norm += direction[p] ** 2
+            for p in range(m):
+                axis[p] = direction[p] / np.sqrt(norm)
             ends[0] = min(max(at, -0.9 * radius), 0.9 * radius)
         inside = 0.0
         for p in range(m):
