@@ -493,6 +493,43 @@ def test_follow_tracks_the_optimum_from_sample_to_sample_of_a_dyad():
     assert same >= 0.98 * kept
 
 
+def test_points_certify_open_marks_as_kkt_are_local_maxima_the_basins_need_not_polish():
+    """certify_open marks the open samples whose certificate closed at a verified KKT point:
+    there Newton on the point's own active set moves it by rounding only, and the runner-up and
+    switches that track_basins finds without polishing those points again are the ones it finds
+    polishing every open sample. Most open samples are so marked, so the flag does fire."""
+    from ifdt_cli.solvers.basins import track_basins
+    from ifdt_cli.solvers.bnb import _follow, certify_open
+    from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap
+    from ifdt_cli.solvers.relaxation import shor_bound
+
+    forces, _, _, group, live, _ = certified_dyad(1500, seed=5)
+    follows = np.r_[False, np.ones(len(forces) - 1, dtype=bool)]
+    root = shor_bound(group.blocks, group.forces, follows=follows)
+    open_index = np.flatnonzero(relative_gap(root.upper_bound, np.sum(root.candidate**2, axis=1)) > CERTIFIED_GAP)
+    carry = np.r_[False, np.ones(open_index.size - 1, dtype=bool)]
+    z = root.candidate.copy()
+    found, bound, _, kkt = certify_open(group.blocks, group.forces, open_index, carry, root.upper_bound, z, 2000,
+                                        CERTIFIED_GAP)
+    values = np.sum(found**2, axis=1)
+    assert np.all(relative_gap(np.maximum(bound, values), values) <= CERTIFIED_GAP)
+    assert np.mean(kkt) > 0.5
+    for k in np.flatnonzero(kkt)[::5]:
+        point = found[k].copy()
+        value, verified = _follow(group.blocks, group.forces[open_index[k]], live, point, 0)
+        assert verified and abs(value - values[k]) <= 1e-12 * values[k]
+        assert np.linalg.norm(point - found[k]) <= 1e-9 * np.sqrt(values[k])
+    z[open_index] = found
+    exact_root = relative_gap(root.upper_bound, np.sum(root.candidate**2, axis=1)) <= 1e-12   # as solve_ifdt
+    exact_kkt = exact_root.copy()
+    exact_kkt[open_index] = kkt
+    restart = ~follows
+    polished = track_basins(group.blocks, group.forces, z.copy(), restart, exact_root)
+    trusted = track_basins(group.blocks, group.forces, z.copy(), restart, exact_kkt)
+    np.testing.assert_array_equal(polished[1], trusted[1])
+    np.testing.assert_allclose(polished[0], trusted[0], rtol=1e-9, equal_nan=True)
+
+
 def test_lite_root_steps_keep_valid_bounds_and_the_tight_samples():
     """Samples after one where the root relaxation is not tight get a few steps only: their
     bounds still hold against the certified optimum, and a sample after a tight one gets the

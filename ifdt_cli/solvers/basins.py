@@ -87,9 +87,10 @@ def track_basins(blocks, forces, best, restart, exact):
 
     blocks (N, d, m); forces (S, N, d); best (S, m) each sample's best feasible point, replaced
     by its polished local maximum where that is better; restart (S,) True where a sample does not
-    follow the previous one; exact (S,) True where best is a KKT point already (a tight root
-    relaxation ends on one). Returns runner_up (S,) [normalised N^2, NaN where no other basin was
-    found] and switch (S,) bool.
+    follow the previous one; exact (S,) True where best is a verified KKT point already (a tight
+    root relaxation ends on one, and so does bnb.certify_open where a certificate closes).
+    Returns runner_up (S,) [normalised N^2, NaN where no other basin was found] and switch (S,)
+    bool.
     """
     n, d, m = blocks.shape
     samples = forces.shape[0]

@@ -1347,7 +1347,9 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     blocks (N, d, m); forces (S, N, d) normalised; open_index (K,) the samples to work on;
     carry (K,) True where an open sample continues the trial of the previous open one (no gap in
     the data since): that one's local maxima and certificate are carried over; root_bound (S,) and
-    root_candidate (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,).
+    root_candidate (S, m) from the batched relaxation. Returns z (K, m), bound (K,), nodes (K,) and
+    kkt (K,), True where z is a verified KKT point (a certificate closed at the local maximum that
+    the follow or ascent reached; not tracked through a tree).
 
     Each sample first follows the previous optimum (_follow) and tries the certificate with the
     tangent cuts there (_certificate), then the one with the cones (first where the previous
@@ -1361,6 +1363,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
     out_z = np.zeros((k_open, m))
     out_bound = np.zeros(k_open)
     out_nodes = np.zeros(k_open, dtype=np.int64)
+    out_kkt = np.zeros(k_open, dtype=np.bool_)
     pool = np.zeros((POOL, m))
     pool_size = 0
     fresh = np.zeros((POOL, m))
@@ -1389,7 +1392,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
         # first the previous sample's optimum, polished on this one, and the cuts at it: where
         # those certify it (most samples of a trial), no other start and no tree is needed
         best = pool[0].copy() if carried else root_candidate[s].copy()
-        best_value, _ = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
+        best_value, kkt = _follow(blocks, f, live, best) if carried else _ascend(blocks, f, live, best)
         bound = root_bound[s]
         # the cones cost more than the cuts: they come first only after a sample they proved
         cones_first = carry[k] and by_cones
@@ -1436,6 +1439,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
             pool_size = max(pool_size, 1)
             out_z[k] = best
             out_bound[k] = max(bound, best_value)
+            out_kkt[k] = kkt
             continue
         # the full search: ascents from the other carried maxima (or from the root's candidate
         # and a spread of directions), then branch and bound. With carried maxima the root's
@@ -1479,7 +1483,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
         out_z[k] = best
         out_bound[k] = max(bound, best_value)
         out_nodes[k] = spent
-    return out_z, out_bound, out_nodes
+    return out_z, out_bound, out_nodes, out_kkt
 
 
 def warm_up() -> None:

@@ -75,17 +75,18 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 
 
 def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: np.ndarray, bound: np.ndarray,
-                  relaxation: RelaxationResult, nodes: int) -> tuple[np.ndarray, float]:
+                  relaxation: RelaxationResult, nodes: int) -> tuple[np.ndarray, np.ndarray, float]:
     """Local ascent and branch and bound (bnb.py) for the samples the relaxation left open; z and
-    bound are updated in place. Returns the nodes spent per open sample and the seconds taken."""
+    bound are updated in place. Returns the nodes spent per open sample, whether its point is a
+    verified KKT point, and the seconds taken."""
     from .bnb import certify_open
 
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
     # had a gap since (samples certified at the root in between do not break the chain)
     carry = np.r_[False, ~restart[open_index[1:]]]
-    found, proven, spent = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
-                                        CERTIFIED_GAP)
+    found, proven, spent, kkt = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
+                                             CERTIFIED_GAP)
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
     # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
     # an LP proves it exactly (relaxation.zero_bound)
@@ -93,7 +94,7 @@ def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
         proof = zero_bound(group.blocks, group.forces[k])
         if proof is not None:
             bound[k] = min(bound[k], proof)
-    return spent, time.perf_counter() - start
+    return spent, kkt, time.perf_counter() - start
 
 
 @dataclass(frozen=True)
@@ -158,7 +159,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
         exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
-            spent, taken = _certify_open(group, open_index, group_restart, z, bound, relaxation, branch_nodes)
+            spent, kkt, taken = _certify_open(group, open_index, group_restart, z, bound, relaxation, branch_nodes)
+            exact[open_index] = kkt     # the basins need not polish these again
             proposal.iterations[open_index] += spent
             nodes[group.index[open_index]] = spent
             # the compiled call covers all open samples: its time is shared by the work each took
