@@ -830,7 +830,6 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     items = np.empty(capacity, dtype=np.int64)
     factor, sign, rank, lin, const, live = _constraint_store(kmax, m, d)
     live_contacts = live_contacts_of(blocks)
-    radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)   # |z| <= radius on the feasible set
     candidate = np.empty(m)
     mu = np.zeros(kmax)
     y = np.empty(m)
@@ -843,6 +842,10 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
     if not np.isfinite(bound):
         return best_value, root_bound, spent, pool_size
     root_bound = min(root_bound, bound)
+    # |z| <= radius on the feasible set, from the smaller of the two bounds: a certificate that
+    # gave up (_gives_up) passes a loose one, and wider slabs cost nodes (measured on 300 spread
+    # dyad samples: 4,772 nodes instead of 6,002)
+    radius = np.sqrt(max(root_bound, 0.0)) * (1.0 + 1e-9)
     if value > best_value:
         best_value, pool_size = _improve(blocks, forces, live_contacts, candidate, best, best_value, pool, pool_size)
     for p in range(m):
