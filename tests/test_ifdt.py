@@ -499,31 +499,29 @@ def test_points_certify_open_marks_as_kkt_are_local_maxima_the_basins_need_not_p
     switches that track_basins finds without polishing those points again are the ones it finds
     polishing every open sample. Most open samples are so marked, so the flag does fire."""
     from ifdt_cli.solvers.basins import track_basins
-    from ifdt_cli.solvers.bnb import _follow, certify_open
+    from ifdt_cli.solvers.bnb import _follow
+    from ifdt_cli.solvers.engine import _certify_open
     from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap
     from ifdt_cli.solvers.relaxation import shor_bound
 
     forces, _, _, group, live, _ = certified_dyad(1500, seed=5)
-    follows = np.r_[False, np.ones(len(forces) - 1, dtype=bool)]
-    root = shor_bound(group.blocks, group.forces, follows=follows)
-    open_index = np.flatnonzero(relative_gap(root.upper_bound, np.sum(root.candidate**2, axis=1)) > CERTIFIED_GAP)
-    carry = np.r_[False, np.ones(open_index.size - 1, dtype=bool)]
-    z = root.candidate.copy()
-    found, bound, _, kkt = certify_open(group.blocks, group.forces, open_index, carry, root.upper_bound, z, 2000,
-                                        CERTIFIED_GAP)
-    values = np.sum(found**2, axis=1)
+    restart = np.r_[True, np.zeros(len(forces) - 1, dtype=bool)]
+    root = shor_bound(group.blocks, group.forces, follows=~restart)
+    z, bound = root.candidate.copy(), root.upper_bound.copy()
+    gaps = relative_gap(bound, np.sum(z**2, axis=1))
+    open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
+    _, kkt, _ = _certify_open(group, open_index, restart, z, bound, root, 2000)   # z, bound in place
+    values = np.sum(z**2, axis=1)
     assert np.all(relative_gap(np.maximum(bound, values), values) <= CERTIFIED_GAP)
     assert np.mean(kkt) > 0.5
-    for k in np.flatnonzero(kkt)[::5]:
-        point = found[k].copy()
-        value, verified = _follow(group.blocks, group.forces[open_index[k]], live, point, 0)
+    for k in open_index[kkt][::5]:
+        point = z[k].copy()
+        value, verified = _follow(group.blocks, group.forces[k], live, point, 0)
         assert verified and abs(value - values[k]) <= 1e-12 * values[k]
-        assert np.linalg.norm(point - found[k]) <= 1e-9 * np.sqrt(values[k])
-    z[open_index] = found
-    exact_root = relative_gap(root.upper_bound, np.sum(root.candidate**2, axis=1)) <= 1e-12   # as solve_ifdt
+        assert np.linalg.norm(point - z[k]) <= 1e-9 * np.sqrt(values[k])
+    exact_root = gaps <= 1e-12      # as solve_ifdt
     exact_kkt = exact_root.copy()
     exact_kkt[open_index] = kkt
-    restart = ~follows
     polished = track_basins(group.blocks, group.forces, z.copy(), restart, exact_root)
     trusted = track_basins(group.blocks, group.forces, z.copy(), restart, exact_kkt)
     np.testing.assert_array_equal(polished[1], trusted[1])

@@ -31,9 +31,10 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    are cut into slabs along their least-curved direction, best bound first: a narrow middle
    piece around the best point and two outer ones where it lies inside the slab, else in two.
    Each node's dual runs the barrier path of kernel.py (log det term, dual polish, corner snap)
-   from mu = 2 at barrier weight NODE_TAU_START; every iterate with M - I positive definite gives a valid bound, so a
-   node stops as soon as its bound falls below the best point (pruned), or, in the first nodes
-   of a tree, as soon as it provably cannot be (then it is cut at once). The largest of the open
+   from mu = 2 at barrier weight NODE_TAU_START; every iterate with M - I positive definite
+   gives a valid bound, so a node stops as soon as its bound falls below the best point
+   (pruned), or, in the first nodes of a tree, as soon as it provably cannot be (then it is cut
+   at once). The largest of the open
    nodes' bounds, the pruned ones' and the best point's value is the proven bound.
 
 Constraints are kept as g_k(z) = z^T G_k z - c_k . z + e_k <= 0 with G_k by its signed rank
@@ -894,8 +895,9 @@ def branch_and_bound(blocks, forces, best, best_value, root_bound, nodes, gap, p
             norm = 0.0
             for p in range(m):
                 norm += direction[p] ** 2
+            length = np.sqrt(norm)
             for p in range(m):
-                axis[p] = direction[p] / np.sqrt(norm)
+                axis[p] = direction[p] / length
             ends[0] = min(max(at, -0.9 * radius), 0.9 * radius)
         inside = 0.0
         for p in range(m):
