@@ -1,15 +1,18 @@
 # Everything a fresh machine needs: `make demo` and `make test` install into .venv themselves.
 # `make install` (and so demo, bench, ...) installs the runtime dependencies only; `make test`
 # adds the test extra (pytest, hypothesis, dask, ruff) and runs the linter before the tests;
-# `make bench-anchors` adds the anchors extra (pyscipopt, gurobipy).
+# `make bench-anchors` adds the anchors extra (pyscipopt, gurobipy). `make kernels` (part of demo,
+# test and bench) compiles the solver's kernels ahead of time, so that no run imports numba.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 ANCHORS_STAMP := $(VENV)/.installed-anchors
+AOT_STAMP := $(VENV)/.installed-aot
+KERNELS := ifdt_cli/solvers/_kernels_aot.fingerprint
 
-.PHONY: install test lint demo bench bench-anchors samples docs clean
+.PHONY: install kernels test lint demo bench bench-anchors samples docs clean
 
 install: $(STAMP)
 
@@ -27,18 +30,30 @@ $(ANCHORS_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet -e '.[anchors]'
 	touch $(ANCHORS_STAMP)
 
+$(AOT_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[aot]'
+	touch $(AOT_STAMP)
+
+# the solver's three entry kernels as one extension module (ifdt_cli/solvers/aot.py), rebuilt when
+# a solver source changes. Where it cannot be built (no C compiler), the runs use numba's JIT
+# kernels and its cache instead: the same results, about 0.9 s more at each start.
+kernels: $(KERNELS)
+
+$(KERNELS): $(AOT_STAMP) $(wildcard ifdt_cli/solvers/*.py)
+	-$(BIN)/python -m ifdt_cli.solvers.aot
+
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 
-test: lint
+test: lint kernels
 	$(BIN)/python -m pytest
 
-demo: install
+demo: install kernels
 	$(BIN)/python scripts/demo.py
 
 # the solver bench measures the package as it was at BENCH_BASELINE beside this tree, in one run
 BENCH_BASELINE ?= 6b7dd42
-bench: install
+bench: install kernels
 	$(BIN)/python scripts/bench_solver.py --baseline $(BENCH_BASELINE)
 	$(BIN)/python scripts/bench_io.py
 	$(BIN)/python scripts/bench.py
@@ -55,4 +70,4 @@ docs: install
 	$(BIN)/python scripts/make_figures.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info ifdt_cli/solvers/_kernels_aot*

@@ -111,10 +111,14 @@ def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
     so that neither the progress bar nor any timing sits silently through it."""
     if "ifdt" not in methods:
         return
-    from .progress import compiling_notice
-    from .solvers.bnb import warm_up
+    from .solvers.compiled import kernels
 
-    compiling_notice(warm_up, (lambda _: None) if quiet else state.note)
+    compiled = kernels()
+    if compiled.ahead_of_time:   # built by `make kernels`: nothing to compile or load
+        return
+    from .progress import compiling_notice
+
+    compiling_notice(compiled.warm_up, (lambda _: None) if quiet else state.note)
 
 
 # --- Commands ----------------------------------------------------------------------------------

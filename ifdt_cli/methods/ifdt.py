@@ -17,7 +17,8 @@ class Ifdt(Method):
                           "margin": float, "switch": bool}
 
     def concurrent(self, options):
-        # the batch solver's kernels release the GIL (solvers/kernel.py, bnb.py, basins.py); an
+        # the batch solver's kernels release the GIL (solvers/kernel.py, bnb.py, basins.py, and
+        # their ahead-of-time build: solvers/aot.py); an
         # IPOPT solver is one CasADi function per problem shape, shared by every call
         return (options.get("solver") or "batch") != "ipopt"
 

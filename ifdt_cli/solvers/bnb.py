@@ -51,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cho_solve, _cholesky, _cone_slack, _solve_sample, _solve_square
+from .kernel import _cho_solve, _cholesky, _cone_slack, _solve_sample, _solve_square, _symmetric_eigen
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
@@ -321,7 +321,10 @@ def _concave_along(blocks, forces, z, active, mu):
         if not active[i]:
             continue
         # Gram-Schmidt: remove the already projected-out directions from v_i, then project it out
-        row = projector @ v[i]
+        row = np.zeros(m)
+        for p in range(m):
+            for q in range(m):
+                row[p] += projector[p, q] * v[i, q]
         size = 0.0
         for p in range(m):
             size += row[p] ** 2
@@ -336,8 +339,17 @@ def _concave_along(blocks, forces, z, active, mu):
                 for p in range(m):
                     for q in range(m):
                         hessian[p, q] -= mu[i] * blocks[i, a, p] * blocks[i, a, q]
-    reduced = projector @ hessian @ projector
-    return np.linalg.eigvalsh(reduced)[m - 1] <= 1e-9
+    half = np.zeros((m, m))
+    for p in range(m):
+        for q in range(m):
+            for r in range(m):
+                half[p, q] += hessian[p, r] * projector[r, q]
+    reduced = np.zeros((m, m))
+    for p in range(m):
+        for q in range(m):
+            for r in range(m):
+                reduced[p, q] += projector[p, r] * half[r, q]
+    return _symmetric_eigen(reduced, half)[m - 1] <= 1e-9   # half: scratch for the eigenvectors
 
 
 @njit(cache=True, error_model="numpy")
@@ -578,7 +590,8 @@ def _split_direction(factor, sign, rank, count, mu, m, slab_dir, slab_lo, slab_h
         for p in range(m):
             out[p] = 1.0 if p == 0 else 0.0
         return
-    _, vectors = np.linalg.eigh(shifted)
+    vectors = np.empty((m, m))
+    _symmetric_eigen(shifted, vectors)
     for k in range(m):
         usable = True
         for j in range(nslab):
@@ -1017,7 +1030,7 @@ def _bound_at(factor, sign, rank, lin, const, count, mu, m):
     low = np.empty((m, m))
     if not _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
         _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)   # shifted = M - I again
-        return np.inf, np.linalg.eigvalsh(shifted)[0]
+        return np.inf, _symmetric_eigen(shifted, low)[0]
     b = np.zeros(m)
     for k in range(count):
         for p in range(m):

@@ -79,12 +79,13 @@ def _certify_open(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     """Local ascent and branch and bound (bnb.py) for the samples the relaxation left open; z and
     bound are updated in place. Returns the nodes spent per open sample, whether its point is a
     verified KKT point, and the seconds taken."""
-    from .bnb import certify_open
+    from .compiled import kernels
 
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
     # had a gap since (samples certified at the root in between do not break the chain)
     carry = np.r_[False, ~restart[open_index[1:]]]
+    certify_open = kernels().certify_open
     found, proven, spent, kkt = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
                                              CERTIFIED_GAP)
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
@@ -121,10 +122,10 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
 
     Samples the relaxation does not certify get local ascents and then branch and bound (at most
     branch_nodes node relaxations each)."""
-    from .basins import track_basins
-    from .bnb import warm_up
+    from .compiled import kernels
 
-    warm_up()  # compiling or loading the kernels is not part of any sample's time
+    compiled = kernels()
+    compiled.warm_up()  # compiling or loading the kernels is not part of any sample's time
     propose = SOLVERS[solver]
     s, n, d = forces.shape
     compensating = np.zeros((s, n, d))
@@ -167,7 +168,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
         # other local maxima: the runner-up basin and the samples where the optimum changes basin
         start = time.perf_counter()
-        second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact)
+        second, jumped = compiled.track_basins(group.blocks, group.forces, z, group_restart, exact)
         seconds += (time.perf_counter() - start) / group.index.size
         value = np.sum(z**2, axis=1)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):

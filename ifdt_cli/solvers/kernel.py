@@ -35,6 +35,70 @@ def _cholesky(a, out):
 
 
 @njit(cache=True, error_model="numpy")
+def _symmetric_eigen(a, vectors):
+    """Eigenvalues (ascending) of the symmetric matrix a (m, m), and their unit eigenvectors as
+    the columns of vectors, by cyclic Jacobi rotations. Written out rather than np.linalg.eigh,
+    whose LAPACK numba loads through scipy.linalg at the first call of every process (about
+    0.15 s); at these sizes Jacobi is as accurate (to a few ulps of the largest eigenvalue)."""
+    m = a.shape[0]
+    work = a.copy()
+    for p in range(m):
+        for q in range(m):
+            vectors[p, q] = 1.0 if p == q else 0.0
+    for _ in range(64):
+        off = 0.0
+        total = 0.0
+        for p in range(m):
+            total += work[p, p] ** 2
+            for q in range(p + 1, m):
+                off += work[p, q] ** 2
+        if off <= 1e-32 * (total + 2.0 * off):
+            break
+        for p in range(m - 1):
+            for q in range(p + 1, m):
+                apq = work[p, q]
+                if apq == 0.0:
+                    continue
+                # the rotation angle that zeroes work[p, q]: t = tan(angle), the smaller root
+                theta = (work[q, q] - work[p, p]) / (2.0 * apq)
+                if abs(theta) > 1e150:
+                    t = 0.5 / theta
+                else:
+                    t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    if theta < 0.0:
+                        t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(m):
+                    kp = work[k, p]
+                    kq = work[k, q]
+                    work[k, p] = c * kp - s * kq
+                    work[k, q] = s * kp + c * kq
+                for k in range(m):
+                    pk = work[p, k]
+                    qk = work[q, k]
+                    work[p, k] = c * pk - s * qk
+                    work[q, k] = s * pk + c * qk
+                for k in range(m):
+                    kp = vectors[k, p]
+                    kq = vectors[k, q]
+                    vectors[k, p] = c * kp - s * kq
+                    vectors[k, q] = s * kp + c * kq
+    values = np.empty(m)
+    for p in range(m):
+        values[p] = work[p, p]
+    # ascending, as LAPACK returns them (insertion sort: m is tiny)
+    for p in range(1, m):
+        k = p
+        while k > 0 and values[k - 1] > values[k]:
+            values[k - 1], values[k] = values[k], values[k - 1]
+            for r in range(m):
+                vectors[r, k - 1], vectors[r, k] = vectors[r, k], vectors[r, k - 1]
+            k -= 1
+    return values
+
+
+@njit(cache=True, error_model="numpy")
 def _forward(low, rhs, out):
     """out = L^{-1} rhs for a lower triangular L."""
     n = low.shape[0]

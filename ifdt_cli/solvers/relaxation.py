@@ -78,12 +78,13 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     the previous one's trial; those after a sample the path did not make tight get fewer steps
     (LITE_STEPS). None: every sample gets max_iter.
     """
-    from .kernel import shor_path
+    from .compiled import kernels
 
     gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
     live = np.einsum("nmm->n", gram) > 1e-14
     const = np.zeros(lin.shape[:2])
+    shor_path = kernels().shor_path
     phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
                                        POLISH_BELOW if polish else 0.0, logdet,
                                        np.zeros(forces.shape[0], dtype=bool) if follows is None else follows,

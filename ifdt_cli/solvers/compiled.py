@@ -1,0 +1,96 @@
+"""The solver's three entry kernels, compiled ahead of time where that build is fresh, else by
+numba's JIT.
+
+The engine calls three compiled functions: ``kernel.shor_path`` (the root relaxation),
+``bnb.certify_open`` (ascents, certificates and branch and bound) and ``basins.track_basins``.
+``make kernels`` (``python -m ifdt_cli.solvers.aot``) compiles those three with numba's
+ahead-of-time compiler into one extension module beside this file, and writes a fingerprint of
+the sources and versions it was built from. A process that finds the module fresh calls it and
+never imports numba, nor the scipy.linalg that numba imports for its BLAS check: on the 100 Hz
+dyad that is about 0.9 s less of every start (docs/design.md, section 6.7). Anywhere else -- no
+build, no C compiler, a solver source edited since the build, or ``IFDT_KERNELS=jit`` -- the
+same functions come from numba's JIT and its on-disk cache. The two give the same numbers: both
+are compiled by the same numba from the same source, with the same options
+(tests/test_compiled.py compares them).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import importlib
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+#: the solvers' own folder: the module and its fingerprint are built here
+HERE = Path(__file__).resolve().parent
+#: the extension module's name (ahead of time), importable as ``ifdt_cli.solvers._kernels_aot``
+MODULE = "_kernels_aot"
+#: the fingerprint of the build, written last, so that a build cut short is never fresh
+FINGERPRINT_FILE = HERE / f"{MODULE}.fingerprint"
+#: the entry kernels, as (module of this package, function): what the build exports
+ENTRIES = (("kernel", "shor_path"), ("bnb", "certify_open"), ("basins", "track_basins"))
+#: set to "jit" to use numba's JIT kernels even where the ahead-of-time module is fresh
+ENV = "IFDT_KERNELS"
+
+
+@dataclass(frozen=True)
+class Kernels:
+    """The entry kernels a run calls; ahead_of_time says where they come from."""
+
+    shor_path: Callable
+    certify_open: Callable
+    track_basins: Callable
+    ahead_of_time: bool
+
+    def warm_up(self) -> None:
+        """Load (or compile) the JIT kernels now, so that no timing includes it; the ahead-of-time
+        module is loaded already."""
+        if not self.ahead_of_time:
+            from .bnb import warm_up
+
+            warm_up()
+
+
+def fingerprint() -> str:
+    """What the ahead-of-time module depends on: every source of this package (the kernels read
+    constants from relaxation.py too) and the versions of Python, NumPy and numba."""
+    from importlib.metadata import version
+
+    digest = hashlib.sha256()
+    for path in sorted(HERE.glob("*.py")):
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+    digest.update(f"{sys.version}|numpy {version('numpy')}|numba {version('numba')}".encode())
+    return digest.hexdigest()
+
+
+def is_fresh() -> bool:
+    """True where the ahead-of-time module was built from these very sources and versions."""
+    try:
+        built = FINGERPRINT_FILE.read_text().strip()
+    except OSError:
+        return False
+    return built == fingerprint()
+
+
+@functools.cache
+def kernels() -> Kernels:
+    """The entry kernels of this process: the ahead-of-time module where it is fresh and not
+    turned off (IFDT_KERNELS=jit), else numba's JIT ones."""
+    if os.environ.get(ENV, "").strip().lower() != "jit" and is_fresh():
+        try:
+            module = importlib.import_module(f"{__package__}.{MODULE}")
+        except ImportError:   # built for another platform, or removed since: the JIT still works
+            module = None
+        if module is not None:
+            return Kernels(*(getattr(module, name) for _, name in ENTRIES), ahead_of_time=True)
+    return jit_kernels()
+
+
+def jit_kernels() -> Kernels:
+    """The same three functions from numba's JIT (imports numba)."""
+    functions = [getattr(importlib.import_module(f"{__package__}.{module}"), name) for module, name in ENTRIES]
+    return Kernels(*functions, ahead_of_time=False)
