@@ -20,8 +20,8 @@ from unittest import mock
 from .compiled import ENTRIES, FINGERPRINT_FILE, HERE, MODULE, fingerprint
 
 
-def build(folder: Path = HERE) -> Path:
-    """Compile the entry kernels into ``folder``; returns the extension module's path. The
+def build() -> Path:
+    """Compile the entry kernels beside compiled.py; returns the extension module's path. The
     fingerprint is removed first and written last, so a build cut short is never used."""
     FINGERPRINT_FILE.unlink(missing_ok=True)
     from . import bnb
@@ -32,7 +32,7 @@ def build(folder: Path = HERE) -> Path:
         from numba.pycc import CC, compiler
 
     cc = CC(MODULE)
-    cc.output_dir = str(folder)
+    cc.output_dir = str(HERE)
     cc.target_cpu = "host"   # as the JIT compiles: for the machine that runs it
     for module, name in ENTRIES:
         dispatcher = getattr(importlib.import_module(f"{__package__}.{module}"), name)

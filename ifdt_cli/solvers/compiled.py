@@ -20,6 +20,7 @@ import functools
 import hashlib
 import importlib
 import os
+import platform
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,15 +57,28 @@ class Kernels:
 
 
 def fingerprint() -> str:
-    """What the ahead-of-time module depends on: every source of this package (the kernels read
-    constants from relaxation.py too) and the versions of Python, NumPy and numba."""
+    """What the ahead-of-time module depends on: every source in ifdt_cli/solvers (the kernels
+    read constants from relaxation.py too), the versions of Python, NumPy and numba, and the CPU
+    (the module is compiled for the host's instruction set: an install shared between machines
+    must not run it on another kind of CPU)."""
     from importlib.metadata import version
 
     digest = hashlib.sha256()
     for path in sorted(HERE.glob("*.py")):
         digest.update(path.name.encode() + b"\0" + path.read_bytes())
-    digest.update(f"{sys.version}|numpy {version('numpy')}|numba {version('numba')}".encode())
+    digest.update(f"{sys.version}|numpy {version('numpy')}|numba {version('numba')}|{_cpu()}".encode())
     return digest.hexdigest()
+
+
+def _cpu() -> str:
+    """The CPU's model and instruction-set flags (Linux), else what the platform module says;
+    read without llvmlite, which numba would use, so that a run need not import it."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    seen = [line for line in lines if line.split(":")[0].strip() in ("model name", "flags", "Features", "CPU part")]
+    return "|".join(dict.fromkeys(seen)) or f"{platform.machine()}|{platform.processor()}"
 
 
 def is_fresh() -> bool:
