@@ -10,7 +10,6 @@ STAMP := $(VENV)/.installed
 TEST_STAMP := $(VENV)/.installed-test
 ANCHORS_STAMP := $(VENV)/.installed-anchors
 AOT_STAMP := $(VENV)/.installed-aot
-KERNELS := ifdt_cli/solvers/_kernels_aot.fingerprint
 
 .PHONY: install kernels test lint demo bench bench-anchors samples docs clean
 
@@ -34,13 +33,12 @@ $(AOT_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet -e '.[aot]'
 	touch $(AOT_STAMP)
 
-# the solver's three entry kernels as one extension module (ifdt_cli/solvers/aot.py), rebuilt when
-# a solver source changes. Where it cannot be built (no C compiler), the runs use numba's JIT
-# kernels and its cache instead: the same results, about 0.9 s more at each start.
-kernels: $(KERNELS)
-
-$(KERNELS): $(AOT_STAMP) $(wildcard ifdt_cli/solvers/*.py)
-	-$(BIN)/python -m ifdt_cli.solvers.aot
+# the solver's three entry kernels as one extension module (ifdt_cli/solvers/aot.py); it checks
+# its own record (sources, versions, CPU) and rebuilds only when that changed. Without a C
+# compiler it exits 3, let pass here: the runs then use numba's JIT kernels and its cache (the
+# same results, about 0.9 s more at each start). Any other failure stops make.
+kernels: $(AOT_STAMP)
+	$(BIN)/python -m ifdt_cli.solvers.aot || [ $$? -eq 3 ]
 
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .

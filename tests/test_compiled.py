@@ -3,6 +3,7 @@ loader that picks between them (ifdt_cli/solvers/compiled.py)."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import threading
@@ -132,26 +133,33 @@ def test_the_kernels_own_eigen_decomposition_agrees_with_lapack():
 
 
 def test_a_stale_or_missing_build_and_the_switch_give_the_jit_kernels(monkeypatch, tmp_path):
-    """A build from other sources (or none) is never loaded; IFDT_KERNELS=jit turns a fresh one
-    off. The JIT kernels are the same functions the solver modules define."""
+    """A build from other sources (or none, or a record without its module) is never loaded;
+    IFDT_KERNELS=jit turns a fresh one off. The JIT kernels are the same functions the solver
+    modules define, and one byte more in any source changes the fingerprint."""
     from ifdt_cli.solvers import basins, bnb, kernel
 
+    def assert_jit():
+        compiled.kernels.cache_clear()
+        chosen = compiled.kernels()
+        assert not chosen.ahead_of_time
+        assert (chosen.shor_path, chosen.certify_open, chosen.track_basins) == \
+            (kernel.shor_path, bnb.certify_open, basins.track_basins)
+
     try:
-        stale = tmp_path / "stale.fingerprint"
-        stale.write_text("0" * 64 + "\n")
-        for built in (stale, tmp_path / "missing.fingerprint"):
-            monkeypatch.setattr(compiled, "FINGERPRINT_FILE", built)
-            compiled.kernels.cache_clear()
+        stale = tmp_path / "stale.json"
+        stale.write_text(json.dumps({"fingerprint": "0" * 64, "arguments": {}}))
+        for record in (stale, tmp_path / "missing.json"):
+            monkeypatch.setattr(compiled, "RECORD", record)
             assert not compiled.is_fresh()
-            chosen = compiled.kernels()
-            assert not chosen.ahead_of_time
-            assert (chosen.shor_path, chosen.certify_open, chosen.track_basins) == \
-                (kernel.shor_path, bnb.certify_open, basins.track_basins)
+            assert_jit()
+        monkeypatch.undo()
+        # a fresh record whose module cannot be imported
+        monkeypatch.setattr(compiled, "fresh_record", lambda: {"fingerprint": "", "arguments": {}})
+        monkeypatch.setattr(compiled, "MODULE", "_no_such_module")
+        assert_jit()
         monkeypatch.undo()
         monkeypatch.setenv(compiled.ENV, "jit")
-        compiled.kernels.cache_clear()
-        assert not compiled.kernels().ahead_of_time
-        # the fingerprint follows the sources: one byte more in any of them and it differs
+        assert_jit()
         monkeypatch.undo()
         source = tmp_path / "solvers"
         source.mkdir()
@@ -165,3 +173,37 @@ def test_a_stale_or_missing_build_and_the_switch_give_the_jit_kernels(monkeypatc
     finally:
         monkeypatch.undo()
         compiled.kernels.cache_clear()
+
+
+@needs_build
+def test_a_call_with_other_argument_types_goes_to_the_jit_twin():
+    """The module's wrappers do not check dtypes or layouts (an int32 index array crashed the
+    process), so a call with other types than the exported ones goes to the JIT kernel, which
+    compiles a version for them: the same results, no crash."""
+    from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap, split_groups
+    from ifdt_cli.solvers.relaxation import shor_bound
+
+    assert compiled.kernels().ahead_of_time
+    forces = dyad_forces(3.0, 100.0, seed=13)
+    group = split_groups(forces, DYAD.contact_positions)[0]
+    root = shor_bound(group.blocks, group.forces)
+    z, bound = root.candidate.copy(), root.upper_bound.copy()
+    open_index = np.flatnonzero(relative_gap(bound, np.sum(z**2, axis=1)) > CERTIFIED_GAP)
+    assert open_index.size > 0
+    carry = np.zeros(open_index.size, dtype=bool)
+    certify_open = compiled.kernels().certify_open
+    exported = certify_open(group.blocks, group.forces, open_index, carry, bound, z, 2000, CERTIFIED_GAP)
+    # one mismatch end to end (each makes the JIT compile a version: the others are checked below)
+    again = certify_open(group.blocks, group.forces, open_index.astype(np.int32), carry, bound, z, 2000,
+                         CERTIFIED_GAP)
+    for mine, theirs in zip(exported, again):
+        np.testing.assert_array_equal(mine, theirs)
+    # what the check lets through to the module: these dtypes, dimensions, C layout, scalar kinds
+    forces = np.zeros((4, 3, 2))
+    assert compiled._fits(forces, (np.dtype("float64"), 3))
+    for other in (np.asfortranarray(forces), forces[:, :, ::2], forces.astype(np.float32), forces[0], list(forces)):
+        assert not compiled._fits(other, (np.dtype("float64"), 3))
+    assert compiled._fits(7, (np.dtype("int64"), 0)) and compiled._fits(np.int32(7), (np.dtype("int64"), 0))
+    assert not compiled._fits(True, (np.dtype("int64"), 0)) and not compiled._fits(7.0, (np.dtype("int64"), 0))
+    assert compiled._fits(1e-6, (np.dtype("float64"), 0)) and not compiled._fits(1, (np.dtype("float64"), 0))
+    assert compiled._fits(np.bool_(True), (np.dtype("bool"), 0)) and not compiled._fits(1, (np.dtype("bool"), 0))

@@ -51,7 +51,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .kernel import _cho_solve, _cholesky, _cone_slack, _solve_sample, _solve_square, _symmetric_eigen
+from .kernel import _cho_solve, _cholesky, _cone_slack, _matmul, _solve_sample, _solve_square, _symmetric_eigen
 from .relaxation import FLOOR, POLISH_BELOW, TAU_FACTOR
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
@@ -339,16 +339,10 @@ def _concave_along(blocks, forces, z, active, mu):
                 for p in range(m):
                     for q in range(m):
                         hessian[p, q] -= mu[i] * blocks[i, a, p] * blocks[i, a, q]
-    half = np.zeros((m, m))
-    for p in range(m):
-        for q in range(m):
-            for r in range(m):
-                half[p, q] += hessian[p, r] * projector[r, q]
-    reduced = np.zeros((m, m))
-    for p in range(m):
-        for q in range(m):
-            for r in range(m):
-                reduced[p, q] += projector[p, r] * half[r, q]
+    half = np.empty((m, m))
+    _matmul(hessian, projector, half)
+    reduced = np.empty((m, m))
+    _matmul(projector, half, reduced)
     return _symmetric_eigen(reduced, half)[m - 1] <= 1e-9   # half: scratch for the eigenvectors
 
 
@@ -1030,6 +1024,8 @@ def _bound_at(factor, sign, rank, lin, const, count, mu, m):
     low = np.empty((m, m))
     if not _factor_matrix(factor, sign, rank, count, mu, m, shifted, low):
         _factor_matrix(factor, sign, rank, count, mu, m, shifted, low)   # shifted = M - I again
+        if not np.all(np.isfinite(shifted)):
+            return np.inf, 0.0   # overflowed multipliers: not definite, and no shift to suggest
         return np.inf, _symmetric_eigen(shifted, low)[0]
     b = np.zeros(m)
     for k in range(count):

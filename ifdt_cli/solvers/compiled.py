@@ -4,14 +4,14 @@ numba's JIT.
 The engine calls three compiled functions: ``kernel.shor_path`` (the root relaxation),
 ``bnb.certify_open`` (ascents, certificates and branch and bound) and ``basins.track_basins``.
 ``make kernels`` (``python -m ifdt_cli.solvers.aot``) compiles those three with numba's
-ahead-of-time compiler into one extension module beside this file, and writes a fingerprint of
-the sources and versions it was built from. A process that finds the module fresh calls it and
-never imports numba, nor the scipy.linalg that numba imports for its BLAS check: on the 100 Hz
-dyad that is about 0.9 s less of every start (docs/design.md, section 6.7). Anywhere else -- no
-build, no C compiler, a solver source edited since the build, or ``IFDT_KERNELS=jit`` -- the
-same functions come from numba's JIT and its on-disk cache. The two give the same numbers: both
-are compiled by the same numba from the same source, with the same options
-(tests/test_compiled.py compares them).
+ahead-of-time compiler into one extension module beside this file, and writes a record of the
+build: a fingerprint of the sources, versions and CPU it was built from, and the argument types
+of each export. A process whose fingerprint matches calls the module and never imports numba,
+nor the scipy.linalg that numba imports for its BLAS check: on the 100 Hz dyad that is about
+0.9 s less of every start (docs/design.md, section 6.7). Anywhere else -- no build, no C
+compiler, a solver source edited since the build, or ``IFDT_KERNELS=jit`` -- the same functions
+come from numba's JIT and its on-disk cache. Both are compiled by the same numba from the same
+source with the same options, and give the same numbers (tests/test_compiled.py).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import json
 import os
 import platform
 import sys
@@ -26,12 +27,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-#: the solvers' own folder: the module and its fingerprint are built here
+import numpy as np
+
+#: the solvers' own folder: the module and its record are built here
 HERE = Path(__file__).resolve().parent
 #: the extension module's name (ahead of time), importable as ``ifdt_cli.solvers._kernels_aot``
 MODULE = "_kernels_aot"
-#: the fingerprint of the build, written last, so that a build cut short is never fresh
-FINGERPRINT_FILE = HERE / f"{MODULE}.fingerprint"
+#: the build's record (fingerprint, argument types), written last, so that a build cut short is
+#: never fresh
+RECORD = HERE / f"{MODULE}.json"
 #: the entry kernels, as (module of this package, function): what the build exports
 ENTRIES = (("kernel", "shor_path"), ("bnb", "certify_open"), ("basins", "track_basins"))
 #: set to "jit" to use numba's JIT kernels even where the ahead-of-time module is fresh
@@ -81,26 +85,34 @@ def _cpu() -> str:
     return "|".join(dict.fromkeys(seen)) or f"{platform.machine()}|{platform.processor()}"
 
 
-def is_fresh() -> bool:
-    """True where the ahead-of-time module was built from these very sources and versions."""
+def fresh_record() -> dict | None:
+    """The build's record where it was made from these very sources, versions and CPU, else None."""
     try:
-        built = FINGERPRINT_FILE.read_text().strip()
-    except OSError:
-        return False
-    return built == fingerprint()
+        record = json.loads(RECORD.read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and record.get("fingerprint") == fingerprint() else None
+
+
+def is_fresh() -> bool:
+    """True where the ahead-of-time module was built from these very sources, versions and CPU."""
+    return fresh_record() is not None
 
 
 @functools.cache
 def kernels() -> Kernels:
     """The entry kernels of this process: the ahead-of-time module where it is fresh and not
     turned off (IFDT_KERNELS=jit), else numba's JIT ones."""
-    if os.environ.get(ENV, "").strip().lower() != "jit" and is_fresh():
+    record = fresh_record() if os.environ.get(ENV, "").strip().lower() != "jit" else None
+    if record is not None:
         try:
             module = importlib.import_module(f"{__package__}.{MODULE}")
         except ImportError:   # built for another platform, or removed since: the JIT still works
             module = None
         if module is not None:
-            return Kernels(*(getattr(module, name) for _, name in ENTRIES), ahead_of_time=True)
+            exported = [_checked(getattr(module, name), record["arguments"][name], source, name)
+                        for source, name in ENTRIES]
+            return Kernels(*exported, ahead_of_time=True)
     return jit_kernels()
 
 
@@ -108,3 +120,31 @@ def jit_kernels() -> Kernels:
     """The same three functions from numba's JIT (imports numba)."""
     functions = [getattr(importlib.import_module(f"{__package__}.{module}"), name) for module, name in ENTRIES]
     return Kernels(*functions, ahead_of_time=False)
+
+
+def _checked(exported: Callable, arguments: list, source: str, name: str) -> Callable:
+    """The exported function where every argument has the type it was compiled for, else its JIT
+    twin: the module's wrappers do not check dtypes or layouts (an int32 index array read as int64
+    crashes the process), while the JIT compiles a version for any types it is given."""
+    kinds = [(np.dtype(dtype), ndim) for dtype, ndim in arguments]
+
+    def call(*args):
+        if len(args) == len(kinds) and all(map(_fits, args, kinds)):
+            return exported(*args)
+        return getattr(importlib.import_module(f"{__package__}.{source}"), name)(*args)
+
+    call.__name__ = call.__qualname__ = name
+    call.__doc__ = exported.__doc__
+    return call
+
+
+def _fits(value, kind: tuple[np.dtype, int]) -> bool:
+    dtype, ndim = kind
+    if ndim:
+        return (isinstance(value, np.ndarray) and value.dtype == dtype and value.ndim == ndim
+                and value.flags.c_contiguous and value.flags.aligned)
+    if dtype == np.bool_:
+        return isinstance(value, (bool, np.bool_))
+    if dtype.kind == "i":
+        return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    return isinstance(value, (float, np.floating))

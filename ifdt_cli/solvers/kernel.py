@@ -57,7 +57,9 @@ def _symmetric_eigen(a, vectors):
         for p in range(m - 1):
             for q in range(p + 1, m):
                 apq = work[p, q]
-                if apq == 0.0:
+                if abs(apq) <= 1e-18 * (abs(work[p, p]) + abs(work[q, q])):
+                    work[p, q] = 0.0   # below the rounding of the diagonal: rotating changes nothing
+                    work[q, p] = 0.0
                     continue
                 # the rotation angle that zeroes work[p, q]: t = tan(angle), the smaller root
                 theta = (work[q, q] - work[p, p]) / (2.0 * apq)
@@ -79,6 +81,10 @@ def _symmetric_eigen(a, vectors):
                     qk = work[q, k]
                     work[p, k] = c * pk - s * qk
                     work[q, k] = s * pk + c * qk
+                # zero in exact arithmetic; the rounding left there (about eps x |a_pp|) would keep
+                # near-equal eigenvalues rotating sweep after sweep
+                work[p, q] = 0.0
+                work[q, p] = 0.0
                 for k in range(m):
                     kp = vectors[k, p]
                     kq = vectors[k, q]
@@ -96,6 +102,18 @@ def _symmetric_eigen(a, vectors):
                 vectors[r, k - 1], vectors[r, k] = vectors[r, k], vectors[r, k - 1]
             k -= 1
     return values
+
+
+@njit(cache=True, error_model="numpy")
+def _matmul(a, b, out):
+    """out = a b for square matrices of one size (out must be neither)."""
+    m = a.shape[0]
+    for p in range(m):
+        for q in range(m):
+            total = 0.0
+            for r in range(m):
+                total += a[p, r] * b[r, q]
+            out[p, q] = total
 
 
 @njit(cache=True, error_model="numpy")
