@@ -12,22 +12,11 @@ import time
 import numpy as np
 import pytest
 
-from conftest import DYAD, SAMPLES
+from conftest import DYAD, SAMPLES, root_and_open, simulated_dyad
 from ifdt_cli.solvers import compiled
 
 BUILT = compiled.is_fresh()
 needs_build = pytest.mark.skipif(not BUILT, reason="the ahead-of-time kernels are not built: run `make kernels`")
-
-
-def dyad_forces(seconds: float, rate_hz: float, seed: int) -> np.ndarray:
-    """Object-frame forces (S, 4, 3) [N] of a simulated dyad of 10 kg; at 100 Hz consecutive
-    samples differ enough that a few percent of them need a tree."""
-    from ifdt_cli.align import align_streams
-    from ifdt_cli.simulate import simulate_trial
-
-    trial = simulate_trial(DYAD, duration_s=seconds, rate_hz=rate_hz, mass_kg=10.0, period_s=2.0, seed=seed)
-    forces = DYAD.to_object_frame(align_streams(trial.streams, DYAD.pad_ids).readings)
-    return forces[np.all(np.isfinite(forces), axis=(1, 2))]
 
 
 @needs_build
@@ -36,7 +25,7 @@ def test_the_ahead_of_time_kernels_give_the_jit_kernels_results_bit_for_bit(monk
     of a solve is identical, the trees' included (the test fails if no sample needed one)."""
     from ifdt_cli.solvers.engine import solve_ifdt
 
-    forces = dyad_forces(12.0, 100.0, seed=11)
+    forces = simulated_dyad(1200, 100.0, seed=11)
     restart = np.zeros(len(forces), dtype=bool)
     assert compiled.kernels().ahead_of_time
     ahead = solve_ifdt(forces, DYAD.contact_positions, restart)
@@ -76,14 +65,11 @@ def test_the_ahead_of_time_kernels_release_the_interpreter_lock():
     """The chunks of one log run in threads (methods/ifdt.py), so the module's kernels must let
     Python run beside them, as the JIT ones (nogil=True) do: while certify_open runs in one
     thread, this one keeps running for most of that time."""
-    from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap, split_groups
-    from ifdt_cli.solvers.relaxation import shor_bound
+    from ifdt_cli.solvers.problem import CERTIFIED_GAP, split_groups
 
-    forces = dyad_forces(30.0, 100.0, seed=12)
+    forces = simulated_dyad(3000, 100.0, seed=12)
     group = split_groups(forces, DYAD.contact_positions)[0]
-    root = shor_bound(group.blocks, group.forces, follows=np.r_[False, np.ones(len(forces) - 1, dtype=bool)])
-    z, bound = root.candidate.copy(), root.upper_bound.copy()
-    open_index = np.flatnonzero(relative_gap(bound, np.sum(z**2, axis=1)) > CERTIFIED_GAP)
+    _, z, bound, open_index = root_and_open(group, follows=np.r_[False, np.ones(len(forces) - 1, dtype=bool)])
     carry = np.r_[False, np.ones(open_index.size - 1, dtype=bool)]
     certify_open = compiled.kernels().certify_open
     running = threading.Event()
@@ -180,15 +166,12 @@ def test_a_call_with_other_argument_types_goes_to_the_jit_twin():
     """The module's wrappers do not check dtypes or layouts (an int32 index array crashed the
     process), so a call with other types than the exported ones goes to the JIT kernel, which
     compiles a version for them: the same results, no crash."""
-    from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap, split_groups
-    from ifdt_cli.solvers.relaxation import shor_bound
+    from ifdt_cli.solvers.problem import CERTIFIED_GAP, split_groups
 
     assert compiled.kernels().ahead_of_time
-    forces = dyad_forces(3.0, 100.0, seed=13)
+    forces = simulated_dyad(300, 100.0, seed=13)
     group = split_groups(forces, DYAD.contact_positions)[0]
-    root = shor_bound(group.blocks, group.forces)
-    z, bound = root.candidate.copy(), root.upper_bound.copy()
-    open_index = np.flatnonzero(relative_gap(bound, np.sum(z**2, axis=1)) > CERTIFIED_GAP)
+    _, z, bound, open_index = root_and_open(group)
     assert open_index.size > 0
     carry = np.zeros(open_index.size, dtype=bool)
     certify_open = compiled.kernels().certify_open

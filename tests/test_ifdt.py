@@ -6,6 +6,7 @@ import pytest
 from ifdt_cli.grasp import grasp_matrix
 from ifdt_cli.layout import load_layout
 from ifdt_cli.methods import decompose
+from conftest import DYAD, root_and_open, simulated_dyad
 from reference import PAPER_POSITIONS, local_maxima, multistart_ifdt, paper_forces, random_case
 
 SOLVERS = ["batch", "ipopt"]
@@ -195,15 +196,7 @@ def test_runner_up_and_switch_where_two_local_maxima_cross():
 
 def dyad_trial(samples: int, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Object-frame forces (S, 4, 3) [N] and contact positions [m] of a simulated 1 kHz dyad."""
-    from ifdt_cli.align import align_streams
-    from ifdt_cli.simulate import simulate_trial
-
-    layout = load_layout("dyad-120-60-120-60")
-    trial = simulate_trial(layout, duration_s=samples / 1000.0 + 0.05, rate_hz=1000.0, mass_kg=10.0,
-                           period_s=2.0, seed=seed)
-    forces = layout.to_object_frame(align_streams(trial.streams, layout.pad_ids).readings)
-    forces = forces[np.all(np.isfinite(forces), axis=(1, 2))][:samples]
-    return forces, layout.contact_positions
+    return simulated_dyad(samples, seed=seed), DYAD.contact_positions
 
 
 def certified_dyad(samples: int, seed: int):
@@ -502,14 +495,11 @@ def test_points_certify_open_marks_as_kkt_are_local_maxima_the_basins_need_not_p
     from ifdt_cli.solvers.bnb import _follow
     from ifdt_cli.solvers.engine import _certify_open
     from ifdt_cli.solvers.problem import CERTIFIED_GAP, relative_gap
-    from ifdt_cli.solvers.relaxation import shor_bound
 
     forces, _, _, group, live, _ = certified_dyad(1500, seed=5)
     restart = np.r_[True, np.zeros(len(forces) - 1, dtype=bool)]
-    root = shor_bound(group.blocks, group.forces, follows=~restart)
-    z, bound = root.candidate.copy(), root.upper_bound.copy()
+    root, z, bound, open_index = root_and_open(group, follows=~restart)
     gaps = relative_gap(bound, np.sum(z**2, axis=1))
-    open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
     _, kkt, _ = _certify_open(group, open_index, restart, z, bound, root, 2000)   # z, bound in place
     values = np.sum(z**2, axis=1)
     assert np.all(relative_gap(np.maximum(bound, values), values) <= CERTIFIED_GAP)

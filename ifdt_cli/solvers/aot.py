@@ -13,7 +13,6 @@ It needs a C compiler and setuptools; without them it says so and exits with MIS
 
 from __future__ import annotations
 
-import importlib
 import json
 import os
 import sys
@@ -23,7 +22,7 @@ import warnings
 from pathlib import Path
 from unittest import mock
 
-from .compiled import ENTRIES, HERE, MODULE, RECORD, fingerprint, is_fresh
+from .compiled import ENTRIES, HERE, MODULE, RECORD, fingerprint, is_fresh, jit_entry
 
 #: the exit code for "no C compiler or no setuptools": the one failure `make kernels` lets pass
 MISSING_TOOLS = 3
@@ -63,7 +62,7 @@ def build() -> Path:
         cc.target_cpu = "host"   # as the JIT compiles: for the machine that runs it
         arguments = {}
         for module, name in ENTRIES:
-            dispatcher = getattr(importlib.import_module(f"{__package__}.{module}"), name)
+            dispatcher = jit_entry(module, name)
             overloads = list(dispatcher.overloads.values())
             if len(overloads) != 1:
                 raise RuntimeError(f"{module}.{name} has {len(overloads)} compiled signatures after the warm-up; "

@@ -34,8 +34,8 @@ For every sample the root relaxation left open, one numba call runs, with no Pyt
    from mu = 2 at barrier weight NODE_TAU_START; every iterate with M - I positive definite
    gives a valid bound, so a node stops as soon as its bound falls below the best point
    (pruned), or, in the first nodes of a tree, as soon as it provably cannot be (then it is cut
-   at once). The largest of the open
-   nodes' bounds, the pruned ones' and the best point's value is the proven bound.
+   at once). The largest of the open nodes' bounds, the pruned ones' and the best point's value
+   is the proven bound.
 
 Constraints are kept as g_k(z) = z^T G_k z - c_k . z + e_k <= 0 with G_k by its signed rank
 factors F_k (A_k^T for a contact, v for a slab, two columns of opposite sign for a cut), so the

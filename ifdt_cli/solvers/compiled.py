@@ -118,8 +118,12 @@ def kernels() -> Kernels:
 
 def jit_kernels() -> Kernels:
     """The same three functions from numba's JIT (imports numba)."""
-    functions = [getattr(importlib.import_module(f"{__package__}.{module}"), name) for module, name in ENTRIES]
-    return Kernels(*functions, ahead_of_time=False)
+    return Kernels(*(jit_entry(source, name) for source, name in ENTRIES), ahead_of_time=False)
+
+
+def jit_entry(source: str, name: str) -> Callable:
+    """The numba dispatcher ``name`` of this package's module ``source`` (one of ENTRIES)."""
+    return getattr(importlib.import_module(f"{__package__}.{source}"), name)
 
 
 def _checked(exported: Callable, arguments: list, source: str, name: str) -> Callable:
@@ -131,7 +135,7 @@ def _checked(exported: Callable, arguments: list, source: str, name: str) -> Cal
     def call(*args):
         if len(args) == len(kinds) and all(map(_fits, args, kinds)):
             return exported(*args)
-        return getattr(importlib.import_module(f"{__package__}.{source}"), name)(*args)
+        return jit_entry(source, name)(*args)
 
     call.__name__ = call.__qualname__ = name
     call.__doc__ = exported.__doc__
