@@ -3,6 +3,7 @@ the point-contact case, and an independent multi-start solve of the same problem
 
 import numpy as np
 import pytest
+from scipy.linalg import null_space
 from scipy.optimize import minimize
 
 from ifdt_cli.contacts import Contacts
@@ -152,17 +153,36 @@ def multistart_optimum(r, contacts, f, tau, starts=12, seed=0):
         return (np.sum(f * fc, axis=1) + np.sum(transmitted * tc, axis=1) / L**2
                 - np.sum(fc**2, axis=1) - np.sum(tc**2, axis=1) / L**2)
 
+    def objective_gradient(x):
+        fc, tc = split(x)
+        return -2 * np.concatenate([fc.ravel(), tc.ravel() / L**2])
+
+    def bounds_jacobian(x):
+        fc, tc = split(x)
+        rows = np.zeros((n, 6 * n))
+        for k in range(n):
+            rows[k, 3 * k: 3 * k + 3] = f[k] - 2 * fc[k]
+            rows[k, 3 * n + 3 * k: 3 * n + 3 * k + 3] = (transmitted[k] - 2 * tc[k]) / L**2
+        return rows
+
+    # the equalities are linear: solved over their null space x = N z (from an SVD of their
+    # exact Jacobian), with exact gradients; SLSQP's own finite differences cost 20x the time
+    unit = np.eye(6 * n)
+    jacobian = np.stack([equalities(e) for e in unit], axis=1) - equalities(np.zeros(6 * n))[:, None]
+    free = null_space(jacobian)
     rng = np.random.default_rng(seed)
     best = 0.0
     for _ in range(starts):
         x0 = np.concatenate([(f * rng.uniform(0, 1, (n, 1))).ravel(),
                              (transmitted * rng.uniform(0, 1, (n, 1))).ravel()])
         x0 += rng.normal(size=x0.size) * 0.3 * np.abs(x0).max()
-        res = minimize(objective, x0, method="SLSQP",
-                       constraints=[{"type": "eq", "fun": equalities}, {"type": "ineq", "fun": bounds}],
+        res = minimize(lambda z: objective(free @ z), free.T @ x0, jac=lambda z: free.T @ objective_gradient(free @ z),
+                       method="SLSQP", constraints=[{"type": "ineq", "fun": lambda z: bounds(free @ z),
+                                                     "jac": lambda z: bounds_jacobian(free @ z) @ free}],
                        options={"maxiter": 500, "ftol": 1e-12})
-        if (np.abs(equalities(res.x)).max() < 1e-7 and bounds(res.x).min() > -1e-7):
-            best = max(best, -objective(res.x))
+        x = free @ res.x
+        if (np.abs(equalities(x)).max() < 1e-7 and bounds(x).min() > -1e-7):
+            best = max(best, -objective(x))
     return best
 
 
