@@ -423,9 +423,8 @@ def info(ctx: typer.Context,
       ifdt info sample_logs/dyad.mcap --layout dyad-120-60-120-60
     """
     from .layout import layout_to_yaml
-    from .pipeline import resolve_layout
+    from .io import open_log, resolve_layout
     from .printable import escape, printable
-    from .io import open_log
 
     # names and the layout text come from the file: escaped, so that they cannot drive the terminal
     reader = open_log(log, max_chunk_mb * MIB)

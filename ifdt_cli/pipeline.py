@@ -25,17 +25,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .align import Aligned, StreamAligner
-from .errors import InputError, LayoutError, MethodError, OutputError
+from .errors import InputError, MethodError, OutputError
 from .foxglove_scene import WORLD_FRAME, require_foxglove
-from .io import (
-    BLOCK_READINGS,
-    LogReader,
-    embedded_layout_text,
-    open_log,
-    sidecar_layout_path,
-)
+from .io import BLOCK_READINGS, LogReader, open_log, resolve_layout, sidecar_layout_path
 from .io.mcap_results import is_mcap_output, mcap_result_file
-from .layout import Layout, layout_to_yaml, load_layout, parse_layout, preset_names
+from .layout import Layout, layout_to_yaml
 from .limits import MAX_CHUNK_BYTES
 from .methods import decompose, get_method
 from .model import Decomposition, Stream, Trial, count_statuses
@@ -104,27 +98,6 @@ class RunPlan:
         shared = {path for path in plain if plain.count(path) > 1}
         return [(self.output_dir or Path(log).parent) / f"{Path(log).name}{self.suffix}" if path in shared
                 else self.output_for(log) for log, path in zip(logs, plain)]
-
-
-def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
-                   reader: LogReader | None = None) -> tuple[Layout, str]:
-    """The layout to use for a log and where it came from, in the order of docs/design.md,
-    section 3: the given one, the log's embedded layout, its sidecar. reader: the log opened."""
-    log = Path(log)
-    if isinstance(layout, Layout):
-        return layout, "given"
-    if layout is not None:
-        return load_layout(layout), f"--layout {layout}"
-    text = reader.layout_text() if reader is not None else embedded_layout_text(log)
-    if text is not None:
-        return parse_layout(text, source=f"{log} (metadata ifdt.layout)"), "embedded in the log"
-    sidecar = sidecar_layout_path(log)
-    if sidecar.exists():
-        return load_layout(sidecar), f"sidecar {sidecar.name}"
-    raise LayoutError(
-        "no sensor layout: the log carries no 'ifdt.layout' metadata and there is no sidecar "
-        f"{sidecar.name}", source=str(log),
-        fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).")
 
 
 @dataclass

@@ -1,8 +1,5 @@
-"""The version of the installed package, in one place (its metadata)."""
+"""The package's version, in one place: pyproject.toml reads it from here (setuptools' dynamic
+version), so that `ifdt -V` and every written file need no look-up of the installed metadata
+(importlib.metadata costs about 0.05 s at start-up)."""
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    VERSION = version("ifdt-cli")
-except PackageNotFoundError:  # run from a source tree that was never installed
-    VERSION = "0+unknown"
+VERSION = "0.2.0"

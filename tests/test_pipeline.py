@@ -11,9 +11,9 @@ import pytest
 import ifdt_cli
 from ifdt_cli.errors import LayoutError
 from ifdt_cli.layout import load_layout, parse_layout
-from ifdt_cli.pipeline import decompose_trial, load_trial, resolve_layout
+from ifdt_cli.pipeline import decompose_trial, load_trial
 from ifdt_cli.simulate import simulate_trial
-from ifdt_cli.io import write_log
+from ifdt_cli.io import resolve_layout, write_log
 
 from helpers import SAMPLES
 

@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from ..atomic import file_kind
-from ..errors import InputError, OutputError
-from ..layout import Layout
+from ..errors import InputError, LayoutError, OutputError
+from ..layout import Layout, load_layout, parse_layout, preset_names
 from ..model import Stream
 from ..limits import MAX_CHUNK_BYTES
 from .base import (
@@ -48,6 +48,7 @@ __all__ = [
     "is_log",
     "open_log",
     "read_streams",
+    "resolve_layout",
     "sidecar_layout_path",
     "write_log",
 ]
@@ -111,6 +112,27 @@ def embedded_layout_text(path: str | Path) -> str | None:
     if not is_bag_folder(path) and path.suffix.lower() not in (".mcap", ".db3"):
         return None
     return open_log(path).layout_text()
+
+
+def resolve_layout(log: str | Path, layout: str | Path | Layout | None = None,
+                   reader: LogReader | None = None) -> tuple[Layout, str]:
+    """The layout to use for a log and where it came from, in the order of docs/design.md,
+    section 3: the given one, the log's embedded layout, its sidecar. reader: the log opened."""
+    log = Path(log)
+    if isinstance(layout, Layout):
+        return layout, "given"
+    if layout is not None:
+        return load_layout(layout), f"--layout {layout}"
+    text = reader.layout_text() if reader is not None else embedded_layout_text(log)
+    if text is not None:
+        return parse_layout(text, source=f"{log} (metadata ifdt.layout)"), "embedded in the log"
+    sidecar = sidecar_layout_path(log)
+    if sidecar.exists():
+        return load_layout(sidecar), f"sidecar {sidecar.name}"
+    raise LayoutError(
+        "no sensor layout: the log carries no 'ifdt.layout' metadata and there is no sidecar "
+        f"{sidecar.name}", source=str(log),
+        fix=f"pass --layout with a YAML file or a preset ({', '.join(preset_names())}).")
 
 
 def describe_log(path: str | Path) -> LogInfo:
