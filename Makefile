@@ -2,8 +2,8 @@
 # `make install` (and so demo, bench, ...) installs the runtime dependencies only; `make test`
 # adds the test extra (pytest, hypothesis, dask, ruff, the Foxglove SDK) and runs the linter
 # before the tests; `make bench` adds the foxglove extra (MCAP results), `make bench-anchors`
-# the anchors extra (pyscipopt, gurobipy). The solver's kernels compile on their first use
-# (numba's JIT, cached on disk); `make clean-cache` drops that cache.
+# the anchors extra (pyscipopt, gurobipy). The solver's kernels compile into numba's cache while
+# pip installs (else on their first use); `make clean-cache` drops that cache.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -16,27 +16,32 @@ FOXGLOVE_STAMP := $(VENV)/.installed-foxglove
 KERNEL_CACHE := ifdt_cli/solvers/kernels/__pycache__
 KERNEL_STAMP := $(KERNEL_CACHE)/.sources
 LIVE_STAMP := $(VENV)/.installed-live
+PIP := $(BIN)/pip install --quiet
+KERNEL_DEPENDENCIES := $(shell grep -oE '"(numpy|numba)[^"]*"' pyproject.toml | tr -d '"')
 
 .PHONY: install test lint demo bench bench-anchors samples docs clean clean-cache
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+# the solver's kernels need only numpy and numba: installed first, they compile into numba's
+# cache (for the first run) while pip installs the rest
+$(STAMP): pyproject.toml | $(KERNEL_STAMP)
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e .
+	$(PIP) $(foreach dependency,$(KERNEL_DEPENDENCIES),'$(dependency)')
+	$(BIN)/python -m ifdt_cli.solvers.compiled & compiling=$$!; \
+	$(PIP) -e . || { kill $$compiling; exit 1; }; wait $$compiling || true
 	touch $(STAMP)
 
 $(TEST_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(PIP) -e '.[test]'
 	touch $(TEST_STAMP)
 
 $(ANCHORS_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -e '.[anchors]'
+	$(PIP) -e '.[anchors]'
 	touch $(ANCHORS_STAMP)
 
 $(FOXGLOVE_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -e '.[foxglove]'
+	$(PIP) -e '.[foxglove]'
 	touch $(FOXGLOVE_STAMP)
 
 $(KERNEL_STAMP): $(wildcard ifdt_cli/solvers/kernels/*.py)
@@ -44,7 +49,7 @@ $(KERNEL_STAMP): $(wildcard ifdt_cli/solvers/kernels/*.py)
 	mkdir -p $(KERNEL_CACHE) && touch $@
 
 $(LIVE_STAMP): $(STAMP)
-	$(BIN)/pip install --quiet -e '.[live]'
+	$(PIP) -e '.[live]'
 	touch $(LIVE_STAMP)
 
 clean-cache:

@@ -138,12 +138,15 @@ def _cores() -> int:
 
 
 def main(names: list[str]) -> int:
-    """Compile (or load) the named entry kernels in this process, filling numba's cache."""
+    """Compile (or load) the named entry kernels in this process, filling numba's cache; with no
+    names, all of them, in parallel processes as a first run does, saying so on stderr."""
     unknown = sorted(set(names) - set(ENTRIES))
     if unknown:
         print(f"unknown entry kernel(s) {', '.join(unknown)}: the entry kernels are {', '.join(ENTRIES)}",
               file=sys.stderr)
         return 2
+    if not names:
+        prepare(tuple(ENTRIES), lambda line: print(line, file=sys.stderr, flush=True))
     for name in names:
         kernel(name)
     return 0
