@@ -652,9 +652,24 @@ def _read_only_runner(probe: Path) -> list[str]:
     return prefix
 
 
-def test_read_only_install_decomposes_the_dyad(tmp_path):
+def _compile_processes_of(venv: Path) -> list[str]:
+    """The command lines of running processes of the Python of ``venv`` that compile the
+    solver's kernels."""
+    lines = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            words = cmdline.read_bytes().split(b"\0")
+        except OSError:   # the process ended while being looked at
+            continue
+        if words[0].startswith(str(venv).encode()) and b"ifdt_cli.solvers.compiled" in words:
+            lines.append(" ".join(w.decode(errors="replace") for w in words))
+    return lines
+
+
+def test_read_only_install_decomposes_and_leaves_no_compile_behind(tmp_path):
     """A wheel installed into a fresh venv, the venv and HOME made read-only: `ifdt decompose`
-    works, with at most one line about the cache folder."""
+    of a tripod (whose samples the root relaxation certifies) works, with at most one line
+    about the cache folder, and ends the compile of the kernel it did not need."""
     source = tmp_path / "src"
     repo = Path(__file__).resolve().parents[1]
     shutil.copytree(repo / "ifdt_cli", source / "ifdt_cli", ignore=shutil.ignore_patterns("__pycache__"))
@@ -687,13 +702,15 @@ def test_read_only_install_decomposes_the_dyad(tmp_path):
         where = subprocess.run([*prefix, python, "-c", "import ifdt_cli; print(ifdt_cli.__file__)"],
                                env=env, cwd=out, capture_output=True, text=True, check=True).stdout
         assert where.startswith(str(venv)), where       # the installed wheel, not this tree
-        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", SAMPLES / "dyad.mcap", "-o",
+        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", SAMPLES / "tripod_fast.mcap", "-o",
                               out / "x.parquet", "--no-progress"], env=env, cwd=out, capture_output=True,
                              text=True, timeout=400)
+        left = _compile_processes_of(venv)
     finally:
         subprocess.run(["chmod", "-R", "u+w", str(venv), str(home)], check=True)
     assert run.returncode == 0, run.stderr
-    assert "Traceback" not in run.stderr and "544 samples: 544 ok" in run.stdout
+    assert "Traceback" not in run.stderr and "915 ok, 1 missing; 915 certified" in run.stdout
+    assert not left, left
     assert (out / "x.parquet").stat().st_size > 0
     notes = [line for line in run.stderr.splitlines() if line.startswith("warning:")]
     assert len(notes) == 1 and f"cached in {scratch}" in notes[0], run.stderr

@@ -6,12 +6,14 @@ is compiled for one signature, the types its warm-up call passes, which are the 
 passes (and once more with its state where a stepping caller asks: engine.SolverState.warm_up).
 A cold cache (the first run, an upgrade) compiles them in parallel processes, one per entry,
 each filling numba's cache; this process then loads them from it. An entry a log does not
-need (certify_open where the root certifies every sample) is never waited for. numba notices an
-edit only in a function's own file: after editing a kernel, `make clean-cache`.
+need (certify_open where the root certifies every sample) is never waited for, and its process
+ends with this one. numba notices an edit only in a function's own file: after editing a
+kernel, `make clean-cache`.
 """
 
 from __future__ import annotations
 
+import atexit
 import importlib
 import os
 import subprocess
@@ -77,7 +79,7 @@ def prepare(names=tuple(ENTRIES), say: Callable[[str], None] | None = None) -> N
     """Load the entry kernels ``names`` now, in order; on a cold cache, compile every one not
     loaded yet in a process of its own, in parallel, and say so (say: one line at the start and
     one at the end; None: silently). Entries of ENTRIES not in names are compiled in the
-    background too, and waited for only when kernel() asks for one."""
+    background too, waited for only when kernel() asks for one, and ended at exit."""
     from ..cache_dirs import ensure_cache_dir
 
     ensure_cache_dir()   # before numba's first import, which reads its cache folder
@@ -109,6 +111,8 @@ def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
     with _lock:
         others = [name for name in ENTRIES if name not in _loaded and name not in _workers and name != current]
         todo = [current, *others]
+        if others and not _workers:
+            atexit.register(end_workers)
         for name in others:
             _workers[name] = subprocess.Popen([sys.executable, "-m", __name__, name], stdin=subprocess.DEVNULL,
                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -117,6 +121,17 @@ def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
         estimate = shared_finish([COMPILE_SECONDS[name] for name in todo], cores)
         say(f"compiling the solver for this machine (first run only, about {estimate:.0f} s on {cores} "
             f"core{'s' if cores > 1 else ''}): " + ", ".join(PURPOSE[name] for name in todo))
+
+
+def end_workers() -> None:
+    """End the compile processes still running that no kernel() call waited for (at exit: a
+    process leaves none behind; what they had compiled stays in numba's cache)."""
+    with _lock:
+        for worker in _workers.values():
+            if worker.poll() is None:
+                worker.terminate()
+                worker.wait()
+        _workers.clear()
 
 
 def shared_finish(seconds: list[float], cores: int) -> float:
