@@ -14,8 +14,8 @@ from typing import Annotated, Any
 import typer
 
 from .version import VERSION
-from .cli_core import (App, Encoding, Format, Method, Session, SimulateFormat, Solver, Target, handle_stop_signals,
-                       ignore_stop_signals, output_target, report_error, report_warning, session, show_traceback)
+from .cli_core import (App, Encoding, Format, Method, Invocation, SimulateFormat, Solver, Target, handle_stop_signals,
+                       ignore_stop_signals, output_target, report_error, report_warning, invocation, show_traceback)
 from .errors import IfdtError, OutputError
 from .limits import MAX_CHUNK_BYTES, MIB
 
@@ -77,7 +77,7 @@ def _main(ctx: typer.Context,
           debug: Annotated[bool, typer.Option("--debug", help="Show a traceback with errors.")] = False,
           version: Annotated[bool, typer.Option("--version", "-V", callback=_version, is_eager=True,
                                                 help="Print the version and exit.")] = False) -> None:
-    ctx.obj = Session(debug=debug)
+    ctx.obj = Invocation(debug=debug)
 
 
 # --- The call sites into the batch runner (pipeline / parallel): one place -------------------
@@ -112,7 +112,7 @@ def _record(summary):
                      wall_s=round(summary.seconds, 6), method_s=round(summary.solve_seconds, 6), damage=summary.damage)
 
 
-def _prepare_solver(methods: list[str], state: Session, quiet: bool) -> None:
+def _prepare_solver(methods: list[str], state: Invocation, quiet: bool) -> None:
     """Load the IFDT kernels before the work; on a first run (a cold cache) they compile, in
     parallel processes, and the CLI says so, so that neither the progress bar nor any timing sits
     silently through it."""
@@ -175,7 +175,7 @@ def decompose(
     from .pipeline import check_options
     from .progress import RunClock, progress_bar
 
-    state = session(ctx)
+    state = invocation(ctx)
     options = {"solver": solver.value if solver else None, "mu": mu}
     check_options(method.value, options)   # before any log is read
     paths = expand_inputs(logs)
@@ -214,7 +214,7 @@ def decompose(
         raise typer.Exit(2)
 
 
-def _print_document(state: Session, document, fmt: Format) -> None:
+def _print_document(state: Invocation, document, fmt: Format) -> None:
     """A command's result on stdout in the chosen format (ifdt_cli.tables): a line or a document
     as it is, a rich table through the console (colour on a terminal, plain text in a pipe)."""
     from .tables import render
@@ -233,7 +233,7 @@ def _draw_results(records) -> dict[str, Path]:
             for r in records if not r.failed}
 
 
-def _print_decompose(state: Session, records, fmt: Format, timing, figures: dict[str, Path]) -> None:
+def _print_decompose(state: Invocation, records, fmt: Format, timing, figures: dict[str, Path]) -> None:
     """Results on stdout in the chosen format; what was written, warnings and timing on stderr."""
     from .report import run_document
 
@@ -290,7 +290,7 @@ def compare(
     from .parallel import default_jobs
     from .progress import RunClock, progress_bar
 
-    state = session(ctx)
+    state = invocation(ctx)
     names = [Method.parse(m.strip()).value for m in (methods or "vl,yn,ifdt").split(",") if m.strip()]
     if not names:
         raise IfdtError("--methods is empty", fix=f"give e.g. --methods vl,yn,ifdt (known: {Method.names()}).")
@@ -344,9 +344,9 @@ def summary(
     paths = results_files(results)
     kind = check_table_output(output, paths) if output is not None else None
     table = statistics_of_files(paths)
-    _print_document(session(ctx), summary_document(table), fmt)
+    _print_document(invocation(ctx), summary_document(table), fmt)
     if output is not None:
-        session(ctx).note(f"wrote {write_table(table, output, kind)}")
+        invocation(ctx).note(f"wrote {write_table(table, output, kind)}")
 
 
 @app.command()
@@ -407,8 +407,8 @@ def layouts(ctx: typer.Context) -> None:
             head = [name, str(lay.dims), f"{lay.friction_coefficient:g}"] if k == 0 else ["", "", ""]
             table.add_row(*head, str(pad.id), *(f"{v:+.4f}" for v in pad.position[:3]), pad.contact,
                           end_section=k == len(lay.pads) - 1)
-    session(ctx).out.print(table)
-    session(ctx).note("Write your own layout as YAML: see README, 'Layouts'.")
+    invocation(ctx).out.print(table)
+    invocation(ctx).note("Write your own layout as YAML: see README, 'Layouts'.")
 
 
 @app.command()
@@ -590,7 +590,7 @@ def stream(
     from .live.view import StatusView
     from .pipeline import check_options
 
-    state = session(ctx)
+    state = invocation(ctx)
     if fmt is Format.csv:
         raise IfdtError("--format csv is not a stream summary", fix="use --format text or json.")
     options = {"mu": mu}

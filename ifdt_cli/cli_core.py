@@ -1,4 +1,4 @@
-"""What every `ifdt` command shares: the choices it offers, the session it runs in, the one place
+"""What every `ifdt` command shares: the choices it offers, the invocation it runs in, the one place
 where errors become messages and exit codes, and the rule for ``-o``.
 
 Kept apart from cli.py so that the commands there read as "parse, call the library, print".
@@ -106,7 +106,7 @@ UNKNOWN = {
 
 
 @dataclass
-class Session:
+class Invocation:
     """The state of one `ifdt` invocation (on ``ctx.obj``): the global options and the console.
 
     Results go to ``out`` (stdout, sized to the terminal, 80 columns when piped); everything
@@ -122,11 +122,11 @@ class Session:
         typer.echo(text, err=True)
 
 
-def session(ctx: typer.Context) -> Session:
-    """The invocation's session (a default one when the app callback did not run, as in tests
+def invocation(ctx: typer.Context) -> Invocation:
+    """The invocation's state (a default one when the app callback did not run, as in tests
     that call a command's function directly)."""
-    if not isinstance(ctx.obj, Session):
-        ctx.obj = Session()
+    if not isinstance(ctx.obj, Invocation):
+        ctx.obj = Invocation()
     return ctx.obj
 
 
@@ -141,7 +141,7 @@ class App(TyperGroup):
         try:
             return super().invoke(ctx)
         except IfdtError as err:
-            if session(ctx).debug:
+            if invocation(ctx).debug:
                 traceback.print_exc()
             report_error(str(err))
             raise typer.Exit(EXIT_USER_ERROR) from None
@@ -185,7 +185,7 @@ def show_warnings_as_lines() -> None:
 
 def show_traceback(ctx: typer.Context, error: BaseException | None) -> None:
     """With --debug, the traceback of an error that was returned as data (a failed log of a batch)."""
-    if session(ctx).debug and error is not None:
+    if invocation(ctx).debug and error is not None:
         traceback.print_exception(error, file=sys.stderr)
 
 

@@ -153,11 +153,11 @@ def pc_equal(table: pa.Table, column: str, value: str) -> pa.Array:
 
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_ros2_bag_is_one_recording(tmp_path, dyad_trial, storage):
-    bag = write_log(tmp_path / "session7", dyad_trial, DYAD, encoding=storage)
+    bag = write_log(tmp_path / "trial7", dyad_trial, DYAD, encoding=storage)
     assert (bag / "metadata.yaml").is_file()
     assert expand_inputs([tmp_path]) == [bag]                        # one log, not a folder of logs
     summary = process_log(bag, RunPlan(method="vl"))
-    assert summary.output == tmp_path / "session7.ifdt.parquet"
+    assert summary.output == tmp_path / "trial7.ifdt.parquet"
     reference = write_log(tmp_path / "same.mcap", dyad_trial, DYAD, encoding="ros2")
     ours, theirs = read_results(summary.output)[0], read_results(process_log(reference, RunPlan(method="vl")).output)[0]
     pd.testing.assert_frame_equal(_without_timing(ours), _without_timing(theirs), check_exact=True)
