@@ -157,9 +157,11 @@ class FoxgloveEncoder:
     def pad_topic(self, pad_id: int, part: str) -> str:
         return f"{self.root}/pad{pad_id}/{part}"
 
-    def encode(self, batch: pa.RecordBatch) -> list[TopicMessages]:
+    def encode(self, batch: pa.RecordBatch, transform: bool = True) -> list[TopicMessages]:
         """The messages of one chunk of results (S samples x N contacts, sample-major rows, as
-        :func:`ifdt_cli.results.result_batch` makes them), by topic; columns read by name."""
+        :func:`ifdt_cli.results.result_batch` makes them), by topic; columns read by name.
+        transform: a transform at its first sample (a piece of a chunk that does not start it
+        has none, so that a chunk cut in pieces gives the messages of the whole)."""
         rows = _Rows(batch, self.pad_ids)
         if rows.samples == 0:
             return []
@@ -168,7 +170,8 @@ class FoxgloveEncoder:
                for part, data_by_pad in self._wrenches(rows) for pid, data in zip(self.pad_ids, data_by_pad)]
         out.append(TopicMessages(f"{self.root}/sample", times, self._samples(rows)))
         out.append(TopicMessages(f"{self.root}/scene", times, self._scenes(rows)))
-        out.append(TopicMessages(f"{self.root}/transforms", times[:1], [self._transform(times[0])]))
+        if transform:
+            out.append(TopicMessages(f"{self.root}/transforms", times[:1], [self._transform(times[0])]))
         return out
 
     def items(self, batch: pa.RecordBatch) -> Iterator[tuple[str, int, bytes]]:

@@ -74,6 +74,7 @@ class McapResultSink:
         self.layout = layout
         self.parent_frame = parent_frame
         self.per_method = per_method
+        self._file = file
         self._encoders: dict[str, FoxgloveEncoder] = {}
         self._channels: dict[str, int] = {}
         source = provenance.source
@@ -106,14 +107,21 @@ class McapResultSink:
             data = json_objects(template, stream.values[:, :6].tolist())
             self._writer.add_messages(self._pad_channels[pad_id], stream.t_ns.tolist(), data)
 
-    def write(self, batch: pa.RecordBatch) -> None:
-        """One chunk of results (whole samples, as result_batch makes them)."""
+    def write(self, batch: pa.RecordBatch, transform: bool = True) -> None:
+        """One chunk of results (whole samples, as result_batch makes them); transform: whether
+        it starts a chunk (FoxgloveEncoder.encode)."""
         if batch.num_rows == 0:
             return
         _check_times(batch.column("t_ns").to_numpy(), self.provenance.source)
         encoder = self._encoder(str(batch.column("method")[0].as_py()))
-        for group in encoder.encode(batch):
+        for group in encoder.encode(batch, transform):
             self._writer.add_messages(self._channels[group.topic], group.log_times, group.data)
+
+    def flush(self) -> None:
+        """The messages so far as a chunk, handed to the operating system (a live stream does so
+        every second: a reader of the unfinished file finds them)."""
+        self._writer.flush()
+        self._file.flush()
 
     def _encoder(self, method: str) -> FoxgloveEncoder:
         key = method if self.per_method else ""
