@@ -16,7 +16,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from .layout import Layout, load_layout
 from .methods import decompose, get_method
 from .methods.base import Carry
 from .model import Decomposition, Status, Stream
+
+if TYPE_CHECKING:
+    from .pipeline import Samples
 
 
 @dataclass(frozen=True)
@@ -62,21 +65,25 @@ class OnlineAligner:
                  source: str = "stream", period_window: int = PERIOD_WINDOW):
         self.layout = as_layout(layout)
         self._pads = {p.id: p for p in self.layout.pads}
-        self._aligner = StreamAligner(self.layout.pad_ids, rate_hz, max_gap_s, source, period_window)
+        self._width = 6 if self.layout.reads_torques else 3
+        self._aligner = StreamAligner(self.layout.pad_ids, rate_hz, max_gap_s, source, period_window, self._width)
         self.source = source
 
     def width(self, pad_id: int) -> int:
-        """Values a reading of this pad has: 3 (a force; 2 in a planar layout, z = 0)."""
-        return 3
+        """Values a reading of this pad has: 6 where its contact model transmits a torque (fx,
+        fy, fz [N], tx, ty, tz [N m]), else 3 (a force; 2 in a planar layout, z = 0)."""
+        return 6 if self._pads[int(pad_id)].reads_torque else 3
 
-    def push(self, pad_id: int, t_ns: int, reading: Iterable[float]) -> tuple[np.ndarray, np.ndarray]:
-        """Add one reading [N, the pad's frame] of pad_id at t_ns [ns]; returns the samples it
-        completed: t_ns (S,) and forces (S, N, d) [N, object frame], NaN where a pad had none.
-        InputError for an unknown pad or a reading of the wrong size."""
+    def push(self, pad_id: int, t_ns: int, reading: Iterable[float]) -> Samples:
+        """Add one reading [N, N m, the pad's frame] of pad_id at t_ns [ns]; returns the samples
+        it completed: t_ns (S,), forces (S, N, d) [N, object frame], NaN where a pad had none,
+        and torques (S, N, 3) [N m, object frame] where the layout's contacts transmit torques
+        (else None). InputError for an unknown pad or a reading of the wrong size."""
         return self.push_block([(pad_id, t_ns, reading)])
 
     def _checked(self, pad_id: int, reading: Iterable[float]) -> np.ndarray:
-        """A reading as 3 values, NaN where saturated; InputError for an unknown pad or a wrong size."""
+        """A reading as the aligner's values (3, or 6 where some pad reads torques: a point pad's
+        torque 0), NaN where saturated; InputError for an unknown pad or a wrong size."""
         pad = self._pads.get(int(pad_id))
         if pad is None:
             raise InputError(f"pad {pad_id} is not in the layout {self.layout.name}", source=self.source,
@@ -84,14 +91,20 @@ class OnlineAligner:
         values = np.asarray(reading, dtype=float).reshape(-1)
         if values.size == 2:
             values = np.r_[values, 0.0]
-        if values.size != self.width(pad.id):
+        width = self.width(pad.id)
+        if values.size == 6 and width == 3:     # a torque a point contact does not transmit
+            values = values[:3]
+        if values.size != width:
+            what = "a force and a torque (fx, fy, fz [N], tx, ty, tz [N m])" if width == 6 else "a force (fx, fy, fz) [N]"
             raise InputError(f"pad {pad.id} sent {values.size} values", source=self.source,
-                             fix=f"send a force (fx, fy, fz) [N] for pad {pad.id}.")
+                             fix=f"send {what} for pad {pad.id} (contact {pad.contact}).")
+        if values.size < self._width:
+            values = np.r_[values, 0.0, 0.0, 0.0]
         if pad.saturated(values):   # a saturated reading is unknown (as in a log): its samples are missing
             values = np.full(values.size, np.nan)
         return values
 
-    def push_block(self, readings: list[tuple[int, int, Iterable[float]]]) -> tuple[np.ndarray, np.ndarray]:
+    def push_block(self, readings: list[tuple[int, int, Iterable[float]]]) -> Samples:
         """Several readings (pad_id, t_ns, reading) at once, each pad's in time order: the same
         samples as pushing them one by one (align.StreamAligner does not depend on how its
         readings are cut into blocks), for much less work per reading."""
@@ -104,12 +117,14 @@ class OnlineAligner:
         block = {p: Stream(np.array(t, dtype=np.int64), np.array(v)) for p, (t, v) in by_pad.items()}
         return self._mapped(self._aligner.push(block))
 
-    def finish(self) -> tuple[np.ndarray, np.ndarray]:
+    def finish(self) -> Samples:
         """No more readings: the samples still held."""
         return self._mapped(self._aligner.finish())
 
-    def _mapped(self, aligned) -> tuple[np.ndarray, np.ndarray]:
-        return aligned.t_ns, self.layout.to_object_frame(aligned.readings)
+    def _mapped(self, aligned) -> Samples:
+        if self.layout.reads_torques:
+            return (aligned.t_ns, *self.layout.to_object_wrench(aligned.readings))
+        return aligned.t_ns, self.layout.to_object_frame(aligned.readings), None
 
 
 class OnlineDecomposer:
@@ -120,7 +135,9 @@ class OnlineDecomposer:
     (:class:`OnlineAligner`).
     options: method options (as `decompose --solver/--mu`; the layout's come first). chunk: the
     solver starts cold every chunk samples, where `ifdt decompose` starts each of its chunks
-    (pipeline.CHUNK), so that both give the same results; None: never after the first.
+    (pipeline.CHUNK, the default), so that both give the same results; 0: never after the first.
+    length_m: the wrench metric's characteristic length L [m] where the layout's contacts
+    transmit torques (as `decompose --length`), None for the layout's.
 
     :meth:`push` takes one reading of one pad and returns the samples it completed (a list of
     :class:`Step`, often empty); :meth:`step` decomposes one sample already aligned;
@@ -129,52 +146,65 @@ class OnlineDecomposer:
 
     def __init__(self, layout: str | Path | Layout, method: str = "ifdt", rate_hz: float | None = None,
                  max_gap_s: float | None = None, options: Mapping[str, Any] | None = None,
-                 chunk: int | None = None, period_window: int = PERIOD_WINDOW):
+                 chunk: int | None = None, period_window: int = PERIOD_WINDOW, length_m: float | None = None):
         from .pipeline import CHUNK, method_options
 
         self.layout = as_layout(layout)
         self.method = get_method(method).name
         self.options = method_options(self.method, self.layout, options, strict=True)
         self.chunk = CHUNK if chunk is None else chunk
+        self.length_m = length_m
         self.aligner = OnlineAligner(self.layout, rate_hz, max_gap_s, period_window=period_window)
         self.samples = 0
         self._positions = self.layout.contact_positions
+        # where contacts transmit torques, the contact models and the wrench metric (as decompose's)
+        self._contacts = self.layout.contacts(length_m) if self.layout.reads_torques else None
         self._carry = Carry(state=get_method(self.method).new_state())   # loads what the method needs now
 
     def push(self, pad_id: int, t_ns: int, reading: Iterable[float]) -> list[Step]:
-        """One reading of one pad [N, pad frame] at t_ns [ns]: the samples it completed, decomposed."""
+        """One reading of one pad [N, N m, pad frame] at t_ns [ns]: the samples it completed, decomposed."""
         return self.decompose(*self.aligner.push(pad_id, t_ns, reading))
 
     def finish(self) -> list[Step]:
         """The end of the readings: the samples the aligner still held, decomposed."""
         return self.decompose(*self.aligner.finish())
 
-    def step(self, forces: np.ndarray, t_ns: int = 0) -> Step:
-        """Decompose the next sample: forces (N, d) [N, object frame] (NaN: missing), t_ns [ns]."""
-        return self.decompose(np.array([t_ns], dtype=np.int64), np.asarray(forces, dtype=float)[None])[0]
+    def step(self, forces: np.ndarray, t_ns: int = 0, torques: np.ndarray | None = None) -> Step:
+        """Decompose the next sample: forces (N, d) [N, object frame] (NaN: missing), t_ns [ns],
+        torques (N, 3) [N m, object frame] where the contacts transmit torques (None: none)."""
+        tau = None if torques is None else np.asarray(torques, dtype=float)[None]
+        return self.decompose(np.array([t_ns], dtype=np.int64), np.asarray(forces, dtype=float)[None], tau)[0]
 
-    def decompose(self, t_ns: np.ndarray, forces: np.ndarray) -> list[Step]:
-        """Decompose the next samples, t_ns (S,) [ns] and forces (S, N, d) [N, object frame], in
-        one call where they share a chunk: the results of one sample at a time, with less work per
-        sample (a caller that fell behind catches up faster). One Step per chunk they touch."""
+    def decompose(self, t_ns: np.ndarray, forces: np.ndarray, torques: np.ndarray | None = None) -> list[Step]:
+        """Decompose the next samples, t_ns (S,) [ns], forces (S, N, d) [N, object frame] and
+        torques (S, N, 3) [N m, object frame] or None, in one call where they share a chunk: the
+        results of one sample at a time, with less work per sample (a caller that fell behind
+        catches up faster). One Step per chunk they touch."""
         steps = []
         k = 0
         while k < len(t_ns):
             self._next_chunk()
             size = len(t_ns) - k if not self.chunk else min(len(t_ns) - k, self.chunk - self.samples % self.chunk)
-            result = decompose(forces[k:k + size], self._positions, self.method, carry=self._carry, **self.options)
+            tau = None if torques is None else torques[k:k + size]
+            result = decompose(forces[k:k + size], self._positions, self.method, carry=self._carry, torques=tau,
+                               contacts=self._contacts, **self.options)
             steps.append(self._step(t_ns[k:k + size], result))
             k += size
         return steps
 
-    def drop(self, forces: np.ndarray, t_ns: int = 0) -> Step:
-        """Record the next sample without decomposing it: status ``dropped``, the forces kept,
-        f_c and f_m NaN; the solver starts cold after it, as after a missing sample."""
+    def drop(self, forces: np.ndarray, t_ns: int = 0, torques: np.ndarray | None = None) -> Step:
+        """Record the next sample without decomposing it: status ``dropped``, the forces (and
+        torques) kept, the parts NaN; the solver starts cold after it, as after a missing sample."""
         self._next_chunk()
         f = np.asarray(forces, dtype=float)[None]
-        missing = decompose(np.full_like(f, np.nan), self._positions, self.method, carry=self._carry, **self.options)
+        tau = None if torques is None else np.asarray(torques, dtype=float)[None]
+        missing = decompose(np.full_like(f, np.nan), self._positions, self.method, carry=self._carry,
+                            torques=None if tau is None else np.full_like(tau, np.nan), contacts=self._contacts,
+                            **self.options)
+        kept = {} if tau is None or missing.torques is None else {
+            "torques": tau, "manipulating_torques": np.full_like(tau, np.nan)}
         dropped = replace(missing, forces=f, manipulating=np.full_like(f, np.nan),
-                          status=np.array([Status.DROPPED], dtype=object))
+                          status=np.array([Status.DROPPED], dtype=object), **kept)
         return self._step(np.array([t_ns], dtype=np.int64), dropped)
 
     def _next_chunk(self) -> None:

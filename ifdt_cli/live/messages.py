@@ -2,8 +2,10 @@
 
 A message is an object ``{"pad": <id>, "t_ns": <int>, "fx": ..., "fy": ..., "fz": ...}`` (a
 force [N] in the pad's frame, as a log holds it), or with ``"force": {"x": ..., "y": ...,
-"z": ...}`` instead of fx, fy, fz; a planar layout may leave z out. Anything else is a
-:class:`BadMessage`: counted and reported, never a stop (docs/online.md).
+"z": ...}`` instead of fx, fy, fz; a planar layout may leave z out. A pad whose contact
+transmits a torque adds it [N m, the pad's frame]: ``"tx", "ty", "tz"`` or ``"torque": {"x":
+..., "y": ..., "z": ...}``. Anything else is a :class:`BadMessage`: counted and reported, never
+a stop (docs/online.md).
 """
 
 from __future__ import annotations
@@ -21,13 +23,14 @@ import numpy as np
 from ..model import Stream
 
 #: the kinds of bad message, in the order the summary lists them
-BAD_KINDS = ("malformed", "unknown pad", "not finite", "backwards")
+BAD_KINDS = ("malformed", "unknown pad", "no torque", "not finite", "backwards")
 
 
 @dataclass(frozen=True)
 class Reading:
-    """One reading: pad id, t_ns [ns, the sender's clock], values (fx, fy, fz) [N, pad frame],
-    arrival [s, time.perf_counter of this process] for the latency figures."""
+    """One reading: pad id, t_ns [ns, the sender's clock], values (fx, fy, fz) [N, pad frame]
+    and, where the message had one, the torque (tx, ty, tz) [N m, pad frame] after them; arrival
+    [s, time.perf_counter of this process] for the latency figures."""
 
     pad: int
     t_ns: int
@@ -45,6 +48,7 @@ class BadMessage:
 
 _decoder = msgspec.json.Decoder()
 _AXES = ("x", "y", "z")
+_NAMES = ("fx", "fy", "fz", "tx", "ty", "tz")
 
 
 def decode_lines(data: bytes, arrival: float = 0.0) -> list[Reading | BadMessage]:
@@ -70,24 +74,39 @@ def decode(line: bytes, arrival: float = 0.0) -> Reading | BadMessage:
     pad, t_ns = message.get("pad"), message.get("t_ns")
     if not _is_int(pad) or not _is_int(t_ns):
         return BadMessage("malformed", f"needs an integer 'pad' and 't_ns': {_clip(line)}")
-    force = message.get("force")
-    if isinstance(force, dict):
-        values = [force.get(a) for a in _AXES]
-    else:
-        values = [message.get(f"f{a}") for a in _AXES]
+    values = _vector(message, "force", "f")
     if values[2] is None:
         values[2] = 0.0       # a planar reading
-    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
+    if not all(_is_number(v) for v in values):
         return BadMessage("malformed", f"needs numbers fx, fy, fz (or a force object x, y, z): {_clip(line)}")
+    torque = _vector(message, "torque", "t")
+    if any(v is not None for v in torque):
+        if not all(_is_number(v) for v in torque):
+            return BadMessage("malformed", f"needs numbers tx, ty, tz (or a torque object x, y, z): {_clip(line)}")
+        values += torque
     if not all(math.isfinite(v) for v in values):
         return BadMessage("not finite", f"pad {pad} at {t_ns} ns: {_clip(line)}")
     return Reading(pad=pad, t_ns=t_ns, values=tuple(float(v) for v in values), arrival=arrival)
 
 
-def encode(pad: int, t_ns: int, force) -> bytes:
-    """A reading as one JSON line (what :func:`decode` reads), newline-terminated."""
-    fx, fy, fz = (float(v) for v in force)
-    return msgspec.json.encode({"pad": int(pad), "t_ns": int(t_ns), "fx": fx, "fy": fy, "fz": fz}) + b"\n"
+def encode(pad: int, t_ns: int, reading) -> bytes:
+    """A reading as one JSON line (what :func:`decode` reads), newline-terminated: fx, fy, fz
+    [N], and tx, ty, tz [N m] where it has six values."""
+    values = [float(v) for v in reading]
+    message = {"pad": int(pad), "t_ns": int(t_ns), **dict(zip(_NAMES, values[:6]))}
+    return msgspec.json.encode(message) + b"\n"
+
+
+def _vector(message: dict, name: str, prefix: str) -> list:
+    """A vector given as an object {x, y, z} under name, or as prefix + x, y, z (None where absent)."""
+    given = message.get(name)
+    if isinstance(given, dict):
+        return [given.get(a) for a in _AXES]
+    return [message.get(f"{prefix}{a}") for a in _AXES]
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _is_int(value) -> bool:
