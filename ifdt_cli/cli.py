@@ -548,12 +548,18 @@ def stream(
                                         metavar="LAYOUT", help="Sensor layout: a preset name or a YAML file.")],
     output: Annotated[Path | None, typer.Option(
         "--output", "-o", show_default=False, metavar="FILE",
-        help="Results file (.parquet), written as the samples come (a row group at least every second) and "
-             "finished at the end. Default: none (the summary only).")] = None,
+        help="Results file: .parquet, or .mcap for Foxglove (the topics of `decompose -o X.mcap`, the foxglove "
+             "extra), written as the samples come (at least every second) and finished at the end. Default: "
+             "none (the summary only).")] = None,
+    foxglove: Annotated[str | None, typer.Option(
+        "--foxglove", show_default=False, metavar="[HOST:]PORT",
+        help="Serve the results live to Foxglove on a WebSocket (the topics of an MCAP result; the foxglove "
+             "extra). HOST: default 127.0.0.1 (0.0.0.0 for other machines); PORT 0: a free one.")] = None,
     method: Annotated[Method, typer.Option("--method", "-m", parser=Method.parse,
                                            help="Decomposition method.")] = Method.ifdt,
     rate: RateOption = None,
     mu: MuOption = None,
+    length: LengthOption = None,
     duration: Annotated[float | None, typer.Option("--duration", min=0.0, show_default=False, metavar="S",
                                                    help="Stop after S seconds. Default: at the end of the "
                                                         "input, or Ctrl-C.")] = None,
@@ -583,8 +589,9 @@ def stream(
     \b
       ifdt simulate --layout dyad-120-60-120-60 --rate 1000 --format jsonl --realtime | \\
           ifdt stream --layout dyad-120-60-120-60 --source - -o live.parquet
-      ifdt stream --layout tripod-120 --source lsl:ForcePads -o trial.parquet
+      ifdt stream --layout tripod-120 --source lsl:ForcePads -o trial.mcap --foxglove 8765
     """
+    from .live.foxglove_live import describe
     from .live.runner import StreamPlan, stream as run_stream
     from .live.status import BadReport
     from .live.view import StatusView
@@ -597,11 +604,11 @@ def stream(
     check_options(method.value, options)
     _prepare_solver([method.value], state, quiet)
     view = StatusView(enabled=not quiet)
-    plan = StreamPlan(source=source, layout=layout, output=output, method=method.value,
-                      options={k: v for k, v in options.items() if v is not None}, rate_hz=rate, period_window=warmup,
-                      duration_s=duration, idle_s=idle, max_behind=max_behind,
+    plan = StreamPlan(source=source, layout=layout, output=output, foxglove=foxglove, length_m=length,
+                      method=method.value, options={k: v for k, v in options.items() if v is not None}, rate_hz=rate,
+                      period_window=warmup, duration_s=duration, idle_s=idle, max_behind=max_behind,
                       on_ready=lambda src: view.say(f"listening: {src.description}"),
-                      on_bad=BadReport(view.say))
+                      on_serving=lambda live: view.say(describe(live)), on_bad=BadReport(view.say))
     with view:
         run, stats = run_stream(plan, view.update)
     if quiet:

@@ -12,28 +12,18 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from helpers import DYAD, invoke
+from live_process import LAYOUT, LIMIT_S, assert_equal, finish, lines_of, start, wait_listening
 
 from ifdt_cli.io import write_log
-from ifdt_cli.live.messages import decode, lines_in_time_order
+from ifdt_cli.live.messages import decode
 from ifdt_cli.pipeline import RunPlan, process_log
 from ifdt_cli.simulate import simulate_trial
-
-LAYOUT = "dyad-120-60-120-60"
-#: the longest any one stream process may take here [s]
-LIMIT_S = 120
-#: columns that must be equal to the batch's (solve_us is a timing; runner_up and margin may be
-#: revised backwards by the batch after a switch: see test_online.py)
-SAME = ["sample", "t", "t_ns", "method", "contact", "f_x", "f_y", "f_z", "fc_x", "fc_y", "fc_z", "fm_x", "fm_y",
-        "fm_z", "status", "objective", "bound_violation", "iterations", "upper_bound", "gap", "certified", "switch"]
-
 
 @pytest.fixture(scope="module")
 def trial():
@@ -49,69 +39,22 @@ def expected(trial, tmp_path_factory):
     return pq.read_table(folder / "dyad.ifdt.parquet").to_pandas()
 
 
-def _lines(trial) -> list[bytes]:
-    return [line for _, line in lines_in_time_order(trial.streams)]
-
-
-def _start(tmp_path: Path, *args: str, stdin=subprocess.DEVNULL, env=None) -> subprocess.Popen:
-    command = [sys.executable, "-c", "from ifdt_cli.cli import main; main()", "stream", "--layout", LAYOUT,
-               "-o", str(tmp_path / "live.parquet"), "--format", "json", *args]
-    return subprocess.Popen(command, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env={**os.environ, **(env or {})})
-
-
-def _wait_listening(process: subprocess.Popen) -> list[str]:
-    """stderr lines up to the one that says the source is ready (read on a thread, bounded)."""
-    seen: list[str] = []
-    ready = threading.Event()
-
-    def read():
-        for raw in process.stderr:
-            seen.append(raw.decode(errors="replace"))
-            if seen[-1].startswith("listening:"):
-                ready.set()
-                return
-
-    threading.Thread(target=read, daemon=True).start()
-    if not ready.wait(LIMIT_S):
-        process.kill()
-        raise AssertionError("the stream never said it listens: " + "".join(seen))
-    return seen
-
-
-def _finish(process: subprocess.Popen) -> dict:
-    out, err = process.communicate(timeout=LIMIT_S)
-    assert process.returncode == 0, err.decode()
-    assert b"Traceback" not in err
-    return json.loads(out)
-
-
-def _assert_equal(table, expected) -> None:
-    assert len(table) == len(expected)
-    for column in SAME:
-        ours, theirs = table[column].to_numpy(), expected[column].to_numpy()
-        if ours.dtype.kind == "f":
-            np.testing.assert_allclose(ours, theirs, rtol=1e-9, atol=1e-12, equal_nan=True, err_msg=column)
-        else:
-            np.testing.assert_array_equal(ours.astype(str), theirs.astype(str), err_msg=column)
-
-
 def test_stdin_pipe_equals_decompose_and_counts_bad_messages(tmp_path, trial, expected):
     """JSON lines on stdin, with bad ones among them (each kind once), give decompose's result of
     the good ones; the bad ones are counted and reported, never a stop."""
-    lines = _lines(trial)
+    lines = lines_of(trial)
     bad = [b"{not json\n", b'{"pad": 9, "t_ns": 5, "fx": 1, "fy": 0, "fz": 0}\n',
            b'{"pad": 1, "t_ns": 6, "fx": NaN, "fy": 0, "fz": 0}\n',
            b'{"pad": 1, "t_ns": 0, "fx": 1, "fy": 0, "fz": 0}\n']          # before pad 1's readings so far
     fed = lines[:40] + bad + lines[40:]
-    process = _start(tmp_path, "--source", "-", stdin=subprocess.PIPE)
+    process = start(tmp_path, "--source", "-", stdin=subprocess.PIPE)
     out, err = process.communicate(b"".join(fed), timeout=LIMIT_S)
     assert process.returncode == 0, err.decode()
     summary = json.loads(out)
     assert summary["bad_messages"] == {"malformed": 1, "unknown pad": 1, "not finite": 1, "backwards": 1}
     assert summary["ended"] == "end of input"
     assert err.decode().count("bad message (") == 4
-    _assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
 
 
 def test_simulate_jsonl_pipes_into_stream(tmp_path):
@@ -127,23 +70,23 @@ def test_simulate_jsonl_pipes_into_stream(tmp_path):
 def test_sigint_mid_stream_leaves_every_sample_received(tmp_path, trial, tmp_path_factory):
     """Ctrl-C while the input is still open: the file is finished and renamed, with every sample
     of the readings received so far, decomposed as decompose decomposes them."""
-    lines = _lines(trial)
+    lines = lines_of(trial)
     half = lines[: len(lines) // 2]
-    process = _start(tmp_path, "--source", "-", stdin=subprocess.PIPE)
-    _wait_listening(process)
+    process = start(tmp_path, "--source", "-", stdin=subprocess.PIPE)
+    wait_listening(process)
     process.stdin.write(b"".join(half))
     process.stdin.flush()
     time.sleep(1.5)                 # read by now (a few ms of work); the pipe stays open
     process.send_signal(signal.SIGINT)
     process.wait(LIMIT_S)           # before stdin closes (communicate closes it): no end of input first
-    summary = _finish(process)
+    summary = finish(process)
     assert summary["ended"] == "interrupted"
     # the readings sent, as a log of their own, decomposed in batch
     part = {pad: s for pad, s in _streams_of(half).items()}
     folder = tmp_path_factory.mktemp("half")
     log = write_log(folder / "half.mcap", part, DYAD)
     process_log(log, RunPlan(layout=LAYOUT))
-    _assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(),
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(),
                   pq.read_table(folder / "half.ifdt.parquet").to_pandas())
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
 
@@ -160,8 +103,8 @@ def _streams_of(lines: list[bytes]):
 def test_a_flood_gives_dropped_samples_not_a_stall(tmp_path, trial):
     """Samples faster than the solver: past --max-behind they are written with status dropped
     (forces kept), counted in the summary; every sample keeps its row and the stream ends."""
-    lines = _lines(trial)
-    process = _start(tmp_path, "--source", "-", "--max-behind", "16", stdin=subprocess.PIPE)
+    lines = lines_of(trial)
+    process = start(tmp_path, "--source", "-", "--max-behind", "16", stdin=subprocess.PIPE)
     out, err = process.communicate(b"".join(lines), timeout=LIMIT_S)
     assert process.returncode == 0, err.decode()
     summary = json.loads(out)
@@ -183,16 +126,16 @@ def _free_udp_port() -> int:
 
 def test_udp_datagrams(tmp_path, trial, expected):
     port = _free_udp_port()
-    process = _start(tmp_path, "--source", f"udp:127.0.0.1:{port}", "--idle", "1.5")
-    _wait_listening(process)
+    process = start(tmp_path, "--source", f"udp:127.0.0.1:{port}", "--idle", "1.5")
+    wait_listening(process)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
-        for k, line in enumerate(_lines(trial)):
+        for k, line in enumerate(lines_of(trial)):
             sender.sendto(line, ("127.0.0.1", port))
             if k % 8 == 7:
                 time.sleep(0.001)     # about a 4-pad sensor's pace at 1 kHz: the receive buffer never fills
-    summary = _finish(process)
+    summary = finish(process)
     assert summary["ended"] == "nothing came for 1.5 s" and not summary["bad_messages"]
-    _assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
 
 
 def test_zeromq_publisher(tmp_path, trial, expected):
@@ -201,18 +144,18 @@ def test_zeromq_publisher(tmp_path, trial, expected):
     publisher.setsockopt(zmq.SNDHWM, 0)     # a publisher's queue is 1,000 messages by default: then it drops
     port = publisher.bind_to_random_port("tcp://127.0.0.1")
     try:
-        process = _start(tmp_path, "--source", f"zmq:tcp://127.0.0.1:{port}", "--idle", "1.5")
-        _wait_listening(process)
+        process = start(tmp_path, "--source", f"zmq:tcp://127.0.0.1:{port}", "--idle", "1.5")
+        wait_listening(process)
         assert publisher.poll(LIMIT_S * 1000), "no subscriber came"
         publisher.recv()              # the subscription: from now on nothing is lost
-        lines = _lines(trial)
+        lines = lines_of(trial)
         for k in range(0, len(lines), 4):    # one message per sample time: four lines
             publisher.send(b"".join(lines[k:k + 4]))
-        summary = _finish(process)
+        summary = finish(process)
     finally:
         publisher.close(0)
     assert not summary["bad_messages"]
-    _assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
 
 
 LSL_LOOPBACK = "[multicast]\nResolveScope = machine\n[ports]\nIPv6 = disable\n"
@@ -231,8 +174,8 @@ def test_lsl_outlet(tmp_path, trial):
     aligned = align_streams(shared.streams, DYAD.pad_ids)
     name = f"ifdt-test-{os.getpid()}"
     outlet = pylsl.StreamOutlet(pylsl.StreamInfo(name, "Force", 12, 1000.0, pylsl.cf_double64, name))
-    process = _start(tmp_path, "--source", f"lsl:{name}", "--idle", "1.5", env={"LSLAPICFG": str(config)})
-    _wait_listening(process)
+    process = start(tmp_path, "--source", f"lsl:{name}", "--idle", "1.5", env={"LSLAPICFG": str(config)})
+    wait_listening(process)
     assert outlet.wait_for_consumers(LIMIT_S), "the stream's inlet never connected"
     time.sleep(0.2)
     stamps = aligned.t_ns / 1e9 + 1.0
@@ -240,7 +183,7 @@ def test_lsl_outlet(tmp_path, trial):
     for k in range(0, len(stamps), 50):
         outlet.push_chunk(values[k:k + 50].tolist(), stamps[k:k + 50].tolist())
         time.sleep(0.01)
-    summary = _finish(process)
+    summary = finish(process)
     del outlet
     # the batch on the same readings: each pad at the LSL timestamps, as received
     from ifdt_cli.model import Stream
@@ -250,7 +193,7 @@ def test_lsl_outlet(tmp_path, trial):
     log = write_log(tmp_path / "lsl.mcap", streams, DYAD)
     process_log(log, RunPlan(layout=LAYOUT))
     assert summary["samples"] == len(t_ns)
-    _assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(),
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(),
                   pq.read_table(tmp_path / "lsl.ifdt.parquet").to_pandas())
 
 
