@@ -245,6 +245,10 @@ def _median_period_ns(t: np.ndarray) -> float:
 def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,
                  edge_ns: float) -> np.ndarray:
     """Linear interpolation of (ts, vs) at t, NaN across gaps > tol_ns or beyond edge_ns."""
+    if t.size == 1 and ts.size > 1:
+        one = _interpolate_one(ts, vs, int(t[0]), tol_ns)
+        if one is not None:
+            return one
     out = np.full((t.size, vs.shape[1]), np.nan)
     if ts.size == 0 or t.size == 0:
         return out
@@ -268,3 +272,23 @@ def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,
     out[before] = vs[0]
     out[after] = vs[-1]
     return out
+
+
+def _interpolate_one(ts: np.ndarray, vs: np.ndarray, t: int, tol_ns: float) -> np.ndarray | None:
+    """:func:`_interpolate` at one time t [ns] inside the span of ts (a live stream's usual call,
+    one sample at a time), with Python's integers and floats: the same operations on the same
+    doubles, a fifth of the work (docs/performance.md, "Online decomposition"). None where t
+    lies outside the span: the general case decides."""
+    hi = int(np.searchsorted(ts, t))
+    if hi == 0 or hi == ts.size:
+        return None
+    right = int(ts[hi])
+    if right == t:
+        return vs[hi:hi + 1].copy()
+    left = int(ts[hi - 1])
+    width = float(right - left)          # exact integers, then rounded once: as _after does
+    if width > tol_ns:
+        return np.full((1, vs.shape[1]), np.nan)
+    w = float(t - left) / width
+    with np.errstate(over="ignore", invalid="ignore"):
+        return (vs[hi - 1] + w * (vs[hi] - vs[hi - 1]))[None]

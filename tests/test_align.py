@@ -152,3 +152,28 @@ def test_streaming_does_not_depend_on_the_blocks(rate_hz, cuts):
     np.testing.assert_array_equal(joined.t_ns, whole.t_ns)
     np.testing.assert_array_equal(joined.readings, whole.readings)
     assert whole.missing.sum() >= 30 * (rate_hz or 1000) / 1000 - 1   # the 41 ms gap, in both
+
+
+def test_one_sample_at_a_time_is_the_block_bit_for_bit():
+    """A stream's aligner emits one sample at a time (a path of its own for speed): the samples
+    are those of all at once, to the last bit, across gaps, exact hits and large epoch stamps."""
+    rng = np.random.default_rng(4)
+    for base in (0, 1_700_000_000_000_000_000):
+        t = base + np.cumsum(rng.integers(900_000, 1_100_000, 400))
+        t[200:] += 20_000_000                      # a gap beyond the tolerance
+        values = rng.normal(size=(400, 3)) * 10.0
+        streams = {1: Stream(t, values), 2: Stream(t[::2] + 333, values[::2] * 0.5)}
+        batch = StreamAligner([1, 2], period_window=16)
+        first, rest = batch.push(streams), batch.finish()
+        whole = Aligned(np.r_[first.t_ns, rest.t_ns], np.concatenate([first.readings, rest.readings]))
+        aligner = StreamAligner([1, 2], period_window=16)
+        parts = [aligner.push({p: Stream(s.t_ns[k:k + 1], s.values[k:k + 1]) for p, s in streams.items()})
+                 for k in range(400)]
+        parts.append(aligner.finish())
+        t_ns = np.concatenate([a.t_ns for a in parts])
+        readings = np.concatenate([a.readings for a in parts])
+        single = sum(a.t_ns.size == 1 for a in parts)
+        assert single > 300                        # most samples came one at a time
+        np.testing.assert_array_equal(t_ns, whole.t_ns)
+        assert np.array_equal(readings, whole.readings, equal_nan=True)
+        assert np.isnan(readings[:, 1, 0]).any() and not np.isnan(readings[:, 0, 0]).all()
