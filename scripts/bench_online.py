@@ -8,9 +8,13 @@
    through LSL (where pylsl is installed), with the stream's own figures: latency from the
    arrival of the reading that completes a sample to its row handed to the writer, p50/p99/max
    [ms], after the start (the aligner holds the first align.PERIOD_WINDOW readings per pad to
-   measure the pads' periods, then gives those samples at once) and over everything; dropped.
+   measure the pads' periods, then gives those samples at once) and over everything; dropped;
+   and the stream process's CPU time per second streamed (all its threads: one interpreter
+   lock, so above about 1.0 it cannot keep up however idle the machine). --tree PATH runs the
+   streams from another checkout of ifdt (e.g. a baseline worktree of main) beside this one's.
 
     python scripts/bench_online.py [--samples 10000] [--seconds 60] [--warmup N] [--no-stream] [--no-step]
+                                   [--tree PATH]
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -65,6 +70,20 @@ def step_latency(grasp: str, samples: int) -> dict:
 
 #: readings per pad the stream's aligner measures the periods on (--warmup); None: its default
 WARMUP: list[int | None] = [None]
+#: the checkout the stream processes import ifdt_cli from (None: the installed one)
+TREE: list[Path | None] = [None]
+
+
+def _environment() -> dict[str, str]:
+    env = dict(os.environ)
+    if TREE[0] is not None:
+        env["PYTHONPATH"] = os.pathsep.join([str(TREE[0]), env.get("PYTHONPATH", "")])
+    return env
+
+
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def _stream_command(source: str, output: Path) -> list[str]:
@@ -87,12 +106,15 @@ def stream_stdin(seconds: float, folder: Path) -> dict:
     from ifdt_cli.simulate import simulate_trial
 
     trial = simulate_trial(load_layout(DYAD), duration_s=seconds, rate_hz=1000.0, mass_kg=10.0, seed=11)
+    cpu = _children_cpu()
     process = subprocess.Popen(_stream_command("-", folder / "stdin.parquet"), stdin=subprocess.PIPE,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_environment())
     _listening(process)
     replay(trial.streams, process.stdin, realtime=True)
     process.stdin.close()
-    return json.loads(process.stdout.read())
+    summary = json.loads(process.stdout.read())
+    process.wait()
+    return {**summary, "cpu_per_s": (_children_cpu() - cpu) / seconds}
 
 
 def stream_lsl(seconds: float, folder: Path) -> dict | None:
@@ -110,8 +132,9 @@ def stream_lsl(seconds: float, folder: Path) -> dict | None:
     values = aligned.readings.reshape(len(aligned.t_ns), -1)
     name = f"ifdt-bench-{os.getpid()}"
     outlet = pylsl.StreamOutlet(pylsl.StreamInfo(name, "Force", values.shape[1], 1000.0, pylsl.cf_double64, name))
+    cpu = _children_cpu()
     process = subprocess.Popen(_stream_command(f"lsl:{name}", folder / "lsl.parquet") + ["--idle", "2"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=_environment())
     _listening(process)
     time.sleep(0.5)
     start = time.monotonic()
@@ -122,8 +145,9 @@ def stream_lsl(seconds: float, folder: Path) -> dict | None:
             time.sleep(pause)
         outlet.push_sample(values[k].tolist(), pylsl.local_clock())
     summary = json.loads(process.stdout.read())
+    process.wait()
     del outlet
-    return summary
+    return {**summary, "cpu_per_s": (_children_cpu() - cpu) / seconds}
 
 
 def main() -> None:
@@ -136,6 +160,7 @@ def main() -> None:
     parser.add_argument("--no-stream", action="store_true", help="only the step latency")
     parser.add_argument("--warmup", type=int, help="ifdt stream --warmup N (default: the stream's, 4,096)")
     parser.add_argument("--no-step", action="store_true", help="only the streams")
+    parser.add_argument("--tree", type=Path, help="also stream with the ifdt_cli of this checkout (a baseline)")
     args = parser.parse_args()
     WARMUP[0] = args.warmup
     console = Console()
@@ -153,19 +178,24 @@ def main() -> None:
         return
     table = Table(title=f"ifdt stream, a {args.seconds:g} s dyad at 1 kHz in real time on the loopback"
                         + (f", --warmup {args.warmup}" if args.warmup else ""))
-    for column in ("source", "samples", "p50 [ms]", "p99 [ms]", "max [ms]", "after start p50", "after start p99",
-                   "dropped", "uncertified"):
-        table.add_column(column, justify="left" if column == "source" else "right")
+    for column in ("tree", "source", "samples", "p50 [ms]", "p99 [ms]", "max [ms]", "after start p50",
+                   "after start p99", "dropped", "uncertified", "CPU [s/s]"):
+        table.add_column(column, justify="left" if column in ("tree", "source") else "right")
+    trees = [None] + ([args.tree] if args.tree else [])
     with tempfile.TemporaryDirectory() as folder:
         for source, run in (("stdin", stream_stdin), ("lsl", stream_lsl)):
-            summary = run(args.seconds, Path(folder))
-            if summary is None:
-                table.add_row(source, "pylsl not installed", *[""] * 7)
-                continue
-            latency, after = summary["latency_ms"], summary["latency_after_start_ms"]
-            table.add_row(source, f"{summary['samples']:,}", f"{latency['p50']:.2f}", f"{latency['p99']:.2f}",
-                          f"{latency['max']:.1f}", f"{after['p50']:.2f}", f"{after['p99']:.2f}",
-                          str(summary["dropped"]), str(summary["uncertified"]))
+            for tree in trees:
+                TREE[0] = tree
+                summary = run(args.seconds, Path(folder))
+                name = "this" if tree is None else str(tree)
+                if summary is None:
+                    table.add_row(name, source, "pylsl not installed", *[""] * 8)
+                    continue
+                latency, after = summary["latency_ms"], summary["latency_after_start_ms"]
+                table.add_row(name, source, f"{summary['samples']:,}", f"{latency['p50']:.2f}",
+                              f"{latency['p99']:.2f}", f"{latency['max']:.1f}", f"{after['p50']:.2f}",
+                              f"{after['p99']:.2f}", str(summary["dropped"]), str(summary["uncertified"]),
+                              f"{summary['cpu_per_s']:.2f}")
     console.print(table)
 
 
