@@ -277,7 +277,7 @@ def _interpolate(ts: np.ndarray, vs: np.ndarray, t: np.ndarray, tol_ns: float,
 def _interpolate_one(ts: np.ndarray, vs: np.ndarray, t: int, tol_ns: float) -> np.ndarray | None:
     """:func:`_interpolate` at one time t [ns] inside the span of ts (a live stream's usual call,
     one sample at a time), with Python's integers and floats: the same operations on the same
-    doubles, a fifth of the work (docs/performance.md, "Online decomposition"). None where t
+    doubles, a seventh of the time (docs/performance.md, "Online decomposition"). None where t
     lies outside the span: the general case decides."""
     hi = int(np.searchsorted(ts, t))
     if hi == 0 or hi == ts.size:

@@ -2,8 +2,8 @@
 
 Three threads: the reader takes what the source sends, checks it (messages.py), aligns it
 (online.OnlineAligner) and queues the samples; the solver decomposes them in order
-(online.OnlineDecomposer), hands the rows to the live Foxglove server at once (foxglove_live.py,
-at most every LIVE_S) and to the results file (outputs.py), a row group or chunk at least every
+(online.OnlineDecomposer), hands the rows to the live Foxglove server (foxglove_live.py, in
+batches LIVE_S apart) and to the results file (outputs.py), a row group or chunk at least every
 FLUSH_S; the caller's thread shows the status and takes Ctrl-C. The queue is bounded: where more than
 max_behind samples wait for the solver, the next ones are queued as ``dropped`` (written with
 their forces, not decomposed), so the stream never falls silently behind and its memory does
@@ -41,8 +41,8 @@ from .status import Stats
 
 #: a row group reaches the file at least this often [s]: a killed stream loses at most this much
 FLUSH_S = 1.0
-#: rows reach the live server at least this often [s] (a display refreshes at 60 Hz at most;
-#: one batch per sample would cost more than the sample, see docs/performance.md, "Online decomposition")
+#: rows go to the live server in batches this far apart [s]: encoding a batch costs nearly as much for
+#: one sample as for twenty (docs/performance.md, "Online decomposition"), a display refreshes at 60 Hz
 LIVE_S = 0.02
 #: samples waiting for the solver at most (default of --max-behind); the batch aligner's first
 #: samples come at once (align.PERIOD_WINDOW of them), so it holds more

@@ -1,7 +1,7 @@
 """What a stream has done so far, for its status line and its summary: counts and latencies.
 
 Latency is from the arrival of the reading that completed a sample (or of the sample's last
-reading where the end of the input completed it) to its row handed to the writer [s]. The last
+reading where the end of the input completed it) to the sample decomposed, its row then handed to the outputs [s]. The last
 WINDOW latencies give the status line's percentiles; histograms of all of them, with bins
 HISTOGRAM_BINS per decade, the summary's (so memory does not grow with the length of a stream):
 one over every sample, one without the first samples, which the aligner holds until it has
@@ -51,7 +51,7 @@ class Stats:
             self.uncertified += int(np.sum((d.status == "ok") & ~np.asarray(d.diagnostics["certified"], dtype=bool)))
 
     def latencies(self, seconds: list[float], held: list[bool]) -> None:
-        """The latencies of samples handed to the writer [s]; held: whether each was held at the start."""
+        """The latencies of samples decomposed [s]; held: whether each was held at the start."""
         now = time.monotonic()
         self._recent.extend(seconds)
         self._times.extend([now] * len(seconds))
