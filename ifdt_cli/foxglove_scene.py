@@ -69,11 +69,13 @@ SCENE_SCHEMA = "foxglove.SceneUpdate"
 TRANSFORMS_SCHEMA = "foxglove.FrameTransforms"
 
 
-def require_foxglove(target: str | None = None) -> None:
-    """OutputError, before any work, when the Foxglove SDK is not installed."""
+def require_foxglove(target: str | None = None, what: str = "writing MCAP results",
+                     otherwise: str = "write .parquet") -> None:
+    """OutputError, before any work, when the Foxglove SDK is not installed: what needs it, and
+    what to do otherwise."""
     if importlib.util.find_spec("foxglove") is None:
-        raise OutputError("writing MCAP results needs the Foxglove SDK, which is not installed", source=target,
-                          fix=f"install the extra: pip install 'ifdt-cli[{EXTRA}]' (or write .parquet).")
+        raise OutputError(f"{what} needs the Foxglove SDK, which is not installed", source=target,
+                          fix=f"install the extra: pip install 'ifdt-cli[{EXTRA}]' (or {otherwise}).")
 
 
 def _messages() -> Any:

@@ -181,7 +181,7 @@ def _sample_ids_in_part(part: Path) -> list[int]:
     return ids
 
 
-def test_an_mcap_output_without_the_sdk_names_the_extra(monkeypatch, tmp_path):
+def test_mcap_and_foxglove_without_the_sdk_name_the_extra(monkeypatch, tmp_path):
     import importlib.util
 
     from ifdt_cli.errors import OutputError
@@ -192,6 +192,10 @@ def test_an_mcap_output_without_the_sdk_names_the_extra(monkeypatch, tmp_path):
     with pytest.raises(OutputError, match=r"ifdt-cli\[foxglove\]"):
         check_stream_output(tmp_path / "live.mcap")
     check_stream_output(tmp_path / "live.parquet")      # Parquet needs nothing more
+    from ifdt_cli.live.foxglove_live import FoxgloveLive
+
+    with pytest.raises(OutputError, match=r"serving the results live.*ifdt-cli\[foxglove\].*leave --foxglove out"):
+        FoxgloveLive("0", load_layout(LAYOUT)).start()
 
 
 # --- the live server ---------------------------------------------------------------------------

@@ -54,7 +54,7 @@ class FoxgloveLive:
     def start(self) -> None:
         """Start the server and advertise every channel (OutputError naming the extra where the
         SDK is missing; InputError where the address cannot be served)."""
-        require_foxglove("--foxglove")
+        require_foxglove("--foxglove", "serving the results live to Foxglove", "leave --foxglove out")
         import foxglove
 
         # kept for the server's life: a context no longer referenced stops advertising its channels
