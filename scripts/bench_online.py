@@ -6,8 +6,8 @@
    add), certified share.
 2. stream: a 1 kHz dyad sent in real time into `ifdt stream` on the loopback, through stdin and
    through LSL (where pylsl is installed), with the stream's own figures: latency from the
-   arrival of the reading that completes a sample to the sample decomposed (its row then handed to the outputs), p50/p99/max
-   [ms], after the start (the aligner holds the first align.PERIOD_WINDOW readings per pad to
+   arrival of the reading that completes a sample to the sample decomposed (its row then
+   handed to the outputs), p50/p99/max [ms], after the start (the aligner holds the first align.PERIOD_WINDOW readings per pad to
    measure the pads' periods, then gives those samples at once) and over everything; dropped;
    and the stream process's CPU time per second streamed (all its threads: one interpreter
    lock, so above about 1.0 it cannot keep up however idle the machine). --tree PATH runs the

@@ -1,11 +1,11 @@
 """What a stream has done so far, for its status line and its summary: counts and latencies.
 
 Latency is from the arrival of the reading that completed a sample (or of the sample's last
-reading where the end of the input completed it) to the sample decomposed, its row then handed to the outputs [s]. The last
-WINDOW latencies give the status line's percentiles; histograms of all of them, with bins
-HISTOGRAM_BINS per decade, the summary's (so memory does not grow with the length of a stream):
-one over every sample, one without the first samples, which the aligner holds until it has
-measured the pads' periods and then gives at once.
+reading where the end of the input completed it) to the sample decomposed, its row then handed
+to the outputs [s]. The last WINDOW latencies give the status line's percentiles; histograms of
+all of them, with bins HISTOGRAM_BINS per decade, the summary's (so memory does not grow with
+the length of a stream): one over every sample, one without the first samples, which the
+aligner holds until it has measured the pads' periods and then gives at once.
 """
 
 from __future__ import annotations
