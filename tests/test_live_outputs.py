@@ -333,3 +333,60 @@ def test_lsl_with_three_channels_per_pad_for_a_wrench_layout_names_the_pads():
     assert check_channels("ForcePads", 3 * len(DYAD.pads), DYAD) == [3] * len(DYAD.pads)
     with pytest.raises(InputError, match="channels"):
         check_channels("ForcePads", 5, DYAD)
+
+
+MIXED = """name: mixed-3
+object: {shape: custom}
+friction_coefficient: 0.9
+dims: 3
+pads:
+  - {id: 1, position_m: [-0.5, 0.0, 0.0], contact: wrench, rotation: [[0, 0, 1], [1, 0, 0], [0, 1, 0]]}
+  - {id: 2, position_m: [0.5, 0.0, 0.0], rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]]}
+  - {id: 3, position_m: [0.0, 0.3, 0.0], normal: [0, -1, 0]}
+"""
+LSL_LOOPBACK = "[multicast]\nResolveScope = machine\n[ports]\nIPv6 = disable\n"
+
+
+def test_lsl_with_a_torque_for_the_pad_that_needs_one(tmp_path):
+    """LSL channels 6 + 3 + 3 (a wrench pad, two point pads): decompose's results of the same readings."""
+    import os
+
+    config = tmp_path / "lsl.cfg"
+    config.write_text(LSL_LOOPBACK)
+    os.environ["LSLAPICFG"] = str(config)       # read once, at liblsl's first use in this process
+    pylsl = pytest.importorskip("pylsl")
+    from ifdt_cli.align import Aligned, StreamAligner
+    from ifdt_cli.model import Stream
+
+    layout_file = tmp_path / "mixed.yaml"
+    layout_file.write_text(MIXED)
+    layout = load_layout(layout_file)
+    shared = simulate_trial(layout, duration_s=0.8, rate_hz=1000.0, seed=9, clock_jitter=False)
+    aligner = StreamAligner(layout.pad_ids, width=6)       # one clock for all pads: an LSL sample holds all
+    aligned = Aligned.concatenate([aligner.push(shared.streams), aligner.finish()])
+    stamps = aligned.t_ns / 1e9 + 1.0
+    values = np.concatenate([aligned.readings[:, 0, :6], aligned.readings[:, 1, :3], aligned.readings[:, 2, :3]],
+                            axis=1)
+    name = f"ifdt-test-mixed-{os.getpid()}"
+    outlet = pylsl.StreamOutlet(pylsl.StreamInfo(name, "Force", 12, 1000.0, pylsl.cf_double64, name))
+    process = start(tmp_path, "--source", f"lsl:{name}", "--idle", "1.5", layout=str(layout_file),
+                    env={"LSLAPICFG": str(config)})
+    wait_listening(process)
+    assert outlet.wait_for_consumers(LIMIT_S), "the stream's inlet never connected"
+    time.sleep(0.2)
+    for k in range(0, len(stamps), 50):
+        outlet.push_chunk(values[k:k + 50].tolist(), stamps[k:k + 50].tolist())
+        time.sleep(0.01)
+    summary = finish(process)
+    del outlet
+    t_ns = np.rint(stamps * 1e9).astype(np.int64)
+    streams = {pad: Stream(t_ns, aligned.readings[:, k] if pad == 1 else aligned.readings[:, k, :3])
+               for k, pad in enumerate(layout.pad_ids)}
+    process_log(write_log(tmp_path / "mixed.mcap", streams, layout), RunPlan(layout=layout_file))
+    assert summary["samples"] == len(t_ns) and not summary["bad_messages"]
+    ours = pq.read_table(tmp_path / "live.parquet").to_pandas()
+    theirs = pq.read_table(tmp_path / "mixed.ifdt.parquet").to_pandas()
+    assert_equal(ours, theirs)
+    for column in ("tau_x", "tauc_x", "taum_x"):
+        np.testing.assert_allclose(ours[column], theirs[column], rtol=1e-9, atol=1e-12, equal_nan=True)
+    assert np.abs(theirs["tau_x"].to_numpy()[theirs["contact"].to_numpy() == 1]).max() > 0
