@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -73,3 +74,23 @@ def assert_equal(table, expected) -> None:
 def lines_of(trial) -> list[bytes]:
     """A trial's readings as JSON lines, in time order."""
     return [line for _, line in lines_in_time_order(trial.streams)]
+
+
+#: liblsl's configuration for the tests: found on this machine only, IPv4
+LSL_LOOPBACK = "[multicast]\nResolveScope = machine\n[ports]\nIPv6 = disable\n"
+
+
+def lsl_config(folder: Path) -> Path:
+    """liblsl's configuration file for the loopback, set for this process (liblsl reads it once,
+    at its first use) and to be given to the stream's (LSLAPICFG)."""
+    config = folder / "lsl.cfg"
+    config.write_text(LSL_LOOPBACK)
+    os.environ["LSLAPICFG"] = str(config)
+    return config
+
+
+def push_lsl(outlet, values: np.ndarray, stamps: np.ndarray) -> None:
+    """Samples (K, channels) at LSL timestamps [s] through an outlet, 50 at a time, paced."""
+    for k in range(0, len(stamps), 50):
+        outlet.push_chunk(values[k:k + 50].tolist(), stamps[k:k + 50].tolist())
+        time.sleep(0.01)

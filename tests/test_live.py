@@ -18,7 +18,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from helpers import DYAD, invoke
-from live_process import LAYOUT, LIMIT_S, assert_equal, finish, lines_of, start, wait_listening
+from live_process import (LAYOUT, LIMIT_S, assert_equal, finish, lines_of, lsl_config, push_lsl, start,
+                          wait_listening)
 
 from ifdt_cli.io import write_log
 from ifdt_cli.live.messages import decode
@@ -158,14 +159,9 @@ def test_zeromq_publisher(tmp_path, trial, expected):
     assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
 
 
-LSL_LOOPBACK = "[multicast]\nResolveScope = machine\n[ports]\nIPv6 = disable\n"
-
-
 def test_lsl_outlet(tmp_path, trial):
     """An LSL outlet of 3 channels per pad, the pads sampled together at the LSL timestamps sent."""
-    config = tmp_path / "lsl.cfg"
-    config.write_text(LSL_LOOPBACK)
-    os.environ["LSLAPICFG"] = str(config)       # read once, at liblsl's first use in this process
+    config = lsl_config(tmp_path)
     pylsl = pytest.importorskip("pylsl")
     from ifdt_cli.align import align_streams
 
@@ -180,9 +176,7 @@ def test_lsl_outlet(tmp_path, trial):
     time.sleep(0.2)
     stamps = aligned.t_ns / 1e9 + 1.0
     values = aligned.readings.reshape(len(stamps), 12)
-    for k in range(0, len(stamps), 50):
-        outlet.push_chunk(values[k:k + 50].tolist(), stamps[k:k + 50].tolist())
-        time.sleep(0.01)
+    push_lsl(outlet, values, stamps)
     summary = finish(process)
     del outlet
     # the batch on the same readings: each pad at the LSL timestamps, as received

@@ -19,7 +19,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from helpers import DYAD
-from live_process import LAYOUT, LIMIT_S, assert_equal, finish, lines_of, start, wait_listening
+from live_process import (LAYOUT, LIMIT_S, assert_equal, finish, lines_of, lsl_config, push_lsl, start,
+                          wait_listening)
 
 from ifdt_cli.io import write_log
 from ifdt_cli.layout import load_layout
@@ -344,16 +345,13 @@ pads:
   - {id: 2, position_m: [0.5, 0.0, 0.0], rotation: [[0, 0, -1], [-1, 0, 0], [0, 1, 0]]}
   - {id: 3, position_m: [0.0, 0.3, 0.0], normal: [0, -1, 0]}
 """
-LSL_LOOPBACK = "[multicast]\nResolveScope = machine\n[ports]\nIPv6 = disable\n"
 
 
 def test_lsl_with_a_torque_for_the_pad_that_needs_one(tmp_path):
     """LSL channels 6 + 3 + 3 (a wrench pad, two point pads): decompose's results of the same readings."""
     import os
 
-    config = tmp_path / "lsl.cfg"
-    config.write_text(LSL_LOOPBACK)
-    os.environ["LSLAPICFG"] = str(config)       # read once, at liblsl's first use in this process
+    config = lsl_config(tmp_path)
     pylsl = pytest.importorskip("pylsl")
     from ifdt_cli.align import Aligned, StreamAligner
     from ifdt_cli.model import Stream
@@ -374,9 +372,7 @@ def test_lsl_with_a_torque_for_the_pad_that_needs_one(tmp_path):
     wait_listening(process)
     assert outlet.wait_for_consumers(LIMIT_S), "the stream's inlet never connected"
     time.sleep(0.2)
-    for k in range(0, len(stamps), 50):
-        outlet.push_chunk(values[k:k + 50].tolist(), stamps[k:k + 50].tolist())
-        time.sleep(0.01)
+    push_lsl(outlet, values, stamps)
     summary = finish(process)
     del outlet
     t_ns = np.rint(stamps * 1e9).astype(np.int64)
