@@ -25,7 +25,7 @@ install: $(STAMP)
 
 # the solver's kernels need only numpy and numba: installed first, they compile into numba's
 # cache (for the first run) while pip installs the rest
-$(STAMP): pyproject.toml | $(KERNEL_STAMP)
+$(STAMP): pyproject.toml ifdt_cli/version.py | $(KERNEL_STAMP)
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) $(foreach dependency,$(KERNEL_DEPENDENCIES),'$(dependency)')
 	$(BIN)/python -m ifdt_cli.solvers.compiled & compiling=$$!; \
