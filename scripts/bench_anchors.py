@@ -208,9 +208,9 @@ def ours_each(configurations: list[tuple[np.ndarray, np.ndarray]], repeats: int 
         start = time.perf_counter()
         outs = [solve_ifdt(forces[None], positions, no_restart) for forces, positions in configurations]
         seconds = min(seconds, time.perf_counter() - start)
+    found = {key: np.array([o.diagnostics[key][0] for o in outs]) for key in ("upper_bound", "certified", "nodes")}
     return {"seconds": seconds, "objective": np.array([np.sum(o.compensating**2) for o in outs]),
-            "bound": np.array([o.upper_bound[0] for o in outs]), "optimal": np.array([o.certified[0] for o in outs]),
-            "nodes": np.array([o.nodes[0] for o in outs])}
+            "bound": found["upper_bound"], "optimal": found["certified"], "nodes": found["nodes"]}
 
 
 def theirs_each(solve: Callable, configurations: list[tuple[np.ndarray, np.ndarray]], time_limit: float) -> dict:

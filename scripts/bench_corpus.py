@@ -9,10 +9,12 @@ on a square, perturbed dyads and tripods (angles and heights off by a few degree
 scenarios of the simulator (press, pinch, disagreement, all of them, the leader switching twice
 per circle); rates 100 Hz to 2 kHz, masses 5 to 15 kg, noise 0.01 to 0.1 N.
 
-Per trial and tree: samples/s of the whole process (start, reading, solving and writing), the
+Per trial and tree: certified samples/s of the whole process (start, reading, solving and
+writing), per second of wall time and per second of the process's CPU time (user and system: on
+a machine shared with other jobs the wall rate falls with the load, the CPU rate much less), the
 certified share, the largest gap, the median / p99 / largest per-sample cost (the result's
 `solve_us`), the basin switches, and the branch-and-bound nodes per sample the root relaxation
-left open. Then the worst and the median trial by certified samples/s, and per trial the slowest
+left open. Then the worst and the median dyad and tripod by certified samples/s, and per trial the slowest
 0.1% of samples: their share of the solving time and what they spent (iterations, the nodes
 among them, how many lie within 3 samples of a basin switch).
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import resource
 import subprocess
 import sys
 import tempfile
@@ -108,7 +111,7 @@ spent = []
 solve = method.solve_ifdt
 def counted(*args, **kwargs):
     result = solve(*args, **kwargs)
-    spent.append(result.nodes)
+    spent.append(result.diagnostics["nodes"])
     return result
 method.solve_ifdt = counted
 from ifdt_cli.cli import app
@@ -171,10 +174,12 @@ def run(tree: Path, log: Path, layout: Path, folder: Path, tag: str) -> dict:
     import pyarrow.parquet as pq
 
     out, nodes_file = folder / f"{log.stem}.{tag}.parquet", folder / f"{log.stem}.{tag}.nodes.npy"
-    start = time.perf_counter()
+    start, used = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
     done = subprocess.run([sys.executable, "-c", WORKER, str(tree), str(log), str(layout), str(out), str(nodes_file)],
                           capture_output=True, text=True)
     seconds = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = after.ru_utime + after.ru_stime - used.ru_utime - used.ru_stime
     if done.returncode != 0:
         raise RuntimeError(f"{tag} on {log.name} failed:\n{done.stderr[-2000:]}")
     table = pq.read_table(out, columns=["sample", "contact", "solve_us", "iterations", "gap", "certified", "switch"])
@@ -186,7 +191,7 @@ def run(tree: Path, log: Path, layout: Path, folder: Path, tag: str) -> dict:
     columns = {key: value[valid] for key, value in columns.items()}
     nodes = np.load(nodes_file)
     out.unlink()
-    return {"seconds": seconds, "samples": int(valid.size), "nodes": nodes, **columns}
+    return {"seconds": seconds, "cpu": cpu, "samples": int(valid.size), "nodes": nodes, **columns}
 
 
 def row_of(trial: Trial, tag: str, result: dict) -> dict:
@@ -195,7 +200,8 @@ def row_of(trial: Trial, tag: str, result: dict) -> dict:
     count = cost.size
     certified = np.mean(result["certified"].astype(bool)) if count else np.nan
     return {"trial": trial.name, "tree": tag, "samples": count, "rate": count / result["seconds"],
-            "certified_rate": count * certified / result["seconds"], "certified": certified,
+            "certified_rate": count * certified / result["seconds"],
+            "cpu_rate": count * certified / max(result["cpu"], 1e-9), "certified": certified,
             "uncertified": int(count - np.sum(result["certified"].astype(bool))), "gap": float(np.max(result["gap"])),
             "median": float(np.median(cost)), "p99": float(np.percentile(cost, 99)), "max": float(np.max(cost)),
             "switches": int(np.sum(result["switch"].astype(bool))),
@@ -224,23 +230,32 @@ def show(rows: list[dict], baseline: str | None) -> None:
 
     console = Console(width=160)
     table = Table(title="Certified IFDT over the corpus: `ifdt decompose --jobs 1`, whole process")
-    for column in ("trial", "tree", "samples", "cert. samples/s", "certified", "largest gap", "median us", "p99 us",
-                   "max ms", "switches", "nodes/open"):
+    for column in ("trial", "tree", "samples", "cert. samples/s", "per CPU s", "certified", "largest gap", "median us",
+                   "p99 us", "max ms", "switches", "nodes/open"):
         table.add_column(column, justify="left" if column in ("trial", "tree") else "right")
     for row in rows:
         table.add_row(row["trial"], row["tree"], f"{row['samples']:,}", f"{row['certified_rate']:,.0f}",
+                      f"{row['cpu_rate']:,.0f}",
                       f"{row['certified']:.3%}" + (f" ({row['uncertified']} not)" if row["uncertified"] else ""),
                       f"{row['gap']:.1e}", f"{row['median']:.0f}", f"{row['p99']:.0f}", f"{row['max'] / 1e3:.1f}",
                       f"{row['switches']:,}", f"{row['nodes']:.0f}")
     console.print(table)
     for tag in ("this",) + ((baseline,) if baseline else ()):
-        mine = sorted((r for r in rows if r["tree"] == tag), key=lambda r: r["certified_rate"])
+        mine = [r for r in rows if r["tree"] == tag]
         if not mine:
             continue
-        worst, median = mine[0], mine[len(mine) // 2]
-        console.print(f"{tag}: worst trial {worst['trial']} {worst['certified_rate']:,.0f} certified samples/s; "
-                      f"median trial {median['trial']} {median['certified_rate']:,.0f}/s; uncertified samples "
-                      f"{sum(r['uncertified'] for r in mine)}; largest sample {max(r['max'] for r in mine) / 1e3:.1f} ms")
+        # the goals are per kind of grasp: a tripod's root relaxation is tight, a dyad's mostly not
+        for grasp in ("dyad", "tripod"):
+            kind = [r for r in mine if r["trial"].startswith(grasp)]
+            for clock, key in (("wall", "certified_rate"), ("CPU", "cpu_rate")):
+                if not kind:
+                    continue
+                ranked = sorted(kind, key=lambda r: r[key])
+                worst, median = ranked[0], ranked[(len(ranked) - 1) // 2]
+                console.print(f"{tag}, {grasp}s, per {clock} s: worst {worst['trial']} {worst[key]:,.0f} certified "
+                              f"samples/s; median {median['trial']} {median[key]:,.0f}/s")
+        console.print(f"{tag}: uncertified samples {sum(r['uncertified'] for r in mine)}; largest sample "
+                      f"{max(r['max'] for r in mine) / 1e3:.1f} ms")
     console.print("\nThe slowest 0.1% of samples per trial (this tree)")
     for row in rows:
         if row["tree"] == "this":
@@ -276,7 +291,8 @@ def main() -> None:
             results = {tag: run(tree, log, layout, Path(scratch), tag.replace("/", "_")) for tag, tree in order}
             for tag in trees:
                 rows.append(row_of(trial, tag, results[tag]))
-            print(f"{trial.name}: " + ", ".join(f"{tag} {rows[-len(trees) + j]['certified_rate']:,.0f}/s"
+            print(f"{trial.name}: " + ", ".join(f"{tag} {rows[-len(trees) + j]['certified_rate']:,.0f}/s "
+                                               f"({rows[-len(trees) + j]['cpu_rate']:,.0f} per CPU s)"
                                                for j, tag in enumerate(trees)), file=sys.stderr, flush=True)
     show(rows, args.baseline)
 
