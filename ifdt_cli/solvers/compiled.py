@@ -80,6 +80,10 @@ def prepare(names=tuple(ENTRIES), say: Callable[[str], None] | None = None) -> N
     loaded yet in a process of its own, in parallel, and say so (say: one line at the start and
     one at the end; None: silently). Entries of ENTRIES not in names are compiled in the
     background too, waited for only when kernel() asks for one, and ended at exit."""
+    if all(name in _loaded for name in names):
+        # the checks below cost a call of one sample about 0.2 ms (docs/performance.md, Cold
+        # samples and the anchors)
+        return
     from ..cache_dirs import ensure_cache_dir
 
     ensure_cache_dir()   # before numba's first import, which reads its cache folder
