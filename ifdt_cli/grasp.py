@@ -18,16 +18,20 @@ def grasp_matrix(contact_positions: np.ndarray) -> np.ndarray:
     """W = [I ... I; R_1 ... R_N] (eq. 2), shape (3, 2N) for d = 2 or (6, 3N) for d = 3."""
     r = np.asarray(contact_positions, dtype=float)
     n, d = r.shape
+    # built at once, not block by block: a cold call of the solver builds one (docs/performance.md,
+    # Cold samples and the anchors)
     if d == 2:
         w = np.zeros((3, 2 * n))
-        for i, (x, y) in enumerate(r):
-            w[0:2, 2 * i: 2 * i + 2] = np.eye(2)
-            w[2, 2 * i: 2 * i + 2] = (-y, x)  # tau_z = x f_y - y f_x
+        w[0:2] = np.tile(np.eye(2), n)
+        w[2, 0::2], w[2, 1::2] = -r[:, 1], r[:, 0]  # tau_z = x f_y - y f_x
         return w
     w = np.zeros((6, 3 * n))
-    for i, ri in enumerate(r):
-        w[0:3, 3 * i: 3 * i + 3] = np.eye(3)
-        w[3:6, 3 * i: 3 * i + 3] = skew(ri)
+    w[0:3] = np.tile(np.eye(3), n)
+    torque = w[3:6].reshape(3, n, 3)  # torque[:, i] is skew(r_i)
+    x, y, z = r.T
+    torque[0, :, 1], torque[0, :, 2] = -z, y
+    torque[1, :, 0], torque[1, :, 2] = z, -x
+    torque[2, :, 0], torque[2, :, 1] = -y, x
     return w
 
 
