@@ -155,7 +155,7 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
     # had a gap since (samples certified at the root in between do not break the chain)
-    carry = np.r_[False, ~restart[open_index[1:]]]
+    carry = np.concatenate(([False], ~restart[open_index[1:]]))
     state = ()
     if carried is not None:
         from .kernels.certify import open_state
@@ -227,18 +227,22 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         carried = None if state is None else state.groups.setdefault(_pattern(group), GroupCarry())
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
-        follows = np.r_[first, np.diff(group.index) == 1]
+        follows = np.concatenate(([first], np.diff(group.index) == 1))
         group_restart = restart[group.index] | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
                                 memory=None if carried is None else carried.relaxation)
         shared = (time.perf_counter() - start) / group.index.size
         proposal = propose(group, relaxation, group_restart)
-        ok = proposal.status == "ok"
-        z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)), 0.0)
-        # the relaxation's candidate is feasible too: never return less than it
-        better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
-        z[better] = relaxation.candidate[better]
+        if proposal.z is relaxation.candidate:
+            z = relaxation.candidate.copy()  # on the boundary already (relaxation.shor_bound)
+        else:
+            ok = proposal.status == "ok"
+            z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)),
+                         0.0)
+            # the relaxation's candidate is feasible too: never return less than it
+            better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
+            z[better] = relaxation.candidate[better]
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, np.sum(z**2, axis=1))
