@@ -29,6 +29,9 @@ CONE_TAU_COLD, CONE_TAU_WARM, CONE_TAU_FACTOR, CONE_STEPS = 1.0, 1e-4, 0.3, 40
 #: after the cones fail on a sample, the next CONE_RETRY with the same balls touched try only the
 #: directed cuts (see docs/performance.md, Certificates: kept)
 CONE_RETRY = 3
+#: where the first tree does not close, the next two get at most this many nodes each, the last
+#: the rest of the budget (see docs/performance.md, Branch and bound: kept)
+RESTART_NODES = np.int64(768)
 #: a certificate's path stops once it proves that its constraints cannot close (gives_up); an
 #: np.bool_, not a literal True, so that every call compiles for one signature
 GIVE_UP = np.bool_(True)
@@ -398,14 +401,21 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
             best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
                                                                     min((nodes + 1) // 2, EARLY_BUDGET), gap,
                                                                     fresh, fresh_size, EARLY_NODES)
-            if not closes(bound, best_value, gap) and nodes > spent:
-                # the early cuts can shape a tree that does not close (its incumbent found late, its
-                # slabs cut around a poorer point): the rest of the budget goes to a tree without them,
-                # its search radius from its own root (one from a bound barely above the incumbent can
-                # keep a tree open: docs/performance.md, Branch and bound: kept)
-                best_value, again, more, fresh_size = branch_and_bound(blocks, f, best, best_value, np.inf,
-                                                                       nodes - spent, gap, fresh, fresh_size,
-                                                                       np.int64(0))
+            # the early cuts can shape a tree that does not close (its incumbent found late, its
+            # slabs cut around a poorer point), and whether a tree closes soon depends on its search
+            # radius and its early cuts in no monotone way: the rest of the budget goes to trees that
+            # differ in both, in turn, each starting from the best point so far (see
+            # docs/performance.md, Branch and bound: kept)
+            for turn in range(3):
+                if closes(bound, best_value, gap) or nodes <= spent:
+                    break
+                budget = nodes - spent if turn == 2 else min(nodes - spent, RESTART_NODES)
+                # without early cuts and its radius from its own root (np.inf), then with them and
+                # the radius from the bound proven so far, then with them from its own root
+                given = bound if turn == 1 else np.inf
+                early = np.int64(0) if turn == 0 else EARLY_NODES
+                best_value, again, more, fresh_size = branch_and_bound(blocks, f, best, best_value, given, budget, gap,
+                                                                       fresh, fresh_size, early)
                 bound, spent = min(bound, again), spent + more
         pool_size = fresh_size
         for j in range(fresh_size):
