@@ -68,7 +68,7 @@ demo: install $(KERNEL_STAMP)
 # the corpus bench (22 simulated trials of 60 s, whole `ifdt decompose` processes) beside
 # CORPUS_BASELINE, the main the solver's last changes were made on
 BENCH_BASELINE ?= 6b7dd42
-CORPUS_BASELINE ?= e1979c9
+CORPUS_BASELINE ?= a6e737e
 bench: install $(KERNEL_STAMP) $(FOXGLOVE_STAMP) $(LIVE_STAMP)
 	$(BIN)/python scripts/bench_startup.py --baseline $(BENCH_BASELINE)
 	$(BIN)/python scripts/bench_corpus.py --baseline $(CORPUS_BASELINE)
@@ -79,10 +79,13 @@ bench: install $(KERNEL_STAMP) $(FOXGLOVE_STAMP) $(LIVE_STAMP)
 	$(BIN)/python scripts/bench_online.py
 	$(BIN)/python scripts/bench_wrench.py
 
-# ours beside SCIP and Gurobi on the same dyad samples and on random configurations (the anchors
-# extra: pyscipopt, gurobipy)
-bench-anchors: $(ANCHORS_STAMP)
+# ours beside SCIP and Gurobi on the same dyad samples, consecutive and spread (cold), and on
+# random configurations in 3-D and 2-D, each its own call (the anchors extra: pyscipopt, gurobipy)
+bench-anchors: $(ANCHORS_STAMP) $(KERNEL_STAMP)
 	$(BIN)/python scripts/bench_anchors.py
+	$(BIN)/python scripts/bench_anchors.py --stride 66
+	$(BIN)/python scripts/bench_anchors.py --random 3
+	$(BIN)/python scripts/bench_anchors.py --random 2
 	$(BIN)/python scripts/bench_anchors.py --stride 66
 	$(BIN)/python scripts/bench_anchors.py --random 2 --samples 200
 	$(BIN)/python scripts/bench_anchors.py --random 3 --samples 200
