@@ -244,7 +244,7 @@ def show(rows: list[dict], baseline: str | None) -> None:
         mine = [r for r in rows if r["tree"] == tag]
         if not mine:
             continue
-        # the goals are per kind of grasp: a tripod's root relaxation is tight, a dyad's mostly not
+        # rates are compared per kind of grasp: a tripod's root relaxation is tight, a dyad's mostly not
         for grasp in ("dyad", "tripod"):
             kind = [r for r in mine if r["trial"].startswith(grasp)]
             for clock, key in (("wall", "certified_rate"), ("CPU", "cpu_rate")):
