@@ -84,9 +84,6 @@ bench: install $(KERNEL_STAMP) $(FOXGLOVE_STAMP) $(LIVE_STAMP)
 bench-anchors: $(ANCHORS_STAMP) $(KERNEL_STAMP)
 	$(BIN)/python scripts/bench_anchors.py
 	$(BIN)/python scripts/bench_anchors.py --stride 66
-	$(BIN)/python scripts/bench_anchors.py --random 3
-	$(BIN)/python scripts/bench_anchors.py --random 2
-	$(BIN)/python scripts/bench_anchors.py --stride 66
 	$(BIN)/python scripts/bench_anchors.py --random 2 --samples 200
 	$(BIN)/python scripts/bench_anchors.py --random 3 --samples 200
 
