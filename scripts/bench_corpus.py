@@ -264,7 +264,7 @@ def show(rows: list[dict], baseline: str | None) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. the previous main)")
+    parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. the last release)")
     parser.add_argument("--duration", type=float, default=60.0, help="seconds per trial [s]")
     parser.add_argument("--only", nargs="*", help="trials whose name contains one of these")
     parser.add_argument("--quick", action="store_true", help="5 s trials, for a smoke test")
