@@ -44,7 +44,7 @@ def warm_up_arguments(name: str) -> tuple:
     no = np.zeros(1, dtype=np.bool_)
     if name == "shor_path":
         return (np.eye(1)[None].copy(), np.ones((1, 1, 1)), np.zeros((1, 1)), np.ones(1, dtype=np.bool_), 2, 1e-10,
-                1e-12, 0.01, 0.1, 0.05, True, no, 2, 16, 1e-6)
+                1e-12, 0.01, 0.1, 0.05, True, no, 2, 16, 1e-6, False)
     if name == "certify_open":
         return blocks, forces, np.zeros(1, dtype=np.int64), no, np.full(1, 2.0), np.zeros((1, 1)), 4, 1e-6
     if name == "track_basins":

@@ -36,7 +36,7 @@ class RelaxationResult:
 
 def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
                max_iter: int = ROOT_STEPS, follows: np.ndarray | None = None,
-               memory: np.ndarray | None = None) -> RelaxationResult:
+               memory: np.ndarray | None = None, warm: bool = False) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
     The compiled kernel (kernels/shor.py) runs the Newton path of shor_bound_numpy sample by sample,
@@ -47,7 +47,9 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     possible) is reached as closely as a bound of one. follows (S,): True where a sample continues
     the previous one's trial; those after a sample the path did not make tight get fewer steps
     (LITE_STEPS). None: every sample gets max_iter. memory (2,) float: where the path of the
-    previous call ended, for a call that continues it (updated here); None: a first call.
+    previous call ended, for a call that continues it (updated here); None: a first call. warm: a
+    sample that continues a tight one first tries the dual polish from its multipliers
+    (kernels/shor.py, shor_path; the engine's choice for wrench problems).
     """
     from .compiled import kernel
 
@@ -59,7 +61,8 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
                                        POLISH_BELOW if polish else 0.0, logdet,
                                        np.zeros(forces.shape[0], dtype=bool) if follows is None else follows,
-                                       LITE_STEPS, FULL_EVERY, CERTIFIED_GAP, *(() if memory is None else (memory,)))
+                                       LITE_STEPS, FULL_EVERY, CERTIFIED_GAP, warm,
+                                       *(() if memory is None else (memory,)))
     candidate = ray_to_boundary(blocks, forces, y)
     bound = np.maximum(phi, np.sum(candidate**2, axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,

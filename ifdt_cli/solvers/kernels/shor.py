@@ -456,7 +456,7 @@ def solve_sample(dual, path, mu, y, work):
 # nogil: the chunks of one log may run in threads at once (pipeline.py)
 @njit(cache=True, error_model="numpy", nogil=True)
 def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau_start, polish_below,
-              logdet, follows, lite_steps, full_every, tight_gap, memory=None):
+              logdet, follows, lite_steps, full_every, tight_gap, warm, memory=None):
     """The root relaxation of a batch: the Shor dual's barrier path for every sample.
 
     Parameters
@@ -478,6 +478,11 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         tight relaxation is then noticed.
     lite_steps, full_every : int
     tight_gap : float
+    warm : bool
+        Whether a sample that continues a tight one first tries the dual polish from that one's
+        multipliers and active set (polish_dual; accepted only at an exact KKT point, so its bound
+        holds as the path's does), before a path of its own (see docs/performance.md, Wrench
+        contacts). The engine sets it for wrench problems; the force problems keep their path.
     memory : (2,) ndarray, optional
         What the path carries from the last sample of one call to the first of the next that
         continues it (whether it ended loose, the run of lite samples), updated here; None for a
@@ -513,6 +518,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         memory = np.zeros(2)
     loose = memory[0] > 0.0     # the previous sample's path did not end tight
     lite_run = int(memory[1])
+    active = np.zeros(n, dtype=np.bool_)
     for k in range(s):
         steps = max_iter
         if follows[k] and loose and lite_run < full_every:
@@ -520,8 +526,20 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         lite_run = lite_run + 1 if steps < max_iter else 0
         # the same types as a node's dual (store.node_bound): one compiled path serves both
         dual = Dual(gram[:n], factors[:n], signs[:n], ranks[:n], lin[k], const[k], live[:n], plain[:n])
-        path = Path(steps, path_gap, floor, tau_factor, tau_start, polish_below, logdet, -np.inf, False, np.inf, 0.0)
-        phi[k], iterations[k] = solve_sample(dual, path, mus[k], ys[k], work)
+        polished = False
+        if warm and k > 0 and follows[k] and not loose:
+            for i in range(n):
+                mus[k, i] = mus[k - 1, i]
+                active[i] = live[i] and mus[k - 1, i] > 0.0
+            polished, iterations[k] = polish_dual(dual, mus[k], ys[k], active, work)
+            if polished:
+                _, phi[k] = dual_point(dual, mus[k], work.mm[0], work.mm[1], work.mv[0], ys[k])
+                snap_to_corner(dual, ys[k])
+        if not polished:
+            path = Path(steps, path_gap, floor, tau_factor, tau_start, polish_below, logdet, -np.inf, False, np.inf,
+                        0.0)
+            phi[k], spent = solve_sample(dual, path, mus[k], ys[k], work)
+            iterations[k] += spent
         size = 0.0
         for p in range(m):
             size += ys[k, p] ** 2
