@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .local import ASCENT_ROUNDS, POOL, ascend, follow, live_contacts_of, ray_point, remember, start_points
+from .local import (ASCENT_ROUNDS, NOT_STRICT, POOL, ascend, contact_terms, follow, is_local_maximum, kkt_multipliers,
+                    kkt_newton, live_contacts_of, ray_point, remember, start_points, tangent_step)
 
 #: two local maxima closer than this fraction of the optimum's length are the same basin
 BASIN_TOL = 1e-3
@@ -23,6 +24,10 @@ NEAR = 5e-2
 JUMP, CLOSE = 0.1, 0.05
 #: a cold multi-start every this many samples (and at each restart) looks for new basins
 REFRESH = 50
+#: corner_ascend (wrench problems' cold starts): Newton on the balls within CORNER_BALLS (relative
+#: to |z|^2) of the point once a step along the boundary gains less than CORNER_SLOW (relative),
+#: and then every CORNER_EVERY steps (see docs/performance.md, Wrench contacts)
+CORNER_BALLS, CORNER_SLOW, CORNER_EVERY = 0.25, 0.05, 3
 #: after a switch, the new basin is followed back through at most this many samples
 BACK = 1000
 
@@ -41,6 +46,136 @@ def _distance(a, b):
     for p in range(a.shape[0]):
         s += (a[p] - b[p]) ** 2
     return np.sqrt(s)
+
+
+@njit(cache=True, error_model="numpy")
+def corner_newton(blocks, forces, live, point, value, g, v, out):
+    """Newton on the KKT system of the balls near a boundary point; where its point leaves another
+    ball, that ball joins the set, and where a multiplier is negative inside every ball, its ball
+    leaves it (an active-set method).
+
+    Parameters
+    ----------
+    blocks, forces, live : ndarray
+        The sample's blocks (N, d, m), forces (N, d) and live contacts (N,) bool.
+    point : (m,) ndarray
+        A boundary point, of squared length value.
+    value : float
+        |point|^2.
+    g, v : ndarray
+        The constraints' values (N,) and gradients (N, m) at point (local.contact_terms).
+    out : (m,) ndarray
+        Filled with the local maximum where one is found.
+
+    Returns
+    -------
+    value : float
+        |out|^2 where found, else 0.
+    found : bool
+        Whether out is a verified local maximum at least as long as point.
+    """
+    n, d, m = blocks.shape
+    active = np.zeros(n, dtype=np.bool_)
+    count = 0
+    for i in range(n):
+        active[i] = live[i] and g[i] >= -CORNER_BALLS * value
+        count += active[i]
+    mu = np.zeros(n)
+    trial = np.empty(m)
+    left = np.empty(n)
+    scratch = np.empty((n, m))
+    for _ in range(n + 1):
+        if count == 0 or count > m or not kkt_multipliers(v, point, active, mu):
+            break
+        for p in range(m):
+            trial[p] = point[p]
+        if kkt_newton(blocks, forces, trial, active, mu) > 1e-10:
+            break
+        reached, positive = is_local_maximum(blocks, forces, trial, active, mu, out, -np.inf, NOT_STRICT)
+        if positive and reached >= value:
+            return reached, True
+        contact_terms(blocks, forces, trial, left, scratch)
+        worst = -1          # the ball the Newton point leaves farthest joins the set
+        for i in range(n):
+            if live[i] and not active[i] and left[i] > 0.0 and (worst < 0 or left[i] > left[worst]):
+                worst = i
+        if worst >= 0:
+            active[worst] = True
+            count += 1
+            continue
+        for i in range(n):
+            if active[i] and mu[i] < 0.0 and (worst < 0 or mu[i] < mu[worst]):
+                worst = i
+        if worst < 0:
+            break
+        active[worst] = False
+        count -= 1
+    return 0.0, False
+
+
+@njit(cache=True, error_model="numpy")
+def corner_ascend(blocks, forces, live, z, steps):
+    """A local maximum from a cold start, for wrench problems: steps along the boundary
+    (local.tangent_step) and, once they slow down, corner_newton.
+
+    A wrench problem's local maxima are corners of several balls, which local.ascend reaches only
+    after tens of rounds that zig-zag from ball to ball, each with a Newton that fails (see
+    docs/performance.md, Wrench contacts).
+
+    Parameters
+    ----------
+    blocks, forces, live : ndarray
+        The sample's blocks (N, d, m), forces (N, d) and live contacts (N,) bool.
+    z : (m,) ndarray
+        The start; replaced by the local maximum found, else by the last boundary point.
+    steps : int
+        Steps along the boundary at most.
+
+    Returns
+    -------
+    value : float
+        |z|^2 (normalised).
+    kkt : bool
+        Whether z is a verified local maximum.
+    """
+    n, d, m = blocks.shape
+    point = np.empty(m)
+    value = ray_point(blocks, forces, z, point)
+    g = np.empty(n)
+    v = np.empty((n, m))
+    active = np.zeros(n, dtype=np.bool_)
+    trial = np.empty(m)
+    moved = np.empty(m)
+    gain = np.inf
+    since = CORNER_EVERY
+    kkt = False
+    for _ in range(steps if value > 0.0 else 0):
+        contact_terms(blocks, forces, point, g, v)
+        if gain <= CORNER_SLOW and since >= CORNER_EVERY:
+            since = 0
+            reached, kkt = corner_newton(blocks, forces, live, point, value, g, v, moved)
+            if kkt:
+                break
+        since += 1
+        for i in range(n):
+            active[i] = live[i] and g[i] >= -1e-9 * value
+        reached = tangent_step(blocks, forces, point, value, active, g, v, trial, moved)
+        if not reached > value:
+            break
+        gain = reached / value - 1.0
+        value = reached
+        for p in range(m):
+            point[p] = moved[p]
+    if value > 0.0 and not kkt:
+        contact_terms(blocks, forces, point, g, v)
+        reached, kkt = corner_newton(blocks, forces, live, point, value, g, v, moved)
+    if kkt:
+        value = reached
+        for p in range(m):
+            point[p] = moved[p]
+    for p in range(m):
+        z[p] = point[p]
+    return value, kkt
 
 
 @njit(cache=True, error_model="numpy")
@@ -91,7 +226,8 @@ def track_basins(blocks, forces, best, restart, exact, state=None):
         does certify.certify_open where a certificate closes).
     state : tuple, optional
         What one call carries to the next that continues the same samples (basin_state), updated
-        here; None for a first call. A switch is followed back only through its own call's samples.
+        here; None for a first call (a fresh basin_state(m), without corner_ascend). A switch is
+        followed back only through its own call's samples.
 
     Returns
     -------
@@ -110,6 +246,7 @@ def track_basins(blocks, forces, best, restart, exact, state=None):
         state = basin_state(m)
     pool, fresh, previous, point, tracked, counters = state
     pool_size, before = counters[0], counters[1]     # carried maxima; samples of earlier calls
+    corners = counters[2] > 0       # cold starts by corner_ascend (wrench problems)
     for k in range(samples):
         f = forces[k]
         optimum = best[k].copy()
@@ -153,6 +290,7 @@ def track_basins(blocks, forces, best, restart, exact, state=None):
                 if _distance(pool[j], previous) > BASIN_TOL * _length(previous):
                     starts[count] = pool[j]
                     count += 1
+        pooled = count
         if not follows or (before + k) % REFRESH == 0:
             cold = start_points(blocks, f, n + 2 * m)
             for j in range(cold.shape[0]):
@@ -160,7 +298,10 @@ def track_basins(blocks, forces, best, restart, exact, state=None):
                 count += 1
         for j in range(count):
             ray_point(blocks, f, starts[j], point)
-            found, kkt = ascend(blocks, f, live, point, ASCENT_ROUNDS)
+            if corners and j >= pooled:
+                found, kkt = corner_ascend(blocks, f, live, point, ASCENT_ROUNDS)
+            else:
+                found, kkt = ascend(blocks, f, live, point, ASCENT_ROUNDS)
             if kkt:
                 size = remember(fresh, size, point, found)
         top = _length(fresh[0]) ** 2
@@ -194,7 +335,11 @@ def track_basins(blocks, forces, best, restart, exact, state=None):
 
 
 @njit(cache=True, error_model="numpy")
-def basin_state(m):
+def basin_state(m, corners=False):
     """What track_basins carries from sample to sample in an m-dimensional null space: the local
-    maxima known, the previous optimum, work arrays, and counters (maxima known, samples seen)."""
-    return np.zeros((POOL, m)), np.zeros((POOL, m)), np.zeros(m), np.empty(m), np.empty(m), np.zeros(2, dtype=np.int64)
+    maxima known, the previous optimum, work arrays, and counters (maxima known, samples seen,
+    and 1 where the cold starts ascend by corner_ascend: corners, True for wrench problems; the
+    force problems keep local.ascend, bit for bit)."""
+    counters = np.zeros(3, dtype=np.int64)
+    counters[2] = 1 if corners else 0
+    return np.zeros((POOL, m)), np.zeros((POOL, m)), np.zeros(m), np.empty(m), np.empty(m), counters
