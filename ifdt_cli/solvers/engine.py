@@ -111,7 +111,7 @@ class SolverState:
 
         kernel("shor_path")(*warm_up_arguments("shor_path"), np.zeros(2))
         kernel("certify_open")(*warm_up_arguments("certify_open"), open_state(2, 2, 1))
-        kernel("track_basins")(*warm_up_arguments("track_basins"), basin_state(1))
+        kernel("track_basins")(*warm_up_arguments("track_basins"), basin_state(1, False))
 
 
 def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: np.ndarray, bound: np.ndarray,
@@ -217,6 +217,10 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     runner_up = np.full(s, np.nan)
     margin = np.full(s, np.nan)
     switch = np.zeros(s, dtype=bool)
+    # wrench problems (a basis of their own) warm-start their root from the previous sample and
+    # ascend from their cold starts by corners (see docs/performance.md, Wrench contacts); the
+    # force problems keep their paths bit for bit
+    wrench = basis is not None
     if state is not None:
         if state.basis is None:
             state.basis = null_space_basis(contact_positions) if basis is None else basis
@@ -231,7 +235,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         group_restart = restart[group.index] | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
-                                memory=None if carried is None else carried.relaxation)
+                                memory=None if carried is None else carried.relaxation, warm=wrench)
         shared = (time.perf_counter() - start) / group.index.size
         proposal = propose(group, relaxation, group_restart)
         if proposal.z is relaxation.candidate:
@@ -258,15 +262,20 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
         # other local maxima: the runner-up basin and the samples where the optimum changes basin
         start = time.perf_counter()
-        if carried is None:
+        if carried is None and not wrench:
             second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact)
         else:
             from .kernels.basins import basin_state
 
-            if carried.basins is None:
-                carried.basins = basin_state(group.blocks.shape[2])
-            second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact, carried.basins)
-            carried.last = state.samples + int(group.index[-1])
+            if carried is None:
+                basins = basin_state(group.blocks.shape[2], wrench)     # a fresh state: as None, with the flag
+            else:
+                if carried.basins is None:
+                    carried.basins = basin_state(group.blocks.shape[2], wrench)
+                basins = carried.basins
+            second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact, basins)
+            if carried is not None:
+                carried.last = state.samples + int(group.index[-1])
         seconds += (time.perf_counter() - start) / group.index.size
         value = np.sum(z**2, axis=1)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
