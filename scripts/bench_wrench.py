@@ -6,14 +6,18 @@ Each trial is simulated (`ifdt simulate`, MCAP, 5 kg) into a temporary folder, t
 by a fresh process; its wall time, its CPU time (user + system of the child) and the certified
 share of its samples are read back. The random configurations are 2 to 4 contacts of random
 models (point, soft_finger, wrench) at random places with random normals, forces and torques,
-decomposed in one process (`ifdt_cli.decompose`), one call per configuration.
+decomposed in one process (`ifdt_cli.decompose`), one call per configuration. With --baseline
+REV the package as it was at that git revision (exported as scripts/bench_corpus.py does, its
+kernels compiled by an untimed first run) decomposes the same logs and configurations, each
+trial's two processes alternating which goes first.
 
-    python scripts/bench_wrench.py [--duration 60] [--configurations 600] [--quick]
+    python scripts/bench_wrench.py [--baseline REV] [--duration 60] [--configurations 600] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import subprocess
 import sys
@@ -25,11 +29,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
+from bench_corpus import baseline_tree  # noqa: E402
 from ifdt_cli.contacts import Contacts  # noqa: E402
 from ifdt_cli.methods import decompose  # noqa: E402
 
 IFDT = [str(Path(sys.executable).parent / "ifdt")]     # the console script of this environment
+#: `ifdt` of the package in the folder argv[1] (a baseline tree), given the arguments after it
+TREE_IFDT = "import sys; sys.path.insert(0, sys.argv.pop(1)); from ifdt_cli.cli import main; main()"
+#: random_configurations(argv[3]) with the package of the folder argv[1], printed as JSON
+TREE_RANDOM = ("import json, sys; sys.path.insert(0, sys.argv[1]); import ifdt_cli; sys.path.insert(0, sys.argv[2]); "
+               "import bench_wrench; print(json.dumps(bench_wrench.random_configurations(int(sys.argv[3]))))")
 LAYOUTS = ("handles-2", "soft-fingers-3", "tripod-120", "dyad-120-60-120-60")
 MODELS = ("point", "soft_finger", "wrench")
 
@@ -39,27 +50,39 @@ def child_cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def whole_process(layout: str, duration_s: float, folder: Path) -> list[str]:
-    """One simulated trial decomposed by `ifdt decompose --jobs 1`: the table's row."""
-    import pandas as pd
-
+def simulated(layout: str, duration_s: float, folder: Path) -> Path:
+    """A simulated trial of the layout at 1 kHz, 5 kg, written by this tree as MCAP."""
     log = folder / f"{layout}.mcap"
     subprocess.run([*IFDT, "simulate", "--layout", layout, "--duration", str(duration_s), "--rate", "1000",
                     "--mass", "5", "-o", str(log)], check=True, capture_output=True)
-    out = folder / f"{layout}.ifdt.parquet"
+    return log
+
+
+def ifdt_of(tree: Path | None) -> list[str]:
+    """The `ifdt` command of this tree (None) or of the package in a baseline tree."""
+    return IFDT if tree is None else [sys.executable, "-c", TREE_IFDT, str(tree)]
+
+
+def whole_process(log: Path, tree: Path | None, tag: str) -> list[str]:
+    """One log decomposed by `ifdt decompose --jobs 1` of a tree: the table's row."""
+    import pandas as pd
+
+    out = log.with_suffix(f".{tag.replace('/', '_')}.parquet")
     cpu, start = child_cpu(), time.perf_counter()
-    subprocess.run([*IFDT, "decompose", str(log), "--jobs", "1", "--no-progress", "-o", str(out)], check=True,
-                   capture_output=True)
+    subprocess.run([*ifdt_of(tree), "decompose", str(log), "--jobs", "1", "--no-progress", "-o", str(out)],
+                   check=True, capture_output=True)
     wall, cpu = time.perf_counter() - start, child_cpu() - cpu
     table = pd.read_parquet(out, columns=["sample", "status", "certified"]).drop_duplicates("sample")
+    out.unlink()
     certified = int(table.certified.fillna(False).astype(bool).sum())
     ok = int((table.status == "ok").sum())
-    return [layout, f"{len(table):,}", f"{certified / max(ok, 1):.2%}", f"{wall:.2f}", f"{cpu:.2f}",
+    return [log.stem, tag, f"{len(table):,}", f"{certified / max(ok, 1):.2%}", f"{wall:.2f}", f"{cpu:.2f}",
             f"{certified / wall:,.0f}", f"{certified / cpu:,.0f}"]
 
 
 def random_configurations(count: int, seed: int = 0) -> list[str]:
-    """Certified share and rate on random configurations of every contact model."""
+    """Certified share and rate on random configurations of every contact model (in this
+    process, with the package it imported)."""
     rng = np.random.default_rng(seed)
     certified = samples = 0
     seconds = 0.0
@@ -79,8 +102,20 @@ def random_configurations(count: int, seed: int = 0) -> list[str]:
         seconds += time.perf_counter() - start
         certified += int(np.sum(d.diagnostics["certified"]))
         samples += d.n_samples
-    return [f"random: {count:,} configurations x 20 samples", f"{samples:,}", f"{certified / samples:.2%}",
+    return [f"random: {count:,} configurations x 20 samples", "", f"{samples:,}", f"{certified / samples:.2%}",
             f"{seconds:.2f}", "", f"{certified / seconds:,.0f}", ""]
+
+
+def random_row(count: int, tree: Path | None, tag: str) -> list[str]:
+    """random_configurations of this tree (in this process) or of a baseline tree (in a child)."""
+    if tree is None:
+        row = random_configurations(count)
+    else:
+        done = subprocess.run([sys.executable, "-c", TREE_RANDOM, str(tree), str(ROOT / "scripts"), str(count)],
+                              check=True, capture_output=True, text=True)
+        row = json.loads(done.stdout.strip().splitlines()[-1])
+    row[1] = tag
+    return row
 
 
 def main() -> None:
@@ -88,6 +123,7 @@ def main() -> None:
     from rich.table import Table
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. the previous main)")
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of each simulated trial (1 kHz)")
     parser.add_argument("--configurations", type=int, default=600)
     parser.add_argument("--quick", action="store_true", help="10 s trials and 100 configurations")
@@ -95,15 +131,25 @@ def main() -> None:
     duration, configurations = (10.0, 100) if args.quick else (args.duration, args.configurations)
     decompose(np.ones((2, 2, 3)), np.eye(2, 3), "ifdt", torques=np.zeros((2, 2, 3)),
               contacts=Contacts(("wrench", "wrench"), np.eye(2, 3), 1.0))      # compile or load the kernels
+    trees: dict[str, Path | None] = {"this": None}
+    if args.baseline:
+        trees[args.baseline] = baseline_tree(args.baseline)
     rows = []
     with tempfile.TemporaryDirectory() as folder:
-        for layout in LAYOUTS:
-            rows.append(whole_process(layout, duration, Path(folder)))
-    rows.append(random_configurations(configurations))
+        (Path(folder) / "warm").mkdir()
+        warm = simulated(LAYOUTS[0], 0.2, Path(folder) / "warm")     # a baseline's first run compiles: untimed
+        for tag, tree in trees.items():
+            whole_process(warm, tree, tag)
+        for k, layout in enumerate(LAYOUTS):
+            log = simulated(layout, duration, Path(folder))
+            order = list(trees.items())[::-1 if k % 2 else 1]
+            done = {tag: whole_process(log, tree, tag) for tag, tree in order}
+            rows.extend(done[tag] for tag in trees)
+    rows.extend(random_row(configurations, tree, tag) for tag, tree in trees.items())
     table = Table(title=f"Wrench contacts beside force pads: `ifdt decompose --jobs 1` on simulated {duration:g} s "
                         "trials at 1 kHz (whole processes), and random configurations (in-process)")
-    for column in ("log", "samples", "certified", "wall s", "CPU s", "certified/s wall", "certified/s CPU"):
-        table.add_column(column, justify="left" if column == "log" else "right")
+    for column in ("log", "tree", "samples", "certified", "wall s", "CPU s", "certified/s wall", "certified/s CPU"):
+        table.add_column(column, justify="left" if column in ("log", "tree") else "right")
     for row in rows:
         table.add_row(*row)
     Console(width=130).print(table)
