@@ -80,13 +80,16 @@ bench: install $(KERNEL_STAMP) $(FOXGLOVE_STAMP) $(LIVE_STAMP)
 	$(BIN)/python scripts/bench_online.py
 	$(BIN)/python scripts/bench_wrench.py
 
-# ours beside SCIP and Gurobi on the same dyad samples, consecutive and spread (cold), and on
-# random configurations in 3-D and 2-D, each its own call (the anchors extra: pyscipopt, gurobipy)
+# ours beside SCIP and Gurobi on the same dyad samples, consecutive and spread (cold), on random
+# configurations in 3-D and 2-D, each its own call, and on the samples of the two wrench layouts
+# (the anchors extra: pyscipopt, gurobipy)
 bench-anchors: $(ANCHORS_STAMP) $(KERNEL_STAMP)
 	$(BIN)/python scripts/bench_anchors.py
 	$(BIN)/python scripts/bench_anchors.py --stride 66
 	$(BIN)/python scripts/bench_anchors.py --random 2 --samples 200
 	$(BIN)/python scripts/bench_anchors.py --random 3 --samples 200
+	$(BIN)/python scripts/bench_anchors.py --layout handles-2 --samples 100
+	$(BIN)/python scripts/bench_anchors.py --layout soft-fingers-3 --samples 100
 
 samples: install
 	$(BIN)/python scripts/make_samples.py
