@@ -56,12 +56,11 @@ def corner_newton(blocks, forces, live, point, value, g, v, out):
 
     Parameters
     ----------
-    blocks, forces, live : ndarray
-        The sample's blocks (N, d, m), forces (N, d) and live contacts (N,) bool.
-    point : (m,) ndarray
-        A boundary point, of squared length value.
-    value : float
-        |point|^2.
+    blocks : (N, d, m) ndarray
+        The contacts' blocks A_i; forces (N, d) the sample's normalised forces, live (N,) bool
+        its live contacts (local.live_contacts_of).
+    point, value : (m,) ndarray, float
+        A boundary point and |point|^2.
     g, v : ndarray
         The constraints' values (N,) and gradients (N, m) at point (local.contact_terms).
     out : (m,) ndarray
@@ -124,8 +123,9 @@ def corner_ascend(blocks, forces, live, z, steps):
 
     Parameters
     ----------
-    blocks, forces, live : ndarray
-        The sample's blocks (N, d, m), forces (N, d) and live contacts (N,) bool.
+    blocks : (N, d, m) ndarray
+        The contacts' blocks A_i; forces (N, d) the sample's normalised forces, live (N,) bool
+        its live contacts.
     z : (m,) ndarray
         The start; replaced by the local maximum found, else by the last boundary point.
     steps : int
@@ -133,12 +133,10 @@ def corner_ascend(blocks, forces, live, z, steps):
 
     Returns
     -------
-    value : float
-        |z|^2 (normalised).
-    kkt : bool
-        Whether z is a verified local maximum.
+    value, kkt : float, bool
+        |z|^2 (normalised), and whether z is a verified local maximum.
     """
-    n, d, m = blocks.shape
+    n, m = blocks.shape[0], z.shape[0]
     point = np.empty(m)
     value = ray_point(blocks, forces, z, point)
     g = np.empty(n)
