@@ -6,7 +6,9 @@ Each trial is simulated (`ifdt simulate`, MCAP, 5 kg) into a temporary folder, t
 by a fresh process; its wall time, its CPU time (user + system of the child) and the certified
 share of its samples are read back. The random configurations are 2 to 4 contacts of random
 models (point, soft_finger, wrench) at random places with random normals, forces and torques,
-decomposed in one process (`ifdt_cli.decompose`), one call per configuration. With --baseline
+decomposed in one process (`ifdt_cli.decompose`), one call per configuration. A second table
+says where each trial's CPU time goes in this tree: the start (a whole process on a 200-sample
+log), reading, the method and writing Parquet (timed apart in this process). With --baseline
 REV the package as it was at that git revision (exported as scripts/bench_corpus.py does, its
 kernels compiled by an untimed first run) decomposes the same logs and configurations, each
 trial's two processes alternating which goes first.
@@ -80,6 +82,28 @@ def whole_process(log: Path, tree: Path | None, tag: str) -> list[str]:
             f"{certified / wall:,.0f}", f"{certified / cpu:,.0f}"]
 
 
+def phases(log: Path, start_s: float) -> list[str]:
+    """CPU seconds of reading a log (load_trial), decomposing it (decompose_trial) and writing its
+    results (result_file) in this process, beside start_s, a whole process's start."""
+    from ifdt_cli.pipeline import decompose_trial, load_trial, provenance
+    from ifdt_cli.results import result_batch, result_file
+
+    clock = time.process_time
+    begin = clock()
+    trial = load_trial(log)
+    read = clock()
+    d = decompose_trial(trial)
+    solved = clock()
+    meta = provenance(trial.source, trial.layout, trial.layout_origin, None, {"method": "ifdt"})
+    with result_file(log.with_suffix(".phases.parquet"), meta) as sink:
+        sink.write(result_batch(d, trial.t_ns, trial.layout.pad_ids, trial.layout.contact_positions))
+        sink.close(None)
+    written = clock()
+    log.with_suffix(".phases.parquet").unlink()
+    seconds = [start_s, read - begin, solved - read, written - solved]
+    return [log.stem, *(f"{x:.2f}" for x in seconds), f"{(seconds[1] + seconds[3]) / sum(seconds):.0%}"]
+
+
 def random_configurations(count: int, seed: int = 0) -> list[str]:
     """Certified share and rate on random configurations of every contact model (in this
     process, with the package it imported)."""
@@ -140,11 +164,14 @@ def main() -> None:
         warm = simulated(LAYOUTS[0], 0.2, Path(folder) / "warm")     # a baseline's first run compiles: untimed
         for tag, tree in trees.items():
             whole_process(warm, tree, tag)
+        start = float(whole_process(warm, None, "this")[5])
+        split = []
         for k, layout in enumerate(LAYOUTS):
             log = simulated(layout, duration, Path(folder))
             order = list(trees.items())[::-1 if k % 2 else 1]
             done = {tag: whole_process(log, tree, tag) for tag, tree in order}
             rows.extend(done[tag] for tag in trees)
+            split.append(phases(log, start))
     rows.extend(random_row(configurations, tree, tag) for tag, tree in trees.items())
     table = Table(title=f"Wrench contacts beside force pads: `ifdt decompose --jobs 1` on simulated {duration:g} s "
                         "trials at 1 kHz (whole processes), and random configurations (in-process)")
@@ -152,7 +179,15 @@ def main() -> None:
         table.add_column(column, justify="left" if column in ("log", "tree") else "right")
     for row in rows:
         table.add_row(*row)
-    Console(width=130).print(table)
+    console = Console(width=130)
+    console.print(table)
+    where = Table(title="Where a trial's CPU time goes (this tree, CPU s): the start of a whole process on a "
+                        "200-sample log, then reading, the method and writing Parquet timed apart in one process")
+    for column in ("log", "start", "reading", "method", "writing", "reading + writing"):
+        where.add_column(column, justify="left" if column == "log" else "right")
+    for row in split:
+        where.add_row(*row)
+    console.print(where)
 
 
 if __name__ == "__main__":
