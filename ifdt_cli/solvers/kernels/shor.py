@@ -483,9 +483,10 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         multipliers and active set (polish_dual; accepted only at an exact KKT point, so its bound
         holds as the path's does), before a path of its own (see docs/performance.md, Wrench
         contacts). The engine sets it for wrench problems; the force problems keep their path.
-    memory : (2,) ndarray, optional
+    memory : (2,) or (2 + K,) ndarray, optional
         What the path carries from the last sample of one call to the first of the next that
-        continues it (whether it ended loose, the run of lite samples), updated here; None for a
+        continues it (whether it ended loose, the run of lite samples, and where it has room, that
+        sample's multipliers, from which a warm first sample polishes), updated here; None for a
         first call.
 
     Returns
@@ -518,6 +519,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         memory = np.zeros(2)
     loose = memory[0] > 0.0     # the previous sample's path did not end tight
     lite_run = int(memory[1])
+    carried = memory.shape[0] == 2 + n      # with the previous sample's multipliers
     active = np.zeros(n, dtype=np.bool_)
     for k in range(s):
         steps = max_iter
@@ -527,10 +529,10 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
         # the same types as a node's dual (store.node_bound): one compiled path serves both
         dual = Dual(gram[:n], factors[:n], signs[:n], ranks[:n], lin[k], const[k], live[:n], plain[:n])
         polished = False
-        if warm and k > 0 and follows[k] and not loose:
+        if warm and follows[k] and not loose and (k > 0 or carried):
             for i in range(n):
-                mus[k, i] = mus[k - 1, i]
-                active[i] = live[i] and mus[k - 1, i] > 0.0
+                mus[k, i] = mus[k - 1, i] if k > 0 else memory[2 + i]
+                active[i] = live[i] and mus[k, i] > 0.0
             polished, iterations[k] = polish_dual(dual, mus[k], ys[k], active, work)
             if polished:
                 _, phi[k] = dual_point(dual, mus[k], work.mm[0], work.mm[1], work.mv[0], ys[k])
@@ -547,4 +549,7 @@ def shor_path(gram, lin, const, live, max_iter, path_gap, floor, tau_factor, tau
     if s > 0:
         memory[0] = 1.0 if loose else 0.0
         memory[1] = lite_run
+        if memory.shape[0] == 2 + n:
+            for i in range(n):
+                memory[2 + i] = mus[s - 1, i]
     return phi, ys, mus, iterations
