@@ -228,7 +228,10 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     for group in split_groups(forces, contact_positions, basis):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
-        carried = None if state is None else state.groups.setdefault(_pattern(group), GroupCarry())
+        # a wrench group's root memory has room for its last multipliers: a warm first sample
+        # polishes from them, as it would in one call (kernels/shor.py, shor_path)
+        carried = None if state is None else state.groups.setdefault(
+            _pattern(group), GroupCarry(relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2)))
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
         follows = np.concatenate(([first], np.diff(group.index) == 1))
