@@ -14,11 +14,14 @@ from ifdt_cli.layout import Layout
 
 @pytest.fixture(scope="session", autouse=True)
 def compiled_solver() -> None:
-    """Compile (or load) the numba kernels once, first: on a cold cache the CLI would otherwise
-    print its first-run notice inside whichever test happens to run first."""
+    """Compile (or load) the numba kernels once, first, with their stepping variants: on a cold
+    cache the CLI would otherwise print its first-run notice inside whichever test happens to
+    run first, and the first stream would spend its time limit compiling."""
     from ifdt_cli.solvers.compiled import ENTRIES, prepare
+    from ifdt_cli.solvers.engine import SolverState
 
     prepare(tuple(ENTRIES))
+    SolverState.warm_up()
 
 
 @pytest.fixture(scope="session")
