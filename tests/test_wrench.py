@@ -68,7 +68,7 @@ def test_compensating_wrenches_cancel_and_respect_the_bound_in_the_metric():
         assert np.allclose(d.objective, square.sum(axis=1), rtol=1e-12)
 
 
-def test_point_contacts_are_todays_forces_alone_bit_for_bit():
+def test_point_contacts_give_the_force_only_results_bit_for_bit():
     layout = load_layout("dyad-120-60-120-60")
     rng = np.random.default_rng(3)
     f = rng.normal(size=(300, 4, 3)) * 3.0
