@@ -188,9 +188,9 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                           fix=f"its options are: {', '.join(impl.defaults) or 'none'}.")
     opts = {**impl.defaults, **options}
     s = f.shape[0]
-    valid = np.all(np.isfinite(f), axis=(1, 2))
+    valid = np.isfinite(f).all(axis=(1, 2))
     if tau is not None:
-        valid &= np.all(np.isfinite(tau), axis=(1, 2))
+        valid &= np.isfinite(tau).all(axis=(1, 2))
     index = np.flatnonzero(valid)
     restart = np.ones(index.size, dtype=bool)
     restart[1:] = np.diff(index) > 1
@@ -228,9 +228,9 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                 diagnostics[key] = np.full(s, _missing_of(values.dtype), dtype=values.dtype)
             diagnostics[key][index] = values
     # a solution that is not finite is no solution: the sample failed, the others stand
-    finite = np.all(np.isfinite(fc), axis=(1, 2))
+    finite = np.isfinite(fc).all(axis=(1, 2))
     if tauc is not None:
-        finite &= np.all(np.isfinite(tauc), axis=(1, 2))
+        finite &= np.isfinite(tauc).all(axis=(1, 2))
     status[(status == OK) & ~finite] = FAILED
     ok = status == OK
     missing = {c.name: c.missing for c in impl.columns}
@@ -280,13 +280,13 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
     then scaled back: beyond ~1e154 N the squares are inf instead of NaN (inf - inf), and the
     user sees no overflow warnings.
     """
-    largest = np.max(np.abs(np.where(np.isfinite(f), f, 0.0)), axis=(1, 2))
+    largest = np.abs(np.where(np.isfinite(f), f, 0.0)).max(axis=(1, 2))
     exponent = np.frexp(largest)[1] - 1             # 2**exponent <= largest < 2**(exponent + 1)
     unit = np.ldexp(1.0, exponent)[:, None, None]
     with np.errstate(over="ignore", invalid="ignore"):
         fs, fcs, fms = f / unit, fc / unit, fm / unit
-        objective = np.ldexp(np.sum(fcs**2, axis=(1, 2)), 2 * exponent)
-        violation = np.ldexp(np.max(np.sum(fcs**2 + fms**2 - fs**2, axis=2), axis=1), 2 * exponent)
+        objective = np.ldexp((fcs**2).sum(axis=(1, 2)), 2 * exponent)
+        violation = np.ldexp((fcs**2 + fms**2 - fs**2).sum(axis=2).max(axis=1), 2 * exponent)
     return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 

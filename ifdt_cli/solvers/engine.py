@@ -248,11 +248,11 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)),
                          0.0)
             # the relaxation's candidate is feasible too: never return less than it
-            better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
+            better = (relaxation.candidate**2).sum(axis=1) > (z**2).sum(axis=1)
             z[better] = relaxation.candidate[better]
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
-        gaps = relative_gap(bound, np.sum(z**2, axis=1))
+        gaps = relative_gap(bound, (z**2).sum(axis=1))
         open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
         exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
@@ -280,7 +280,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             if carried is not None:
                 carried.last = state.samples + int(group.index[-1])
         seconds += (time.perf_counter() - start) / group.index.size
-        value = np.sum(z**2, axis=1)
+        value = (z**2).sum(axis=1)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             runner_up[group.index] = second * group.scale * group.scale
             margin[group.index] = np.where(value > 0, (value - second) / value, np.nan)
@@ -288,7 +288,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
-        reached = np.sum(z**2, axis=1)
+        reached = value
         with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf (and 0 stays 0)
             upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N

@@ -48,17 +48,18 @@ class Group:
 def contact_norms(forces: np.ndarray) -> np.ndarray:
     """|f_i| per sample and contact, (S, N) [N], without overflow or underflow in the squares
     (a plain norm is inf for components above ~1e154 N and 0 below ~1e-162 N)."""
-    big = np.max(np.abs(forces), axis=2)
+    big = np.abs(forces).max(axis=2)
     safe = np.where(big > 0, big, 1.0)
     with np.errstate(over="ignore"):  # inf only for a norm beyond the float range (~1.8e308 N)
-        return big * np.linalg.norm(forces / safe[:, :, None], axis=2)
+        unit = forces / safe[:, :, None]
+        return big * np.sqrt((unit * unit).sum(axis=2))   # np.linalg.norm's own sum, without its checks
 
 
 def force_scale(forces: np.ndarray, norms: np.ndarray | None = None) -> np.ndarray:
     """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero, the
     largest component where that magnitude is beyond the float range. norms: contact_norms of
     the forces, where known already."""
-    scale = np.max(contact_norms(forces) if norms is None else norms, axis=1)
+    scale = (contact_norms(forces) if norms is None else norms).max(axis=1)
     scale = np.where(np.isfinite(scale), scale, np.max(np.abs(forces), axis=(1, 2)))
     return np.where(scale > 0, scale, 1.0)
 
@@ -114,14 +115,14 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
     those has f_i . A_i u < 0 (docs/design.md, section 6.2). The set is convex and contains 0, so the result
     is feasible and at least as good as z whenever z is feasible. Shape (S, m).
     """
-    length = np.linalg.norm(z, axis=1)
+    length = np.sqrt((z * z).sum(axis=1))
     u = z / np.where(length > 0, length, 1.0)[:, None]
     x = np.einsum("ndm,sm->snd", blocks, u)
-    quad = np.sum(x * x, axis=2)
-    lin = np.sum(forces * x, axis=2)
+    quad = (x * x).sum(axis=2)
+    lin = (forces * x).sum(axis=2)
     counts = quad > 1e-24
     ratio = np.where(counts, lin / np.where(counts, quad, 1.0), np.inf)
-    t = np.min(ratio, axis=1)
+    t = ratio.min(axis=1)
     t = np.where(np.isfinite(t) & (t > 0) & (length > 0), t, 0.0)
     return t[:, None] * u
 

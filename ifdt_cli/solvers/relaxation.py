@@ -64,7 +64,7 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
                                        LITE_STEPS, FULL_EVERY, CERTIFIED_GAP, warm,
                                        *(() if memory is None else (memory,)))
     candidate = ray_to_boundary(blocks, forces, y)
-    bound = np.maximum(phi, np.sum(candidate**2, axis=1))
+    bound = np.maximum(phi, (candidate**2).sum(axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
                             iterations=iterations)
 
