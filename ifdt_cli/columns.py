@@ -17,6 +17,9 @@ import numpy as np
 AXES = ("x", "y", "z")
 #: the types a column may have (Arrow type names); strings are stored dictionary-encoded
 KINDS = ("int64", "float64", "bool", "string")
+# what Column.missing and Column.dtype give per kind (looked up for every column of every call)
+_MISSING = {"float64": np.nan, "bool": False, "int64": 0}
+_DTYPES = {"float64": np.float64, "bool": np.bool_, "int64": np.int64}
 
 
 @dataclass(frozen=True)
@@ -40,12 +43,12 @@ class Column:
     def missing(self) -> Any:
         """What the column holds for a sample the method did not decompose (written as null for
         float and string columns; False and 0 for flags and counts)."""
-        return {"float64": np.nan, "bool": False, "int64": 0}.get(self.kind)
+        return _MISSING.get(self.kind)
 
     @property
     def dtype(self) -> type:
         """The numpy dtype of the column's values in memory."""
-        return {"float64": np.float64, "bool": np.bool_, "int64": np.int64}.get(self.kind, object)
+        return _DTYPES.get(self.kind, object)
 
     def empty(self, samples: int) -> np.ndarray:
         """(samples,) values of a column whose samples are all missing."""

@@ -193,7 +193,7 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
         valid &= np.isfinite(tau).all(axis=(1, 2))
     index = np.flatnonzero(valid)
     restart = np.ones(index.size, dtype=bool)
-    restart[1:] = np.diff(index) > 1
+    restart[1:] = index[1:] - index[:-1] > 1
     extra: dict[str, Any] = {}
     if carry is not None:
         if index.size:
@@ -231,8 +231,9 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     finite = np.isfinite(fc).all(axis=(1, 2))
     if tauc is not None:
         finite &= np.isfinite(tauc).all(axis=(1, 2))
-    status[(status == OK) & ~finite] = FAILED
     ok = status == OK
+    status[ok & ~finite] = FAILED
+    ok &= finite
     missing = {c.name: c.missing for c in impl.columns}
     for key, values in diagnostics.items():   # a failed sample certifies nothing
         values[~ok] = missing.get(key, _missing_of(values.dtype))
@@ -285,8 +286,9 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
     unit = np.ldexp(1.0, exponent)[:, None, None]
     with np.errstate(over="ignore", invalid="ignore"):
         fs, fcs, fms = f / unit, fc / unit, fm / unit
-        objective = np.ldexp((fcs**2).sum(axis=(1, 2)), 2 * exponent)
-        violation = np.ldexp((fcs**2 + fms**2 - fs**2).sum(axis=2).max(axis=1), 2 * exponent)
+        square = fcs**2
+        objective = np.ldexp(square.sum(axis=(1, 2)), 2 * exponent)
+        violation = np.ldexp((square + fms**2 - fs**2).sum(axis=2).max(axis=1), 2 * exponent)
     return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 

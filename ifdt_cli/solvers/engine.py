@@ -15,6 +15,7 @@ import numpy as np
 
 from ..grasp import null_space_basis
 from ..model import Decomposition
+from .compiled import kernel, prepare, warm_up_arguments
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
 from .relaxation import RelaxationResult, shor_bound, zero_bound
 
@@ -105,7 +106,6 @@ class SolverState:
     def warm_up() -> None:
         """Compile (or load from numba's cache) the entry kernels' stepping variants (with their
         state) now, so that no sample's time includes it: the engine's warm-up calls with a state."""
-        from .compiled import kernel, warm_up_arguments
         from .kernels.basins import basin_state
         from .kernels.certify import open_state
 
@@ -149,8 +149,6 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     seconds : float
         Time taken [s].
     """
-    from .compiled import kernel
-
     certify_open = kernel("certify_open")   # loaded (or compiled) outside the timing
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
@@ -179,7 +177,7 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
 def _pattern(group: Group) -> bytes:
     """A group's key from call to call: which contacts it holds at zero force (problem.split_groups
     sets exactly those to 0)."""
-    return np.all(group.forces[0] == 0.0, axis=1).tobytes()
+    return (group.forces[0] == 0.0).all(axis=1).tobytes()
 
 
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
@@ -195,8 +193,6 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     contacts that transmit torques, forces are the metric coordinates (S, N, D) and basis their
     null-space basis (problem.split_groups); the results are then in the same coordinates
     (compensating (S, N, D), bounds in the metric)."""
-    from .compiled import kernel, prepare
-
     if state is None or state.basis is None:
         # compiling or loading the kernels is not part of any sample's time; certify_open only
         # where a sample needs it (on a cold cache it compiles meanwhile in a process of its own)
@@ -234,7 +230,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             _pattern(group), GroupCarry(relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2)))
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
-        follows = np.concatenate(([first], np.diff(group.index) == 1))
+        follows = np.empty(group.index.size, dtype=bool)
+        follows[0], follows[1:] = first, group.index[1:] - group.index[:-1] == 1
         group_restart = restart[group.index] | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
@@ -268,7 +265,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         if carried is None and not wrench:
             second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact)
         else:
-            from .kernels.basins import basin_state
+            if carried is None or carried.basins is None:
+                from .kernels.basins import basin_state   # numba: imported where a state is first made
 
             if carried is None:
                 basins = basin_state(group.blocks.shape[2], wrench)     # a fresh state: as None, with the flag

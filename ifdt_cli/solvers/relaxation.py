@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .compiled import kernel
 from .kernels.settings import (FLOOR, FULL_EVERY, LITE_STEPS, LIVE, MAX_ITER, PATH_GAP, POLISH_BELOW, ROOT_STEPS,
                                TAU_FACTOR, TAU_START)
 from .problem import CERTIFIED_GAP, ray_to_boundary
@@ -51,8 +52,6 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     sample that continues a tight one first tries the dual polish from its multipliers
     (kernels/shor.py, shor_path; the engine's choice for wrench problems).
     """
-    from .compiled import kernel
-
     gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
     live = np.einsum("nmm->n", gram) > LIVE
