@@ -10,6 +10,7 @@ section 10): D = 6 values in space, 3 in the plane (fx, fy, tau_z / L).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 
@@ -112,6 +113,46 @@ def linkage_singular(contact_positions: np.ndarray, rtol: float = 1e-9) -> bool:
     s = np.linalg.svd(pair_tensions(r), compute_uv=False)
     rank = int(np.sum(s > rtol * s[0])) if s[0] > 0 else 0
     return rank < internal
+
+
+#: layouts whose null-space basis :func:`layout_basis` keeps (a process sees a few at a time)
+BASIS_CACHE = 64
+
+
+def layout_basis(contact_positions: np.ndarray, models: Sequence[str] | None = None,
+                 normals: np.ndarray | None = None, length_m: float | None = None) -> np.ndarray:
+    """The null-space basis of a layout, computed once per distinct layout and copied out.
+
+    Parameters
+    ----------
+    contact_positions : (N, d) ndarray
+        Contact points [m, object frame].
+    models, normals, length_m : optional
+        The contact models (N,), their inward normals (N, 3) [object frame] and the metric's
+        length [m] where contacts transmit torques; None: point contacts.
+
+    Returns
+    -------
+    (N*d, m) or (N*D, m) ndarray
+        :func:`null_space_basis`, or :func:`wrench_null_space_basis` where models is given: the
+        same values, a fresh array the caller may change. A decomposition call of one sample
+        would otherwise spend a sixth of its time on this SVD (docs/performance.md, Cold
+        samples and the anchors).
+    """
+    r = np.ascontiguousarray(contact_positions, dtype=float)
+    if models is None:
+        return _basis(r.tobytes(), r.shape, None, None, None).copy()
+    n = np.ascontiguousarray(normals, dtype=float)
+    return _basis(r.tobytes(), r.shape, tuple(models), n.tobytes(), float(length_m)).copy()
+
+
+@lru_cache(maxsize=BASIS_CACHE)
+def _basis(positions: bytes, shape: tuple[int, ...], models: tuple[str, ...] | None, normals: bytes | None,
+           length_m: float | None) -> np.ndarray:
+    r = np.frombuffer(positions).reshape(shape)
+    if models is None:
+        return null_space_basis(r)
+    return wrench_null_space_basis(r, models, np.frombuffer(normals).reshape(-1, 3), length_m)
 
 
 #: the contact models of a layout's pads: what each can transmit besides its force

@@ -9,7 +9,7 @@ from dataclasses import replace
 
 from ..columns import Column
 from ..errors import MethodError
-from ..grasp import wrench_null_space_basis
+from ..grasp import layout_basis
 from ..solvers.engine import BRANCH_NODES, SOLVERS, SolverState, solve_ifdt
 from .base import Method, register
 
@@ -48,7 +48,7 @@ class Ifdt(Method):
         # the same problem in metric coordinates y_i = (f_i, tau_i / L), whose null space also
         # holds the contact models' constraints: the solver's kernels are those of force pads
         _check_solver(solver, state)
-        basis = wrench_null_space_basis(contact_positions, contacts.models, contacts.normals, contacts.length_m)
+        basis = layout_basis(contact_positions, contacts.models, contacts.normals, contacts.length_m)
         out = solve_ifdt(contacts.metric(forces, torques), contact_positions, restart, solver=solver,
                          branch_nodes=int(branch_nodes), basis=basis, state=state)
         compensating, compensating_torques = contacts.wrenches(out.compensating)

@@ -13,7 +13,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..grasp import null_space_basis
+from ..grasp import layout_basis
 from ..model import Decomposition
 from .compiled import kernel, prepare, warm_up_arguments
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
@@ -219,7 +219,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     wrench = basis is not None
     if state is not None:
         if state.basis is None:
-            state.basis = null_space_basis(contact_positions) if basis is None else basis
+            state.basis = layout_basis(contact_positions) if basis is None else basis
         basis = state.basis
     for group in split_groups(forces, contact_positions, basis):
         if group.basis.shape[1] == 0:

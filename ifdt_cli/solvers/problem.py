@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..grasp import contact_blocks, null_space_basis
+from ..grasp import contact_blocks, layout_basis
 
 #: contact forces below this fraction of the sample's largest are treated as exactly zero
 ZERO_FORCE = 1e-12
@@ -89,7 +89,7 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray,
     """
     dims = forces.shape[2]
     if basis is None:
-        basis = null_space_basis(contact_positions)
+        basis = layout_basis(contact_positions)
     norms = contact_norms(forces)
     scale = force_scale(forces, norms)
     normalised = forces / scale[:, None, None]
