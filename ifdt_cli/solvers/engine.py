@@ -17,7 +17,7 @@ from ..grasp import layout_basis
 from ..model import Decomposition
 from .compiled import kernel, prepare, warm_up_arguments
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
-from .relaxation import RelaxationResult, shor_bound, zero_bound
+from .relaxation import RelaxationResult, contact_grams, shor_bound, zero_bound
 
 #: node relaxations per open sample at most (docs/design.md, section 6.5)
 BRANCH_NODES = 2000
@@ -80,12 +80,13 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 @dataclass
 class GroupCarry:
     """What the solver carries from one call to the next for the samples of one group (one set of
-    zero-force contacts): the trial's index of its last sample, the relaxation path's memory, and
-    the kernels' states of certify.certify_open and basins.track_basins (None before their first
-    call)."""
+    zero-force contacts): the trial's index of its last sample, the relaxation path's memory, its
+    blocks' relaxation.contact_grams (None before the first call), and the kernels' states of
+    certify.certify_open and basins.track_basins (None before their first call)."""
 
     last: int = -2
     relaxation: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    grams: tuple[np.ndarray, np.ndarray] | None = None
     certify: Any = None
     basins: Any = None
 
@@ -224,10 +225,16 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     for group in split_groups(forces, contact_positions, basis):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
-        # a wrench group's root memory has room for its last multipliers: a warm first sample
-        # polishes from them, as it would in one call (kernels/shor.py, shor_path)
-        carried = None if state is None else state.groups.setdefault(
-            _pattern(group), GroupCarry(relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2)))
+        carried = None
+        if state is not None:
+            key = _pattern(group)
+            carried = state.groups.get(key)
+            if carried is None:
+                # a wrench group's root memory has room for its last multipliers: a warm first
+                # sample polishes from them, as it would in one call (kernels/shor.py, shor_path)
+                carried = state.groups[key] = GroupCarry(
+                    relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2),
+                    grams=contact_grams(group.blocks))
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
         follows = np.empty(group.index.size, dtype=bool)
@@ -235,7 +242,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         group_restart = restart[group.index] | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
-                                memory=None if carried is None else carried.relaxation, warm=wrench)
+                                memory=None if carried is None else carried.relaxation, warm=wrench,
+                                grams=None if carried is None else carried.grams)
         shared = (time.perf_counter() - start) / group.index.size
         proposal = propose(group, relaxation, group_restart)
         if proposal.z is relaxation.candidate:

@@ -37,7 +37,8 @@ class RelaxationResult:
 
 def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, logdet: bool = True,
                max_iter: int = ROOT_STEPS, follows: np.ndarray | None = None,
-               memory: np.ndarray | None = None, warm: bool = False) -> RelaxationResult:
+               memory: np.ndarray | None = None, warm: bool = False,
+               grams: tuple[np.ndarray, np.ndarray] | None = None) -> RelaxationResult:
     """Minimise the Shor dual phi for every sample; blocks (N, d, m), forces (S, N, d) normalised.
 
     The compiled kernel (kernels/shor.py) runs the Newton path of shor_bound_numpy sample by sample,
@@ -50,11 +51,11 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     (LITE_STEPS). None: every sample gets max_iter. memory (2,) float: where the path of the
     previous call ended, for a call that continues it (updated here); None: a first call. warm: a
     sample that continues a tight one first tries the dual polish from its multipliers
-    (kernels/shor.py, shor_path; the engine's choice for wrench problems).
+    (kernels/shor.py, shor_path; the engine's choice for wrench problems). grams:
+    :func:`contact_grams` of these blocks, where the caller kept them; None: computed here.
     """
-    gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
+    gram, live = contact_grams(blocks) if grams is None else grams
     lin = np.ascontiguousarray(np.einsum("ndm,snd->snm", blocks, forces))
-    live = np.einsum("nmm->n", gram) > LIVE
     const = np.zeros(lin.shape[:2])
     shor_path = kernel("shor_path")
     phi, y, mu, iterations = shor_path(gram, lin, const, live, max_iter, PATH_GAP, FLOOR, TAU_FACTOR, TAU_START,
@@ -66,6 +67,14 @@ def shor_bound(blocks: np.ndarray, forces: np.ndarray, *, polish: bool = True, l
     bound = np.maximum(phi, (candidate**2).sum(axis=1))
     return RelaxationResult(upper_bound=bound, candidate=candidate, maximiser=y, multipliers=mu,
                             iterations=iterations)
+
+
+def contact_grams(blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """G_i = A_i^T A_i per contact, (N, m, m) C-contiguous, and whether each constrains z at
+    all (trace above LIVE), (N,) bool: what the root relaxation needs of the blocks (N, d, m)
+    alone, the same for every sample of a group."""
+    gram = np.ascontiguousarray(np.einsum("ndm,ndk->nmk", blocks, blocks))
+    return gram, np.einsum("nmm->n", gram) > LIVE
 
 
 def shor_bound_numpy(blocks: np.ndarray, forces: np.ndarray, *, max_iter: int = MAX_ITER,
