@@ -204,29 +204,26 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
         if carry.state is not None:
             extra["state"] = carry.state
 
-    status = np.full(s, MISSING, dtype=object)
-    fc = np.full(f.shape, np.nan)
-    tauc = None if tau is None else np.full(tau.shape, np.nan)
-    iterations = np.zeros(s, dtype=np.int64)
-    solve_us = np.zeros(s)
-    diagnostics = {c.name: c.empty(s) for c in impl.columns}
+    out, solve_us = None, None
     if index.size:
         start = time.perf_counter()
         if tau is None:
             out = impl.solve(f[index], r, restart, **extra, **opts)
         else:
             out = impl.solve_wrench(f[index], tau[index], r, contacts, restart, **extra, **opts)
-            tauc[index] = out.compensating_torques
         elapsed_us = (time.perf_counter() - start) * 1e6
-        status[index] = out.status
-        fc[index] = out.compensating
-        if out.iterations is not None:
-            iterations[index] = out.iterations
-        solve_us[index] = out.solve_us if out.solve_us is not None else elapsed_us / index.size
-        for key, values in out.diagnostics.items():
-            if key not in diagnostics:   # kept in memory only: missing by its dtype
-                diagnostics[key] = np.full(s, _missing_of(values.dtype), dtype=values.dtype)
-            diagnostics[key][index] = values
+        solve_us = out.solve_us if out.solve_us is not None else np.full(index.size, elapsed_us / index.size)
+    status = _rows(None if out is None else out.status, index, s, MISSING, object)
+    fc = _rows(None if out is None else out.compensating, index, f.shape, np.nan, float)
+    tauc = None if tau is None else _rows(None if out is None else out.compensating_torques, index, tau.shape,
+                                          np.nan, float)
+    iterations = _rows(None if out is None else out.iterations, index, s, 0, np.int64)
+    solve_us = _rows(solve_us, index, s, 0.0, float)
+    found = {} if out is None else out.diagnostics
+    diagnostics = {c.name: _rows(found.get(c.name), index, s, c.missing, c.dtype) for c in impl.columns}
+    for key, values in found.items():
+        if key not in diagnostics:   # kept in memory only: missing by its dtype
+            diagnostics[key] = _rows(values, index, s, _missing_of(values.dtype), values.dtype)
     # a solution that is not finite is no solution: the sample failed, the others stand
     finite = np.isfinite(fc).all(axis=(1, 2))
     if tauc is not None:
@@ -253,6 +250,17 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                          status=status, objective=objective, bound_violation=violation,
                          iterations=iterations, solve_us=solve_us, diagnostics=diagnostics,
                          options=opts, **wrenches)
+
+
+def _rows(values: Any, index: np.ndarray, shape: int | tuple[int, ...], fill: Any, dtype: Any) -> np.ndarray:
+    """A method's rows (K, ...) for the samples ``index`` as the results' rows ``shape`` (S, ...),
+    ``fill`` where the method saw no sample (or where values is None): always a new array."""
+    if values is not None and index.size == (shape if isinstance(shape, int) else shape[0]):
+        return np.array(values, dtype=dtype)   # every sample decomposed: nothing to fill
+    rows = np.full(shape, fill, dtype=dtype)
+    if values is not None:
+        rows[index] = values
+    return rows
 
 
 def _checked_torques(impl: Method, f: np.ndarray, torques: np.ndarray | None, r: np.ndarray,
