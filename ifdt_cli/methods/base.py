@@ -232,15 +232,16 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     status[ok & ~finite] = FAILED
     ok &= finite
     missing = {c.name: c.missing for c in impl.columns}
+    failed = ~ok
     for key, values in diagnostics.items():   # a failed sample certifies nothing
-        values[~ok] = missing.get(key, _missing_of(values.dtype))
-    fc[~ok] = np.nan
+        values[failed] = missing.get(key, _missing_of(values.dtype))
+    fc[failed] = np.nan
     fm = f - fc
     if tau is None:
         objective, violation = _squares(f, fc, fm, ok)
         wrenches: dict[str, Any] = {}
     else:
-        tauc[~ok] = np.nan
+        tauc[failed] = np.nan
         taum = tau - tauc
         objective, violation = _squares(contacts.metric(f, tau), contacts.metric(fc, tauc),
                                         contacts.metric(fm, taum), ok)

@@ -60,7 +60,9 @@ def force_scale(forces: np.ndarray, norms: np.ndarray | None = None) -> np.ndarr
     largest component where that magnitude is beyond the float range. norms: contact_norms of
     the forces, where known already."""
     scale = (contact_norms(forces) if norms is None else norms).max(axis=1)
-    scale = np.where(np.isfinite(scale), scale, np.max(np.abs(forces), axis=(1, 2)))
+    finite = np.isfinite(scale)
+    if not finite.all():
+        scale = np.where(finite, scale, np.abs(forces).max(axis=(1, 2)))
     return np.where(scale > 0, scale, 1.0)
 
 
@@ -97,14 +99,16 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray,
     if zero.any():
         normalised = np.where(zero[:, :, None], 0.0, normalised)
         patterns, inverse = np.unique(zero, axis=0, return_inverse=True)
+        indices = [np.flatnonzero(inverse.ravel() == k) for k in range(len(patterns))]
     else:   # the usual batch: one group (np.unique alone costs a single-sample call ~10% of its time)
-        patterns, inverse = zero[:1], np.zeros(zero.shape[0], dtype=np.int64)
+        patterns, indices = zero[:1], [np.arange(zero.shape[0])]
     groups = []
-    for k, pattern in enumerate(patterns):
-        index = np.flatnonzero(inverse.ravel() == k)
+    for pattern, index in zip(patterns, indices):
         b = reduced_basis(basis, dims, pattern)
+        every = index.size == scale.size   # the group is the batch: its arrays as they are (C order for the kernels)
         groups.append(Group(index=index, basis=b, blocks=contact_blocks(b, dims),
-                            forces=normalised[index], scale=scale[index]))
+                            forces=np.ascontiguousarray(normalised) if every else normalised[index],
+                            scale=scale if every else scale[index]))
     return groups
 
 
@@ -130,5 +134,8 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
 def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarray | float = 1.0) -> np.ndarray:
     """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0; scale [N] is the largest
     contact force (1 for normalised samples)."""
-    tiny = TINY_BOUND * np.asarray(scale, dtype=float) ** 2
-    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, np.maximum(tiny, 1e-300))
+    if isinstance(scale, float):   # the same doubles as below, without two array operations
+        floor = max(TINY_BOUND * (scale * scale), 1e-300)
+    else:
+        floor = np.maximum(TINY_BOUND * np.asarray(scale, dtype=float) ** 2, 1e-300)
+    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, floor)
