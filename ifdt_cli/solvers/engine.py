@@ -175,12 +175,6 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     return spent, kkt, time.perf_counter() - start
 
 
-def _pattern(group: Group) -> bytes:
-    """A group's key from call to call: which contacts it holds at zero force (problem.split_groups
-    sets exactly those to 0)."""
-    return (group.forces[0] == 0.0).all(axis=1).tobytes()
-
-
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
                solver: str = "batch", branch_nodes: int = BRANCH_NODES,
                state: SolverState | None = None, basis: np.ndarray | None = None) -> Decomposition:
@@ -227,7 +221,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
         carried = None
         if state is not None:
-            key = _pattern(group)
+            key = group.zero.tobytes()   # a group's key from call to call
             carried = state.groups.get(key)
             if carried is None:
                 # a wrench group's root memory has room for its last multipliers: a warm first
@@ -286,17 +280,16 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             if carried is not None:
                 carried.last = state.samples + int(group.index[-1])
         seconds += (time.perf_counter() - start) / group.index.size
-        value = (z**2).sum(axis=1)
+        reached = (z**2).sum(axis=1)
+        # beyond ~1e154 N the values in N^2 are inf (and 0 stays 0); a margin of f_c = 0 is NaN
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             runner_up[group.index] = second * group.scale * group.scale
-            margin[group.index] = np.where(value > 0, (value - second) / value, np.nan)
+            margin[group.index] = np.where(reached > 0, (reached - second) / reached, np.nan)
+            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         switch[group.index] = jumped
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
-        reached = value
-        with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf (and 0 stays 0)
-            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
         gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
         # a bound below a feasible point means a numerical breakdown: never a certificate

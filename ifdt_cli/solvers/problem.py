@@ -36,6 +36,7 @@ class Group:
 
     index: (S,) positions of these samples in the batch. blocks: (N, d, m) A_i.
     forces: (S, N, d) normalised forces (largest contact force 1). scale: (S,) [N] the divisor.
+    zero: (N,) bool, the contacts held at zero force (their forces are exactly 0).
     """
 
     index: np.ndarray
@@ -43,6 +44,7 @@ class Group:
     blocks: np.ndarray
     forces: np.ndarray
     scale: np.ndarray
+    zero: np.ndarray
 
 
 def contact_norms(forces: np.ndarray) -> np.ndarray:
@@ -108,7 +110,7 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray,
         every = index.size == scale.size   # the group is the batch: its arrays as they are (C order for the kernels)
         groups.append(Group(index=index, basis=b, blocks=contact_blocks(b, dims),
                             forces=np.ascontiguousarray(normalised) if every else normalised[index],
-                            scale=scale if every else scale[index]))
+                            scale=scale if every else scale[index], zero=pattern))
     return groups
 
 
