@@ -21,13 +21,15 @@ def grasp_matrix(contact_positions: np.ndarray) -> np.ndarray:
     n, d = r.shape
     # built at once, not block by block: a cold call of the solver builds one (docs/performance.md,
     # Cold samples and the anchors)
+    # (the identity blocks set by slices: np.tile costs as much as all the rest)
     if d == 2:
         w = np.zeros((3, 2 * n))
-        w[0:2] = np.tile(np.eye(2), n)
+        w[0, 0::2] = w[1, 1::2] = 1.0
         w[2, 0::2], w[2, 1::2] = -r[:, 1], r[:, 0]  # tau_z = x f_y - y f_x
         return w
     w = np.zeros((6, 3 * n))
-    w[0:3] = np.tile(np.eye(3), n)
+    force = w[0:3].reshape(3, n, 3)
+    force[0, :, 0] = force[1, :, 1] = force[2, :, 2] = 1.0
     torque = w[3:6].reshape(3, n, 3)  # torque[:, i] is skew(r_i)
     x, y, z = r.T
     torque[0, :, 1], torque[0, :, 2] = -z, y
@@ -51,7 +53,7 @@ def normalised_positions(contact_positions: np.ndarray) -> tuple[np.ndarray, flo
     """
     r = np.asarray(contact_positions, dtype=float)
     centred = r - r.mean(axis=0)
-    scale = float(np.sqrt(np.mean(np.sum(centred**2, axis=1))))
+    scale = float(np.sqrt((centred**2).sum(axis=1).mean()))
     return centred / (scale if scale > 0 else 1.0), scale
 
 
