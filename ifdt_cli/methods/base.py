@@ -15,6 +15,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import import_module
 from typing import Any, ClassVar
 
@@ -39,6 +40,12 @@ class Method(ABC):
     columns: ClassVar[tuple[Column, ...]] = ()
     #: whether the method decomposes wrenches (:meth:`solve_wrench`); others take point contacts only
     wrenches: ClassVar[bool] = False
+
+    @cached_property
+    def column_defaults(self) -> dict[str, tuple[Any, type]]:
+        """Each declared column's (missing value, dtype) by name, looked up once per method (every
+        decompose call fills them)."""
+        return {c.name: (c.missing, c.dtype) for c in self.columns}
 
     def check(self, n_contacts: int, dims: int) -> None:
         """Raise MethodError if this method cannot handle the problem shape at all."""
@@ -191,7 +198,7 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     valid = np.isfinite(f).all(axis=(1, 2))
     if tau is not None:
         valid &= np.isfinite(tau).all(axis=(1, 2))
-    index = np.flatnonzero(valid)
+    index = valid.nonzero()[0]
     restart = np.ones(index.size, dtype=bool)
     restart[1:] = index[1:] - index[:-1] > 1
     extra: dict[str, Any] = {}
@@ -220,7 +227,8 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     iterations = _rows(None if out is None else out.iterations, index, s, 0, np.int64)
     solve_us = _rows(solve_us, index, s, 0.0, float)
     found = {} if out is None else out.diagnostics
-    diagnostics = {c.name: _rows(found.get(c.name), index, s, c.missing, c.dtype) for c in impl.columns}
+    declared = impl.column_defaults
+    diagnostics = {name: _rows(found.get(name), index, s, *declared[name]) for name in declared}
     for key, values in found.items():
         if key not in diagnostics:   # kept in memory only: missing by its dtype
             diagnostics[key] = _rows(values, index, s, _missing_of(values.dtype), values.dtype)
@@ -228,13 +236,12 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     finite = np.isfinite(fc).all(axis=(1, 2))
     if tauc is not None:
         finite &= np.isfinite(tauc).all(axis=(1, 2))
-    ok = status == OK
+    ok = status == OK.value   # the plain string: an enum operand costs numpy a conversion per call
     status[ok & ~finite] = FAILED
     ok &= finite
-    missing = {c.name: c.missing for c in impl.columns}
     failed = ~ok
     for key, values in diagnostics.items():   # a failed sample certifies nothing
-        values[failed] = missing.get(key, _missing_of(values.dtype))
+        values[failed] = declared[key][0] if key in declared else _missing_of(values.dtype)
     fc[failed] = np.nan
     fm = f - fc
     if tau is None:
@@ -290,14 +297,15 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
     then scaled back: beyond ~1e154 N the squares are inf instead of NaN (inf - inf), and the
     user sees no overflow warnings.
     """
-    largest = np.abs(np.where(np.isfinite(f), f, 0.0)).max(axis=(1, 2))
+    largest = np.abs(f).max(axis=(1, 2))   # NaN where a reading is missing: such rows are not ok
     exponent = np.frexp(largest)[1] - 1             # 2**exponent <= largest < 2**(exponent + 1)
     unit = np.ldexp(1.0, exponent)[:, None, None]
+    twice = 2 * exponent
     with np.errstate(over="ignore", invalid="ignore"):
         fs, fcs, fms = f / unit, fc / unit, fm / unit
         square = fcs**2
-        objective = np.ldexp(square.sum(axis=(1, 2)), 2 * exponent)
-        violation = np.ldexp((square + fms**2 - fs**2).sum(axis=2).max(axis=1), 2 * exponent)
+        objective = np.ldexp(square.sum(axis=(1, 2)), twice)
+        violation = np.ldexp((square + fms**2 - fs**2).sum(axis=2).max(axis=1), twice)
     return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 
