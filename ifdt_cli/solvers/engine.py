@@ -252,7 +252,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
         gaps = relative_gap(bound, (z**2).sum(axis=1))
-        open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
+        open_index = (gaps > CERTIFIED_GAP).nonzero()[0]
         exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
             spent, kkt, taken = certify_group(group, open_index, group_restart, z, bound, relaxation, branch_nodes,

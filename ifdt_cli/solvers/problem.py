@@ -70,7 +70,7 @@ def force_scale(forces: np.ndarray, norms: np.ndarray | None = None) -> np.ndarr
 
 def reduced_basis(basis: np.ndarray, dims: int, zero_contacts: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the null-space vectors whose blocks vanish at the given contacts."""
-    if not np.any(zero_contacts):
+    if not zero_contacts.any():
         return basis
     blocks = contact_blocks(basis, dims)
     constraint = blocks[zero_contacts].reshape(-1, basis.shape[1])
