@@ -139,7 +139,7 @@ def layout_basis(contact_positions: np.ndarray, models: Sequence[str] | None = N
         :func:`null_space_basis`, or :func:`wrench_null_space_basis` where models is given: the
         same values, a fresh array the caller may change. A decomposition call of one sample
         would otherwise spend a sixth of its time on this SVD (docs/performance.md, Cold
-        samples and the anchors).
+        samples and the anchors; Online decomposition).
     """
     r = np.ascontiguousarray(contact_positions, dtype=float)
     if models is None:
