@@ -81,7 +81,7 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 class GroupCarry:
     """What the solver carries from one call to the next for the samples of one group (one set of
     zero-force contacts): the trial's index of its last sample, the relaxation path's memory, its
-    blocks' relaxation.contact_grams (None before the first call), and the kernels' states of
+    blocks' relaxation.contact_grams (made with the carry), and the kernels' states of
     certify.certify_open and basins.track_basins (None before their first call)."""
 
     last: int = -2
