@@ -15,6 +15,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import import_module
 from typing import Any, ClassVar
 
@@ -39,6 +40,12 @@ class Method(ABC):
     columns: ClassVar[tuple[Column, ...]] = ()
     #: whether the method decomposes wrenches (:meth:`solve_wrench`); others take point contacts only
     wrenches: ClassVar[bool] = False
+
+    @cached_property
+    def column_defaults(self) -> dict[str, tuple[Any, type]]:
+        """Each declared column's (missing value, dtype) by name, looked up once per method (every
+        decompose call fills them)."""
+        return {c.name: (c.missing, c.dtype) for c in self.columns}
 
     def check(self, n_contacts: int, dims: int) -> None:
         """Raise MethodError if this method cannot handle the problem shape at all."""
@@ -188,12 +195,12 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                           fix=f"its options are: {', '.join(impl.defaults) or 'none'}.")
     opts = {**impl.defaults, **options}
     s = f.shape[0]
-    valid = np.all(np.isfinite(f), axis=(1, 2))
+    valid = np.isfinite(f).all(axis=(1, 2))
     if tau is not None:
-        valid &= np.all(np.isfinite(tau), axis=(1, 2))
-    index = np.flatnonzero(valid)
+        valid &= np.isfinite(tau).all(axis=(1, 2))
+    index = valid.nonzero()[0]
     restart = np.ones(index.size, dtype=bool)
-    restart[1:] = np.diff(index) > 1
+    restart[1:] = index[1:] - index[:-1] > 1
     extra: dict[str, Any] = {}
     if carry is not None:
         if index.size:
@@ -204,45 +211,44 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
         if carry.state is not None:
             extra["state"] = carry.state
 
-    status = np.full(s, MISSING, dtype=object)
-    fc = np.full(f.shape, np.nan)
-    tauc = None if tau is None else np.full(tau.shape, np.nan)
-    iterations = np.zeros(s, dtype=np.int64)
-    solve_us = np.zeros(s)
-    diagnostics = {c.name: c.empty(s) for c in impl.columns}
+    out, solve_us = None, None
     if index.size:
         start = time.perf_counter()
         if tau is None:
             out = impl.solve(f[index], r, restart, **extra, **opts)
         else:
             out = impl.solve_wrench(f[index], tau[index], r, contacts, restart, **extra, **opts)
-            tauc[index] = out.compensating_torques
         elapsed_us = (time.perf_counter() - start) * 1e6
-        status[index] = out.status
-        fc[index] = out.compensating
-        if out.iterations is not None:
-            iterations[index] = out.iterations
-        solve_us[index] = out.solve_us if out.solve_us is not None else elapsed_us / index.size
-        for key, values in out.diagnostics.items():
-            if key not in diagnostics:   # kept in memory only: missing by its dtype
-                diagnostics[key] = np.full(s, _missing_of(values.dtype), dtype=values.dtype)
-            diagnostics[key][index] = values
+        solve_us = out.solve_us if out.solve_us is not None else np.full(index.size, elapsed_us / index.size)
+    status = _rows(None if out is None else out.status, index, s, MISSING, object)
+    fc = _rows(None if out is None else out.compensating, index, f.shape, np.nan, float)
+    tauc = None if tau is None else _rows(None if out is None else out.compensating_torques, index, tau.shape,
+                                          np.nan, float)
+    iterations = _rows(None if out is None else out.iterations, index, s, 0, np.int64)
+    solve_us = _rows(solve_us, index, s, 0.0, float)
+    found = {} if out is None else out.diagnostics
+    declared = impl.column_defaults
+    diagnostics = {name: _rows(found.get(name), index, s, *declared[name]) for name in declared}
+    for key, values in found.items():
+        if key not in diagnostics:   # kept in memory only: missing by its dtype
+            diagnostics[key] = _rows(values, index, s, _missing_of(values.dtype), values.dtype)
     # a solution that is not finite is no solution: the sample failed, the others stand
-    finite = np.all(np.isfinite(fc), axis=(1, 2))
+    finite = np.isfinite(fc).all(axis=(1, 2))
     if tauc is not None:
-        finite &= np.all(np.isfinite(tauc), axis=(1, 2))
-    status[(status == OK) & ~finite] = FAILED
-    ok = status == OK
-    missing = {c.name: c.missing for c in impl.columns}
+        finite &= np.isfinite(tauc).all(axis=(1, 2))
+    ok = status == OK.value   # the plain string: an enum operand costs numpy a conversion per call
+    status[ok & ~finite] = FAILED
+    ok &= finite
+    failed = ~ok
     for key, values in diagnostics.items():   # a failed sample certifies nothing
-        values[~ok] = missing.get(key, _missing_of(values.dtype))
-    fc[~ok] = np.nan
+        values[failed] = declared[key][0] if key in declared else _missing_of(values.dtype)
+    fc[failed] = np.nan
     fm = f - fc
     if tau is None:
         objective, violation = _squares(f, fc, fm, ok)
         wrenches: dict[str, Any] = {}
     else:
-        tauc[~ok] = np.nan
+        tauc[failed] = np.nan
         taum = tau - tauc
         objective, violation = _squares(contacts.metric(f, tau), contacts.metric(fc, tauc),
                                         contacts.metric(fm, taum), ok)
@@ -252,6 +258,17 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
                          status=status, objective=objective, bound_violation=violation,
                          iterations=iterations, solve_us=solve_us, diagnostics=diagnostics,
                          options=opts, **wrenches)
+
+
+def _rows(values: Any, index: np.ndarray, shape: int | tuple[int, ...], fill: Any, dtype: Any) -> np.ndarray:
+    """A method's rows (K, ...) for the samples ``index`` as the results' rows ``shape`` (S, ...),
+    ``fill`` where the method saw no sample (or where values is None): always a new array."""
+    if values is not None and index.size == (shape if isinstance(shape, int) else shape[0]):
+        return np.array(values, dtype=dtype)   # every sample decomposed: nothing to fill
+    rows = np.full(shape, fill, dtype=dtype)
+    if values is not None:
+        rows[index] = values
+    return rows
 
 
 def _checked_torques(impl: Method, f: np.ndarray, torques: np.ndarray | None, r: np.ndarray,
@@ -280,13 +297,15 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
     then scaled back: beyond ~1e154 N the squares are inf instead of NaN (inf - inf), and the
     user sees no overflow warnings.
     """
-    largest = np.max(np.abs(np.where(np.isfinite(f), f, 0.0)), axis=(1, 2))
+    largest = np.abs(f).max(axis=(1, 2))   # NaN where a reading is missing: such rows are not ok
     exponent = np.frexp(largest)[1] - 1             # 2**exponent <= largest < 2**(exponent + 1)
     unit = np.ldexp(1.0, exponent)[:, None, None]
+    twice = 2 * exponent
     with np.errstate(over="ignore", invalid="ignore"):
         fs, fcs, fms = f / unit, fc / unit, fm / unit
-        objective = np.ldexp(np.sum(fcs**2, axis=(1, 2)), 2 * exponent)
-        violation = np.ldexp(np.max(np.sum(fcs**2 + fms**2 - fs**2, axis=2), axis=1), 2 * exponent)
+        square = fcs**2
+        objective = np.ldexp(square.sum(axis=(1, 2)), twice)
+        violation = np.ldexp((square + fms**2 - fs**2).sum(axis=2).max(axis=1), twice)
     return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 

@@ -13,10 +13,11 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..grasp import null_space_basis
+from ..grasp import layout_basis
 from ..model import Decomposition
+from .compiled import kernel, prepare, warm_up_arguments
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
-from .relaxation import RelaxationResult, shor_bound, zero_bound
+from .relaxation import RelaxationResult, contact_grams, shor_bound, zero_bound
 
 #: node relaxations per open sample at most (docs/design.md, section 6.5)
 BRANCH_NODES = 2000
@@ -79,12 +80,13 @@ SOLVERS: dict[str, Callable[[Group, RelaxationResult, np.ndarray], Proposal]] = 
 @dataclass
 class GroupCarry:
     """What the solver carries from one call to the next for the samples of one group (one set of
-    zero-force contacts): the trial's index of its last sample, the relaxation path's memory, and
-    the kernels' states of certify.certify_open and basins.track_basins (None before their first
-    call)."""
+    zero-force contacts): the trial's index of its last sample, the relaxation path's memory, its
+    blocks' relaxation.contact_grams (made with the carry), and the kernels' states of
+    certify.certify_open and basins.track_basins (None before their first call)."""
 
     last: int = -2
     relaxation: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    grams: tuple[np.ndarray, np.ndarray] | None = None
     certify: Any = None
     basins: Any = None
 
@@ -105,7 +107,6 @@ class SolverState:
     def warm_up() -> None:
         """Compile (or load from numba's cache) the entry kernels' stepping variants (with their
         state) now, so that no sample's time includes it: the engine's warm-up calls with a state."""
-        from .compiled import kernel, warm_up_arguments
         from .kernels.basins import basin_state
         from .kernels.certify import open_state
 
@@ -149,8 +150,6 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     seconds : float
         Time taken [s].
     """
-    from .compiled import kernel
-
     certify_open = kernel("certify_open")   # loaded (or compiled) outside the timing
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
@@ -176,12 +175,6 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     return spent, kkt, time.perf_counter() - start
 
 
-def _pattern(group: Group) -> bytes:
-    """A group's key from call to call: which contacts it holds at zero force (problem.split_groups
-    sets exactly those to 0)."""
-    return np.all(group.forces[0] == 0.0, axis=1).tobytes()
-
-
 def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.ndarray,
                solver: str = "batch", branch_nodes: int = BRANCH_NODES,
                state: SolverState | None = None, basis: np.ndarray | None = None) -> Decomposition:
@@ -195,8 +188,6 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     contacts that transmit torques, forces are the metric coordinates (S, N, D) and basis their
     null-space basis (problem.split_groups); the results are then in the same coordinates
     (compensating (S, N, D), bounds in the metric)."""
-    from .compiled import kernel, prepare
-
     if state is None or state.basis is None:
         # compiling or loading the kernels is not part of any sample's time; certify_open only
         # where a sample needs it (on a cold cache it compiles meanwhile in a process of its own)
@@ -223,22 +214,30 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     wrench = basis is not None
     if state is not None:
         if state.basis is None:
-            state.basis = null_space_basis(contact_positions) if basis is None else basis
+            state.basis = layout_basis(contact_positions) if basis is None else basis
         basis = state.basis
     for group in split_groups(forces, contact_positions, basis):
         if group.basis.shape[1] == 0:
             continue  # no compensating force is possible (e.g. every force zero): f_c = 0, bound 0
-        # a wrench group's root memory has room for its last multipliers: a warm first sample
-        # polishes from them, as it would in one call (kernels/shor.py, shor_path)
-        carried = None if state is None else state.groups.setdefault(
-            _pattern(group), GroupCarry(relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2)))
+        carried = None
+        if state is not None:
+            key = group.zero.tobytes()   # a group's key from call to call
+            carried = state.groups.get(key)
+            if carried is None:
+                # a wrench group's root memory has room for its last multipliers: a warm first
+                # sample polishes from them, as it would in one call (kernels/shor.py, shor_path)
+                carried = state.groups[key] = GroupCarry(
+                    relaxation=np.zeros(2 + group.blocks.shape[0] if wrench else 2),
+                    grams=contact_grams(group.blocks))
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
-        follows = np.concatenate(([first], np.diff(group.index) == 1))
+        follows = np.empty(group.index.size, dtype=bool)
+        follows[0], follows[1:] = first, group.index[1:] - group.index[:-1] == 1
         group_restart = restart[group.index] | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
-                                memory=None if carried is None else carried.relaxation, warm=wrench)
+                                memory=None if carried is None else carried.relaxation, warm=wrench,
+                                grams=None if carried is None else carried.grams)
         shared = (time.perf_counter() - start) / group.index.size
         proposal = propose(group, relaxation, group_restart)
         if proposal.z is relaxation.candidate:
@@ -248,12 +247,12 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             z = np.where(ok[:, None], ray_to_boundary(group.blocks, group.forces, np.where(ok[:, None], proposal.z, 0.0)),
                          0.0)
             # the relaxation's candidate is feasible too: never return less than it
-            better = np.sum(relaxation.candidate**2, axis=1) > np.sum(z**2, axis=1)
+            better = (relaxation.candidate**2).sum(axis=1) > (z**2).sum(axis=1)
             z[better] = relaxation.candidate[better]
         seconds = proposal.seconds + shared
         bound = relaxation.upper_bound.copy()
-        gaps = relative_gap(bound, np.sum(z**2, axis=1))
-        open_index = np.flatnonzero(gaps > CERTIFIED_GAP)
+        gaps = relative_gap(bound, (z**2).sum(axis=1))
+        open_index = (gaps > CERTIFIED_GAP).nonzero()[0]
         exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
         if open_index.size and branch_nodes > 0:
             spent, kkt, taken = certify_group(group, open_index, group_restart, z, bound, relaxation, branch_nodes,
@@ -268,7 +267,8 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         if carried is None and not wrench:
             second, jumped = track_basins(group.blocks, group.forces, z, group_restart, exact)
         else:
-            from .kernels.basins import basin_state
+            if carried is None or carried.basins is None:
+                from .kernels.basins import basin_state   # numba: imported where a state is first made
 
             if carried is None:
                 basins = basin_state(group.blocks.shape[2], wrench)     # a fresh state: as None, with the flag
@@ -280,17 +280,16 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
             if carried is not None:
                 carried.last = state.samples + int(group.index[-1])
         seconds += (time.perf_counter() - start) / group.index.size
-        value = np.sum(z**2, axis=1)
+        reached = (z**2).sum(axis=1)
+        # beyond ~1e154 N the values in N^2 are inf (and 0 stays 0); a margin of f_c = 0 is NaN
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
             runner_up[group.index] = second * group.scale * group.scale
-            margin[group.index] = np.where(value > 0, (value - second) / value, np.nan)
+            margin[group.index] = np.where(reached > 0, (reached - second) / reached, np.nan)
+            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         switch[group.index] = jumped
         compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
         iterations[group.index] = proposal.iterations
         solve_us[group.index] = seconds * 1e6
-        reached = np.sum(z**2, axis=1)
-        with np.errstate(over="ignore"):  # beyond ~1e154 N the bound in N^2 is inf (and 0 stays 0)
-            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
         gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
         # a bound below a feasible point means a numerical breakdown: never a certificate

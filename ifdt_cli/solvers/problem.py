@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..grasp import contact_blocks, null_space_basis
+from ..grasp import contact_blocks, layout_basis
 
 #: contact forces below this fraction of the sample's largest are treated as exactly zero
 ZERO_FORCE = 1e-12
@@ -36,6 +36,7 @@ class Group:
 
     index: (S,) positions of these samples in the batch. blocks: (N, d, m) A_i.
     forces: (S, N, d) normalised forces (largest contact force 1). scale: (S,) [N] the divisor.
+    zero: (N,) bool, the contacts held at zero force (their forces are exactly 0).
     """
 
     index: np.ndarray
@@ -43,29 +44,33 @@ class Group:
     blocks: np.ndarray
     forces: np.ndarray
     scale: np.ndarray
+    zero: np.ndarray
 
 
 def contact_norms(forces: np.ndarray) -> np.ndarray:
     """|f_i| per sample and contact, (S, N) [N], without overflow or underflow in the squares
     (a plain norm is inf for components above ~1e154 N and 0 below ~1e-162 N)."""
-    big = np.max(np.abs(forces), axis=2)
+    big = np.abs(forces).max(axis=2)
     safe = np.where(big > 0, big, 1.0)
     with np.errstate(over="ignore"):  # inf only for a norm beyond the float range (~1.8e308 N)
-        return big * np.linalg.norm(forces / safe[:, :, None], axis=2)
+        unit = forces / safe[:, :, None]
+        return big * np.sqrt((unit * unit).sum(axis=2))   # np.linalg.norm's own sum, without its checks
 
 
 def force_scale(forces: np.ndarray, norms: np.ndarray | None = None) -> np.ndarray:
     """Largest contact force magnitude per sample, (S,) [N]; 1 where all forces are zero, the
     largest component where that magnitude is beyond the float range. norms: contact_norms of
     the forces, where known already."""
-    scale = np.max(contact_norms(forces) if norms is None else norms, axis=1)
-    scale = np.where(np.isfinite(scale), scale, np.max(np.abs(forces), axis=(1, 2)))
+    scale = (contact_norms(forces) if norms is None else norms).max(axis=1)
+    finite = np.isfinite(scale)
+    if not finite.all():
+        scale = np.where(finite, scale, np.abs(forces).max(axis=(1, 2)))
     return np.where(scale > 0, scale, 1.0)
 
 
 def reduced_basis(basis: np.ndarray, dims: int, zero_contacts: np.ndarray) -> np.ndarray:
     """Orthonormal basis of the null-space vectors whose blocks vanish at the given contacts."""
-    if not np.any(zero_contacts):
+    if not zero_contacts.any():
         return basis
     blocks = contact_blocks(basis, dims)
     constraint = blocks[zero_contacts].reshape(-1, basis.shape[1])
@@ -88,7 +93,7 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray,
     """
     dims = forces.shape[2]
     if basis is None:
-        basis = null_space_basis(contact_positions)
+        basis = layout_basis(contact_positions)
     norms = contact_norms(forces)
     scale = force_scale(forces, norms)
     normalised = forces / scale[:, None, None]
@@ -96,14 +101,16 @@ def split_groups(forces: np.ndarray, contact_positions: np.ndarray,
     if zero.any():
         normalised = np.where(zero[:, :, None], 0.0, normalised)
         patterns, inverse = np.unique(zero, axis=0, return_inverse=True)
+        indices = [np.flatnonzero(inverse.ravel() == k) for k in range(len(patterns))]
     else:   # the usual batch: one group (np.unique alone costs a single-sample call ~10% of its time)
-        patterns, inverse = zero[:1], np.zeros(zero.shape[0], dtype=np.int64)
+        patterns, indices = zero[:1], [np.arange(zero.shape[0])]
     groups = []
-    for k, pattern in enumerate(patterns):
-        index = np.flatnonzero(inverse.ravel() == k)
+    for pattern, index in zip(patterns, indices):
         b = reduced_basis(basis, dims, pattern)
+        every = index.size == scale.size   # the group is the batch: its arrays as they are (C order for the kernels)
         groups.append(Group(index=index, basis=b, blocks=contact_blocks(b, dims),
-                            forces=normalised[index], scale=scale[index]))
+                            forces=np.ascontiguousarray(normalised) if every else normalised[index],
+                            scale=scale if every else scale[index], zero=pattern))
     return groups
 
 
@@ -114,14 +121,14 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
     those has f_i . A_i u < 0 (docs/design.md, section 6.2). The set is convex and contains 0, so the result
     is feasible and at least as good as z whenever z is feasible. Shape (S, m).
     """
-    length = np.linalg.norm(z, axis=1)
+    length = np.sqrt((z * z).sum(axis=1))
     u = z / np.where(length > 0, length, 1.0)[:, None]
     x = np.einsum("ndm,sm->snd", blocks, u)
-    quad = np.sum(x * x, axis=2)
-    lin = np.sum(forces * x, axis=2)
+    quad = (x * x).sum(axis=2)
+    lin = (forces * x).sum(axis=2)
     counts = quad > 1e-24
     ratio = np.where(counts, lin / np.where(counts, quad, 1.0), np.inf)
-    t = np.min(ratio, axis=1)
+    t = ratio.min(axis=1)
     t = np.where(np.isfinite(t) & (t > 0) & (length > 0), t, 0.0)
     return t[:, None] * u
 
@@ -129,5 +136,8 @@ def ray_to_boundary(blocks: np.ndarray, forces: np.ndarray, z: np.ndarray) -> np
 def relative_gap(upper_bound: np.ndarray, objective: np.ndarray, scale: np.ndarray | float = 1.0) -> np.ndarray:
     """(upper_bound - objective) / max(upper_bound, tiny), clipped at 0; scale [N] is the largest
     contact force (1 for normalised samples)."""
-    tiny = TINY_BOUND * np.asarray(scale, dtype=float) ** 2
-    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, np.maximum(tiny, 1e-300))
+    if isinstance(scale, float):   # the same doubles as below, without two array operations
+        floor = max(TINY_BOUND * (scale * scale), 1e-300)
+    else:
+        floor = np.maximum(TINY_BOUND * np.asarray(scale, dtype=float) ** 2, 1e-300)
+    return np.maximum(upper_bound - objective, 0.0) / np.maximum(upper_bound, floor)
