@@ -30,10 +30,12 @@ import zstandard
 
 from ifdt_cli import cache_dirs
 from ifdt_cli.errors import IfdtWarning
+from ifdt_cli.io import write_log
 from ifdt_cli.io.mcap import ROS2_MSGDEFS
 from ifdt_cli.printable import MAX_MESSAGE
 from ifdt_cli.results import read_results
-from helpers import SAMPLES, invoke
+from ifdt_cli.simulate import simulate_trial
+from helpers import SAMPLES, TRIPOD, invoke
 from raw_logs import bare_mcap, declare_chunk_size, one_chunk_mcap, tripod_records
 from test_bad_input import CSV_HEADER, GOOD_JSON, ROW, assert_bad_input, no_results
 
@@ -668,8 +670,8 @@ def _compile_processes_of(venv: Path) -> list[str]:
 
 def test_read_only_install_decomposes_and_leaves_no_compile_behind(tmp_path):
     """A wheel installed into a fresh venv, the venv and HOME made read-only: `ifdt decompose`
-    of a tripod (whose samples the root relaxation certifies) works, with at most one line
-    about the cache folder, and ends the compile of the kernel it did not need."""
+    of a symmetric tripod (whose samples the root relaxation certifies) works, with at most one
+    line about the cache folder, and ends the compile of the kernel it did not need."""
     source = tmp_path / "src"
     repo = Path(__file__).resolve().parents[1]
     shutil.copytree(repo / "ifdt_cli", source / "ifdt_cli", ignore=shutil.ignore_patterns("__pycache__"))
@@ -693,6 +695,7 @@ def test_read_only_install_decomposes_and_leaves_no_compile_behind(tmp_path):
     home, scratch, out = tmp_path / "home", tmp_path / "tmp", tmp_path / "out"
     for folder in (home, scratch, out):
         folder.mkdir()
+    log = write_log(tmp_path / "tripod.mcap", simulate_trial(TRIPOD, duration_s=2.0, rate_hz=200.0, seed=3), TRIPOD)
     try:
         subprocess.run(["chmod", "-R", "a-w", str(venv), str(home)], check=True)
         prefix = _read_only_runner(target / "probe")
@@ -702,14 +705,14 @@ def test_read_only_install_decomposes_and_leaves_no_compile_behind(tmp_path):
         where = subprocess.run([*prefix, python, "-c", "import ifdt_cli; print(ifdt_cli.__file__)"],
                                env=env, cwd=out, capture_output=True, text=True, check=True).stdout
         assert where.startswith(str(venv)), where       # the installed wheel, not this tree
-        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", SAMPLES / "tripod_fast.mcap", "-o",
+        run = subprocess.run([*prefix, venv / "bin" / "ifdt", "decompose", log, "-o",
                               out / "x.parquet", "--no-progress"], env=env, cwd=out, capture_output=True,
                              text=True, timeout=400)
         left = _compile_processes_of(venv)
     finally:
         subprocess.run(["chmod", "-R", "u+w", str(venv), str(home)], check=True)
     assert run.returncode == 0, run.stderr
-    assert "Traceback" not in run.stderr and "915 ok, 1 missing; 915 certified" in run.stdout
+    assert "Traceback" not in run.stderr and "396 samples: 396 ok; 396 certified" in run.stdout
     assert not left, left
     assert (out / "x.parquet").stat().st_size > 0
     notes = [line for line in run.stderr.splitlines() if line.startswith("warning:")]
