@@ -24,17 +24,22 @@ KERNEL_DEPENDENCIES := $(shell grep -oE '"(numpy|numba)[^"]*"' pyproject.toml | 
 install: $(STAMP)
 
 # the solver's kernels need only numpy and numba: installed first, they compile into numba's
-# cache (for the first run) while pip installs the rest
-$(STAMP): pyproject.toml ifdt_cli/version.py | $(KERNEL_STAMP)
+# cache (for the first run) while pip installs the rest, $(1): the package with its extras
+define install_beside_the_kernels
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) $(foreach dependency,$(KERNEL_DEPENDENCIES),'$(dependency)')
 	$(BIN)/python -m ifdt_cli.solvers.compiled & compiling=$$!; \
-	$(PIP) -e . || { kill $$compiling; exit 1; }; wait $$compiling || true
+	$(PIP) -e $(1) || { kill $$compiling; exit 1; }; wait $$compiling || true
+endef
+
+$(STAMP): pyproject.toml ifdt_cli/version.py | $(KERNEL_STAMP)
+	$(call install_beside_the_kernels,.)
 	touch $(STAMP)
 
-$(TEST_STAMP): $(STAMP)
-	$(PIP) -e '.[test]'
-	touch $(TEST_STAMP)
+# the test extra in the same pass: its pip too runs beside the compile
+$(TEST_STAMP): pyproject.toml ifdt_cli/version.py | $(KERNEL_STAMP)
+	$(call install_beside_the_kernels,'.[test]')
+	touch $(STAMP) $(TEST_STAMP)
 
 $(ANCHORS_STAMP): $(STAMP)
 	$(PIP) -e '.[anchors]'

@@ -12,6 +12,11 @@ from typer.testing import CliRunner, Result
 from ifdt_cli.cli import app
 from ifdt_cli.layout import load_layout
 
+#: the first line of a child process that the tests send Ctrl-C: a shell's background job starts
+#: with SIGINT ignored, which `ifdt` keeps as it keeps nohup's, so the child takes it back first
+CTRL_C_TAKEN = "import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+#: `ifdt` in a child process (``python -c CLI_CHILD ARGS``) that Ctrl-C reaches
+CLI_CHILD = CTRL_C_TAKEN + "from ifdt_cli.cli import main; main()"
 #: the bundled sample logs (MCAP and CSV) with their sidecar layouts
 SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"
 TRIPOD = load_layout("tripod-120")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from helpers import CLI_CHILD
 from ifdt_cli.live.messages import lines_in_time_order
 
 LAYOUT = "dyad-120-60-120-60"
@@ -26,7 +27,7 @@ SAME = ["sample", "t", "t_ns", "method", "contact", "f_x", "f_y", "f_z", "fc_x",
 def start(tmp_path: Path, *args: str, stdin=subprocess.DEVNULL, env=None, layout: str = LAYOUT,
           output: str = "live.parquet") -> subprocess.Popen:
     """`ifdt stream --layout layout -o tmp_path/output --format json ARGS` started."""
-    command = [sys.executable, "-c", "from ifdt_cli.cli import main; main()", "stream", "--layout", layout,
+    command = [sys.executable, "-c", CLI_CHILD, "stream", "--layout", layout,
                "-o", str(tmp_path / output), "--format", "json", *args]
     return subprocess.Popen(command, stdin=stdin, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env={**os.environ, **(env or {})})

@@ -40,7 +40,7 @@ from ifdt_cli.simulate import simulate_trial
 from ifdt_cli.solvers.ipopt import LocalSolution
 from ifdt_cli.io import write_log
 
-from helpers import SAMPLES, TRIPOD, invoke
+from helpers import CTRL_C_TAKEN, SAMPLES, TRIPOD, invoke
 
 STATUS_LINE = re.compile(r"(\d+) samples: ((?:\d+ (?:ok|empty|failed|missing)(?:, )?)+)")
 
@@ -371,7 +371,7 @@ def test_input_output_error_while_writing_a_row_group(tmp_path, sim, monkeypatch
     assert out.read_bytes() == b"the earlier file" and no_temporaries(tmp_path)
 
 
-CHILD = """
+CHILD = CTRL_C_TAKEN + """
 import pathlib, sys, time
 flag = pathlib.Path(sys.argv[1])
 where = sys.argv[2]
@@ -444,7 +444,7 @@ def test_kill_during_the_write_leaves_nothing_under_the_final_name(tmp_path, sim
         out.unlink()
 
 
-SIGNALLED_CHILD = """
+SIGNALLED_CHILD = CTRL_C_TAKEN + """
 import pathlib, sys, time
 import ifdt_cli.pipeline as pipeline
 import ifdt_cli.results as results
