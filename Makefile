@@ -1,8 +1,8 @@
 # Everything a fresh machine needs: `make demo` and `make test` install into .venv themselves.
 # `make install` (and so demo, bench, ...) installs the runtime dependencies only; `make test`
-# adds the test extra (pytest, hypothesis, dask, ruff, the Foxglove SDK) and runs the linter
-# before the tests; `make bench` adds the foxglove extra (MCAP results), `make bench-anchors`
-# the anchors extra (pyscipopt, gurobipy). The solver's kernels compile into numba's cache while
+# adds the test extra (pytest, pytest-xdist, hypothesis, dask, ruff, the Foxglove SDK) and
+# runs the linter before the tests; `make bench` adds the foxglove extra (MCAP results), `make
+# bench-anchors` the anchors extra (pyscipopt, gurobipy). The solver's kernels compile into numba's cache while
 # pip installs (else on their first use); `make clean-cache` drops that cache.
 PYTHON ?= python3
 VENV := .venv
@@ -63,8 +63,9 @@ clean-cache:
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check .
 
+# one test process per core: most tests are one-threaded (see docs/performance.md, "Start-up")
 test: lint $(KERNEL_STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto
 
 demo: install $(KERNEL_STAMP)
 	$(BIN)/python scripts/demo.py
