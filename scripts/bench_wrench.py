@@ -147,7 +147,7 @@ def main() -> None:
     from rich.table import Table
 
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. the previous main)")
+    parser.add_argument("--baseline", help="git revision to measure beside this tree (e.g. the last release)")
     parser.add_argument("--duration", type=float, default=60.0, help="seconds of each simulated trial (1 kHz)")
     parser.add_argument("--configurations", type=int, default=600)
     parser.add_argument("--quick", action="store_true", help="10 s trials and 100 configurations")
