@@ -85,10 +85,11 @@ def _run_logs(paths: list[Path], layout: str | None, method: str, target: Target
               options: dict[str, Any], jobs: int | None, dask_scheduler: str | None, reporter,
               max_chunk_mb: int, mcap: bool, parent_frame: str, length: float | None = None) -> list:
     """Decompose the logs; a RunSummary or a Failure per log, in order."""
-    from .parallel import default_jobs, local_executor, run_batch, run_on_dask, threads_per_log
+    from .machine import usable_cores
+    from .parallel import local_executor, run_batch, run_on_dask, threads_per_log
     from .pipeline import RunPlan
 
-    jobs = jobs or default_jobs()
+    jobs = jobs or usable_cores()
     plan = RunPlan(method=method, layout=layout, options=options, rate_hz=rate, output_dir=target.folder,
                    max_chunk_bytes=max_chunk_mb * MIB, threads=1 if dask_scheduler else threads_per_log(jobs, len(paths)),
                    mcap=mcap, parent_frame=parent_frame, length_m=length)
@@ -287,7 +288,7 @@ def compare(
       ifdt compare sample_logs/tripod_fast.mcap --methods vl,yn,ifdt -o out/
     """
     from .compare import compare_document, run_compare
-    from .parallel import default_jobs
+    from .machine import usable_cores
     from .progress import RunClock, progress_bar
 
     state = invocation(ctx)
@@ -302,7 +303,7 @@ def compare(
         run = run_compare(log, layout, names if methods else None, target.folder, rate,
                           {"mu": mu, "solver": solver.value if solver else None}, figure=plot,
                           progress=reporter, on_total=reporter.set_total, output=target.file,
-                          max_chunk_bytes=max_chunk_mb * MIB, threads=jobs or default_jobs(), mcap=mcap,
+                          max_chunk_bytes=max_chunk_mb * MIB, threads=jobs or usable_cores(), mcap=mcap,
                           parent_frame=parent_frame, length_m=length)
     _print_document(state, compare_document(run.summaries, title=run.source.name), fmt)
     state.note(f"wrote {run.output}")

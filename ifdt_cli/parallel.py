@@ -250,12 +250,3 @@ def run_on_dask(scheduler: str, logs: list[Path], plan: RunPlan, *, outputs: lis
         return run_batch(absolute, plan, client.get_executor(), outputs=targets, progress=progress)
     finally:
         client.close()
-
-
-def default_jobs() -> int:
-    """The number of cores this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-

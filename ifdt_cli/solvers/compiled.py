@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import atexit
 import importlib
-import os
 import subprocess
 import sys
 import threading
@@ -115,13 +114,16 @@ def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
     with _lock:
         others = [name for name in ENTRIES if name not in _loaded and name not in _workers and name != current]
         todo = [current, *others]
-        if others and not _workers:
+        if others:
+            atexit.unregister(end_workers)   # registered once however often this runs
             atexit.register(end_workers)
         for name in others:
             _workers[name] = subprocess.Popen([sys.executable, "-m", __name__, name], stdin=subprocess.DEVNULL,
                                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     if say is not None:
-        cores = min(len(todo), max(_cores(), 1))
+        from ..machine import usable_cores
+
+        cores = min(len(todo), usable_cores())
         estimate = shared_finish([COMPILE_SECONDS[name] for name in todo], cores)
         say(f"compiling the solver for this machine (first run only, about {estimate:.0f} s on {cores} "
             f"core{'s' if cores > 1 else ''}): " + ", ".join(PURPOSE[name] for name in todo))
@@ -147,13 +149,6 @@ def shared_finish(seconds: list[float], cores: int) -> float:
         now += left[0] / rate
         left = [work - left[0] for work in left[1:]]
     return now
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:   # not on Linux
-        return os.cpu_count() or 1
 
 
 def main(names: list[str]) -> int:
