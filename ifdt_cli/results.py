@@ -146,11 +146,11 @@ def result_batch(decomposition: Decomposition, t_ns: np.ndarray, pad_ids: list[i
         "contact": _column(np.tile(np.asarray(pad_ids, dtype=np.int64), s)),
     }
     positions = np.asarray(contact_positions, float)
+    # contacts that transmit no torques (point contacts): see _torques
+    torques = dict(zip((v.field for v in TORQUE_VECTORS), _torques(d)))
     for vector in VECTORS:
         values = np.broadcast_to(positions, (s, n, positions.shape[-1])) if vector.field == "contact_positions" \
-            else getattr(d, vector.field)
-        if values is None:   # contacts that transmit no torques (point contacts): see _torques
-            values = dict(zip(("torques", "compensating_torques", "manipulating_torques"), _torques(d)))[vector.field]
+            else torques.get(vector.field, getattr(d, vector.field))
         flat = _pad3(values).reshape(s * n, 3)
         for k, column in enumerate(vector.columns):
             columns[column.name] = _column(flat[:, k], pa.float64())
