@@ -150,7 +150,8 @@ class OnlineDecomposer:
         from .pipeline import CHUNK, method_options
 
         self.layout = as_layout(layout)
-        self.method = get_method(method).name
+        chosen = get_method(method)
+        self.method = chosen.name
         self.options = method_options(self.method, self.layout, options, strict=True)
         self.chunk = CHUNK if chunk is None else chunk
         self.length_m = length_m
@@ -159,7 +160,7 @@ class OnlineDecomposer:
         self._positions = self.layout.contact_positions
         # where contacts transmit torques, the contact models and the wrench metric (as decompose's)
         self._contacts = self.layout.contacts(length_m) if self.layout.reads_torques else None
-        self._carry = Carry(state=get_method(self.method).new_state())   # loads what the method needs now
+        self._carry = Carry(state=chosen.new_state())   # loads what the method needs now
 
     def push(self, pad_id: int, t_ns: int, reading: Iterable[float]) -> list[Step]:
         """One reading of one pad [N, N m, pad frame] at t_ns [ns]: the samples it completed, decomposed."""
