@@ -30,18 +30,12 @@ def grasp_matrix(contact_positions: np.ndarray) -> np.ndarray:
     w = np.zeros((6, 3 * n))
     force = w[0:3].reshape(3, n, 3)
     force[0, :, 0] = force[1, :, 1] = force[2, :, 2] = 1.0
-    torque = w[3:6].reshape(3, n, 3)  # torque[:, i] is skew(r_i)
+    torque = w[3:6].reshape(3, n, 3)  # torque[:, i] is r_i's cross-product matrix
     x, y, z = r.T
     torque[0, :, 1], torque[0, :, 2] = -z, y
     torque[1, :, 0], torque[1, :, 2] = z, -x
     torque[2, :, 0], torque[2, :, 1] = -y, x
     return w
-
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """Cross-product matrix: skew(a) @ b == a x b."""
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def normalised_positions(contact_positions: np.ndarray) -> tuple[np.ndarray, float]:
