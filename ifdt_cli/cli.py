@@ -60,8 +60,18 @@ MaxChunkOption = Annotated[int, typer.Option(
     "--max-chunk-mb", min=1, metavar="MIB",
     help="Refuse an MCAP chunk that declares more than this many MiB uncompressed (a chunk is read whole; "
          "none is decompressed past what it declares).")]
+def _parent_frame(value: str) -> str:
+    from .foxglove_scene import OBJECT_FRAME   # its own name would make it its own parent
+
+    if not value.strip() or value == OBJECT_FRAME:
+        raise typer.BadParameter(f"{value!r} is not a frame to place the object frame in: give a frame id "
+                                 "such as world (the default) or the name of your recording's fixed frame.")
+    return value
+
+
 ParentFrameOption = Annotated[str, typer.Option(
-    "--parent-frame", metavar="FRAME", help="In MCAP results, the frame the object frame is placed in.")]
+    "--parent-frame", metavar="FRAME", callback=_parent_frame,
+    help="In MCAP results, the frame the object frame is placed in.")]
 OUTPUT_RULE = "A file for one input, a folder for several (an existing folder, or a new name without a suffix, " \
               "is a folder; it is created)."
 

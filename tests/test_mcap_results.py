@@ -22,7 +22,7 @@ from ifdt_cli.layout import layout_to_yaml
 from ifdt_cli.model import Stream
 from ifdt_cli.results import read_results
 from ifdt_cli.simulate import simulate_trial
-from helpers import DYAD, TRIPOD, invoke
+from helpers import DYAD, SAMPLES, TRIPOD, invoke
 
 VECTORS = {"f": "f", "fm": "manipulating", "fc": "compensating"}
 PROTOBUF = DecoderFactory()
@@ -367,3 +367,10 @@ def test_a_folder_run_twice_skips_its_own_mcap_results(logs, tmp_path):
         result = invoke("decompose", folder, "--mcap", "--method", "vl", "--no-progress")
         assert result.exit_code == 0, result.output
     assert sorted(p.name for p in folder.iterdir()) == ["dyad.ifdt.mcap", "dyad.mcap"]
+
+
+def test_a_parent_frame_that_is_no_frame_is_refused_before_any_work(tmp_path):
+    for bad in ("", " ", "object"):
+        result = invoke("decompose", str(SAMPLES / "dyad.mcap"), "-o", str(tmp_path / "x.mcap"), "--parent-frame", bad)
+        assert result.exit_code == 2 and "--parent-frame" in result.output and "world" in result.output
+        assert not (tmp_path / "x.mcap").exists()
