@@ -194,6 +194,9 @@ def decompose(
     if plot and target.file is not None and target.file.suffix.lower() == ".png":
         raise OutputError("the figure (<result>.png) would replace the result itself", source=str(target.file),
                           fix="give -o a .parquet name; the figure is written beside it.")
+    if mcap and target.file is not None and target.file.suffix.lower() != ".mcap":
+        raise OutputError("--mcap writes MCAP results, and -o names another kind of file", source=str(target.file),
+                          fix="name the output .mcap, or leave out --mcap for Parquet.")
     writes_mcap = mcap if target.file is None else target.file.suffix.lower() == ".mcap"
     if writes_mcap:
         from .foxglove_scene import require_foxglove

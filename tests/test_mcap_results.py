@@ -374,3 +374,9 @@ def test_a_parent_frame_that_is_no_frame_is_refused_before_any_work(tmp_path):
         result = invoke("decompose", str(SAMPLES / "dyad.mcap"), "-o", str(tmp_path / "x.mcap"), "--parent-frame", bad)
         assert result.exit_code == 2 and "--parent-frame" in result.output and "world" in result.output
         assert not (tmp_path / "x.mcap").exists()
+
+
+def test_mcap_with_a_parquet_output_is_refused_not_ignored(tmp_path):
+    result = invoke("decompose", str(SAMPLES / "dyad.mcap"), "-o", str(tmp_path / "x.parquet"), "--mcap")
+    assert result.exit_code == 2 and "--mcap" in result.output and ".mcap" in result.output
+    assert not (tmp_path / "x.parquet").exists()
