@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ifdt_cli.errors import InputError, LayoutError, OutputError
+from ifdt_cli.errors import IfdtWarning, InputError, LayoutError, OutputError
 from ifdt_cli.layout import layout_to_yaml, load_layout, parse_layout
 from ifdt_cli.io import LogStreams, describe_log, embedded_layout_text, read_streams, sidecar_layout_path
 from ifdt_cli.model import Stream
@@ -314,7 +314,12 @@ def test_writer_errors(tmp_path, trial):
 
 def _pads_layout(n: int):
     pads = "".join(f"  - {{id: {i}, angle_deg: {360 * i / n}}}\n" for i in range(1, n + 1))
-    return parse_layout(f"name: two\nobject: {{shape: cylinder, radius_m: 0.025}}\npads:\n{pads}")
+    text = f"name: two\nobject: {{shape: cylinder, radius_m: 0.025}}\npads:\n{pads}"
+    if n > 2:
+        return parse_layout(text)
+    # two pads always lie on one line: the layout says so, and the readers' tests expect it
+    with pytest.warns(IfdtWarning, match="lie on one line"):
+        return parse_layout(text)
 
 
 def _write(path: Path, text: str) -> Path:
