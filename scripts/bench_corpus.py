@@ -7,7 +7,8 @@ directory, kept between runs so that numba's cache of its kernels is too), alter
 first. The layouts: the two presets, the dyad turned by 30 degrees (pads at 30, 90, 210, 270) and
 on a square, perturbed dyads and tripods (angles and heights off by a few degrees and mm); the
 scenarios of the simulator (press, pinch, disagreement, all of them, the leader switching twice
-per circle); rates 100 Hz to 2 kHz, masses 5 to 15 kg, noise 0.01 to 0.1 N.
+per circle); rates 100 Hz to 2 kHz (one 100 Hz trial ten times as long, as many samples as the
+1 kHz ones), masses 5 to 15 kg, noise 0.01 to 0.1 N.
 
 Per trial and tree: certified samples/s of the whole process (start, reading, solving and
 writing), per second of wall time and per second of the process's CPU time (user and system: on
@@ -72,6 +73,9 @@ class Trial:
     noise_n: float | None = None        # None: the scenario's (0.02 N unless it says otherwise)
     seed: int = 1
     extra: dict = field(default_factory=dict)
+    #: times --duration: a longer 100 Hz trial holds as many samples as the 1 kHz ones, so that
+    #: the process's fixed start weighs in it as it does in them
+    length: float = 1.0
 
 
 CORPUS = [
@@ -85,6 +89,7 @@ CORPUS = [
     Trial("dyad-30 human 2k", "dyad-30", "human", rate_hz=2000.0),
     Trial("dyad-30 human 500 5kg", "dyad-30", "human", rate_hz=500.0, mass_kg=5.0),
     Trial("dyad human 100", "dyad", "human", rate_hz=100.0),
+    Trial("dyad human 100 x10", "dyad", "human", rate_hz=100.0, length=10.0),
     Trial("dyad human n0.1", "dyad", "human", noise_n=0.1, extra={"leader_laps": 0.5}),
     Trial("dyad circle 200 5kg", "dyad", rate_hz=200.0, mass_kg=5.0, noise_n=0.01),
     Trial("dyad-perturbed human", "dyad-perturbed", "human", noise_n=0.05),
@@ -284,7 +289,7 @@ def main() -> None:
         for tag, tree in trees.items():
             run(tree, warm, warm_layout, Path(scratch), tag.replace("/", "_"))
         for k, trial in enumerate(trials):
-            log, layout = write_trial(trial, duration, folder)
+            log, layout = write_trial(trial, duration * trial.length, folder)
             order = list(trees.items())
             if k % 2:
                 order.reverse()
