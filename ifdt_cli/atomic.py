@@ -185,6 +185,19 @@ def _new_temporary(path: Path, fix: str, what: str) -> str:
     return temp
 
 
+def check_folder(path: Path) -> Path:
+    """The folder a file at path would be written into; OutputError before any work if that is
+    not an existing folder."""
+    folder = path.parent if str(path.parent) else Path(".")
+    if folder.exists() and not folder.is_dir():
+        raise OutputError(f"{folder} is a file, not a folder", source=str(path),
+                          fix="choose an output path inside a folder with -o.")
+    if not folder.is_dir():
+        raise OutputError("the output folder does not exist", source=str(path),
+                          fix=f"create {folder} first or choose another -o.")
+    return folder
+
+
 def probe_writable(path: Path, fix: str = FIX, what: str = "result") -> None:
     """Fail now, before any work, if a file could not be written at path."""
     os.unlink(_new_temporary(path, fix, what))

@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch, Polygon
 from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-from .atomic import replaced_atomically
+from .atomic import check_folder, replaced_atomically
 from .colours import MEASURED_COLOUR
 from .errors import OutputError
 from .figure_data import (
@@ -457,10 +457,7 @@ def _check_output(output: str | Path) -> tuple[Path, str]:
     if fmt is None:
         raise OutputError(f"cannot write a figure with suffix '{path.suffix}'", source=str(path),
                           fix=f"name the output with one of: {', '.join(FORMATS)}.")
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise OutputError("the output folder does not exist", source=str(path),
-                          fix=f"create {folder} first or choose another output file.")
+    check_folder(path)
     return path, fmt
 
 

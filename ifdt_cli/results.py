@@ -24,7 +24,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from .version import VERSION
-from .atomic import probe_writable, replaced_atomically
+from .atomic import check_folder, probe_writable, replaced_atomically
 from .columns import SAMPLE_COLUMNS, TABLE_COLUMNS, TORQUE_VECTORS, VECTORS, Column
 from .errors import MethodError, OutputError
 from .methods import BUILT_IN, METHODS
@@ -242,13 +242,7 @@ def check_output(path: str | Path) -> Path:
     Tries what write_results will do: create a temporary file beside the target (and removes it).
     """
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if folder.exists() and not folder.is_dir():
-        raise OutputError(f"{folder} is a file, not a folder", source=str(path),
-                          fix="choose an output path inside a folder with -o.")
-    if not folder.is_dir():
-        raise OutputError("the output folder does not exist", source=str(path),
-                          fix=f"create {folder} first or choose another -o.")
+    check_folder(path)
     if path.is_dir():
         raise OutputError("is a folder, not a file", source=str(path),
                           fix="give a file name ending in .parquet, or a folder for several logs.")

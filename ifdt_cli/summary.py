@@ -45,7 +45,7 @@ from rich.table import Table
 from rich.text import Text
 
 from .version import VERSION
-from .atomic import probe_writable, replaced_atomically
+from .atomic import check_folder, probe_writable, replaced_atomically
 from .errors import InputError, OutputError
 from .layout import parse_layout
 from .tables import Document, render
@@ -282,9 +282,7 @@ def check_table_output(output: Path, inputs: list[Path]) -> str:
     if output.is_dir() or suffix not in SUFFIXES:
         raise OutputError("-o must name a .csv, .json or .parquet file", source=str(output),
                           fix="give e.g. -o summary.csv.")
-    if not output.parent.is_dir():
-        raise OutputError("the output folder does not exist", source=str(output),
-                          fix=f"create {output.parent} first or choose another -o.")
+    check_folder(output)
     if any(output.resolve() == p.resolve() for p in inputs):
         raise OutputError("-o would replace one of the results being summarised", source=str(output),
                           fix="choose another file name.")
