@@ -50,10 +50,6 @@ class Column:
         """The numpy dtype of the column's values in memory."""
         return _DTYPES.get(self.kind, object)
 
-    def empty(self, samples: int) -> np.ndarray:
-        """(samples,) values of a column whose samples are all missing."""
-        return np.full(samples, self.missing, dtype=self.dtype)
-
 
 @dataclass(frozen=True)
 class Vector:

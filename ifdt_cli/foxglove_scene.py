@@ -22,7 +22,7 @@ sample would cost more than decomposing it; docs/performance.md, section "MCAP o
 Log times are the samples' t_ns [ns, the log's clock].
 
 >>> encoder = FoxgloveEncoder(load_layout("dyad-120-60-120-60"))      # doctest: +SKIP
->>> for topic, log_time, data in encoder.items(batch): ...            # doctest: +SKIP
+>>> for topic in encoder.encode(batch): ...                           # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -175,14 +175,6 @@ class FoxgloveEncoder:
         if transform:
             out.append(TopicMessages(f"{self.root}/transforms", times[:1], [self._transform(times[0])]))
         return out
-
-    def items(self, batch: pa.RecordBatch) -> Iterator[tuple[str, int, bytes]]:
-        """(topic, log_time [ns], encoded message) for every message of a chunk, in time order
-        (ties: the order of :attr:`channels`), e.g. to log them live on a Foxglove server."""
-        groups = self.encode(batch)
-        order = sorted((t, g, k) for g, group in enumerate(groups) for k, t in enumerate(group.log_times))
-        for t, g, k in order:
-            yield groups[g].topic, t, groups[g].data[k]
 
     # --- JSON topics ---------------------------------------------------------------------------
     def _wrenches(self, rows: _Rows) -> Iterator[tuple[str, list[list[bytes]]]]:
