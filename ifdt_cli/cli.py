@@ -638,6 +638,33 @@ def stream(
         state.note(f"wrote {output}")
 
 
+@app.command()
+def recover(
+    ctx: typer.Context,
+    journal: Annotated[Path, typer.Argument(
+        metavar="JOURNAL", show_default=False,
+        help="The <output>.journal.arrows that a killed `ifdt stream` left beside its -o.")],
+    output: Annotated[Path | None, typer.Option(
+        "--output", "-o", show_default=False, metavar="FILE",
+        help="Results file to write: .parquet, or .mcap (the results' topics; a journal holds no readings). "
+             "Default: the file the stream was writing.")] = None,
+) -> None:
+    """Write the results file of a stream that was killed (SIGKILL, a crash) from its journal:
+    every sample it had flushed (at least every second), the damage recorded in the file's
+    metadata; the journal is removed after. A stream that ends any other way leaves no journal.
+
+    Example:
+
+    \b
+      ifdt recover live.parquet.journal.arrows
+    """
+    from .live.outputs import recover as recover_journal
+
+    run = recover_journal(journal, output)
+    cut = "; the batch being written when it was killed was cut off" if run.cut else ""
+    invocation(ctx).note(f"wrote {run.output}: {run.samples} samples recovered{cut}")
+
+
 def main() -> None:
     """Console-script entry point: the app, with a kill or a hang-up handled like Ctrl-C and
     the signals after the first one ignored (cli_core.handle_stop_signals)."""

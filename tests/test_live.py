@@ -89,7 +89,7 @@ def test_sigint_mid_stream_leaves_every_sample_received(tmp_path, trial, tmp_pat
     process_log(log, RunPlan(layout=LAYOUT))
     assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(),
                   pq.read_table(folder / "half.ifdt.parquet").to_pandas())
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith((".part", ".journal.arrows"))]
 
 
 def _streams_of(lines: list[bytes]):
