@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 from rich import box
 from rich.console import Group, RenderableType
 from rich.table import Table
@@ -45,10 +46,11 @@ from .pipeline import (
     provenance,
     recorded_options,
     refuse_clashes,
+    result_batches,
     results_frame,
     wrench_settings,
 )
-from .results import Provenance, check_output, result_batch, write_results
+from .results import Provenance, check_output, write_results
 from .tables import Document
 
 #: a bound violation larger than this fraction of the largest |f_i|^2 counts as a virtual force
@@ -222,13 +224,14 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
         on_total(trial.n_samples * len(methods))
     results = [decompose_trial(trial, name, options, progress=progress, threads=threads, length_m=length_m)
                for name in methods]
-    frame = results_frame(trial, results)
+    batches = result_batches(trial, results)
+    frame = results_frame(batches)
     settings = {"methods": methods, "options": {r.method: recorded_options(r.method, r.options) for r in results},
                 **wrench_settings(trial.layout, length_m)}
     meta = provenance(trial.source, trial.layout, trial.layout_origin, rate_hz, settings, trial.damage)
     write_results(out, frame, meta)
     if mcap_out is not None:
-        write_compare_mcap(mcap_out, meta, trial, results, parent_frame, max_chunk_bytes)
+        write_compare_mcap(mcap_out, meta, trial, batches, parent_frame, max_chunk_bytes)
     picture = None
     if figure:
         from .plots import plot_compare
@@ -239,19 +242,18 @@ def run_compare(log: str | Path, layout: str | Path | None = None, methods: list
                       output=out, figure=picture, damage=trial.damage, mcap=mcap_out)
 
 
-def write_compare_mcap(path: Path, meta: Provenance, trial: Trial, results: list[Decomposition],
+def write_compare_mcap(path: Path, meta: Provenance, trial: Trial, batches: list[pa.RecordBatch],
                        parent_frame: str, max_chunk_bytes: int) -> None:
     """A comparison's MCAP: the recording (a log that is not MCAP read again for its readings),
-    then each method's results CHUNK samples at a time."""
-    positions, pad_ids = trial.contact_positions, trial.layout.pad_ids
+    then each method's results (its result batch) CHUNK samples at a time."""
+    pad_ids = trial.layout.pad_ids
     with mcap_result_file(path, meta, trial.layout, parent_frame, per_method=True,
                           max_chunk_bytes=max_chunk_bytes) as sink:
         if not sink.copies_recording:
             for block in open_log(trial.source, max_chunk_bytes).blocks(trial.layout):
                 sink.readings(block)
         rows = CHUNK * len(pad_ids)
-        for result in results:
-            batch = result_batch(result, trial.t_ns, pad_ids, positions)
+        for batch in batches:
             for start in range(0, batch.num_rows, rows):
                 sink.write(batch.slice(start, rows))
         sink.close(trial.damage)

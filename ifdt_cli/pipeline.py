@@ -43,6 +43,7 @@ from .results import (
 
 if TYPE_CHECKING:
     import pandas as pd
+    import pyarrow as pa
 
 #: samples per call to a method: the unit of progress reports, and where warm starts restart
 CHUNK = 2000
@@ -263,11 +264,15 @@ def wrench_settings(layout: Layout, length_m: float | None) -> dict[str, Any]:
             "characteristic_length": "given" if given else "default (RMS distance of the pads from their centroid)"}
 
 
-def results_frame(trial: Trial, decompositions: list[Decomposition]) -> pd.DataFrame:
-    """The tidy table of one or more methods on the same trial (method after method)."""
+def result_batches(trial: Trial, decompositions: list[Decomposition]) -> list[pa.RecordBatch]:
+    """The result rows of one or more methods on the same trial, a batch per method."""
+    return [result_batch(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
+
+
+def results_frame(batches: list[pa.RecordBatch]) -> pd.DataFrame:
+    """The tidy table of result batches (e.g. one per method on the same trial, method after method)."""
     import pyarrow as pa
 
-    batches = [result_batch(d, trial.t_ns, trial.layout.pad_ids, trial.contact_positions) for d in decompositions]
     return frame_of(pa.Table.from_batches(batches))
 
 

@@ -25,6 +25,7 @@ from ifdt_cli.pipeline import (
     decompose_trial,
     load_trial,
     process_log,
+    result_batches,
     results_frame,
 )
 from ifdt_cli.plots import plot_compare, plot_results
@@ -62,7 +63,7 @@ def make_compare_figure(log: Path, output: Path, methods: list[str]) -> Path:
     for result in results:
         counts = ", ".join(f"{n} {s}" for s, n in result.status_counts().items())
         print(f"{log} {result.method}: {counts}")
-    frame = results_frame(trial, results)
+    frame = results_frame(result_batches(trial, results))
     return plot_compare(frame, output, methods=methods, layout=trial.layout, title=trial.source.name)
 
 
