@@ -200,7 +200,8 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
         valid &= np.isfinite(tau).all(axis=(1, 2))
     index = valid.nonzero()[0]
     restart = np.ones(index.size, dtype=bool)
-    restart[1:] = index[1:] - index[:-1] > 1
+    if index.size > 1:
+        restart[1:] = index[1:] - index[:-1] > 1
     extra: dict[str, Any] = {}
     if carry is not None:
         if index.size:
@@ -237,18 +238,21 @@ def decompose(forces: np.ndarray, contact_positions: np.ndarray, method: str = "
     if tauc is not None:
         finite &= np.isfinite(tauc).all(axis=(1, 2))
     ok = status == OK.value   # the plain string: an enum operand costs numpy a conversion per call
-    status[ok & ~finite] = FAILED
-    ok &= finite
+    if not finite.all():
+        status[ok & ~finite] = FAILED
+        ok &= finite
     failed = ~ok
-    for key, values in diagnostics.items():   # a failed sample certifies nothing
-        values[failed] = declared[key][0] if key in declared else _missing_of(values.dtype)
-    fc[failed] = np.nan
+    if failed.any():    # (a stepping caller's sample is almost always ok: a dozen calls fewer)
+        for key, values in diagnostics.items():   # a failed sample certifies nothing
+            values[failed] = declared[key][0] if key in declared else _missing_of(values.dtype)
+        fc[failed] = np.nan
+        if tauc is not None:
+            tauc[failed] = np.nan
     fm = f - fc
     if tau is None:
         objective, violation = _squares(f, fc, fm, ok)
         wrenches: dict[str, Any] = {}
     else:
-        tauc[failed] = np.nan
         taum = tau - tauc
         objective, violation = _squares(contacts.metric(f, tau), contacts.metric(fc, tauc),
                                         contacts.metric(fm, taum), ok)
@@ -306,6 +310,8 @@ def _squares(f: np.ndarray, fc: np.ndarray, fm: np.ndarray, ok: np.ndarray) -> t
         square = fcs**2
         objective = np.ldexp(square.sum(axis=(1, 2)), twice)
         violation = np.ldexp((square + fms**2 - fs**2).sum(axis=2).max(axis=1), twice)
+    if ok.all():
+        return objective, violation
     return np.where(ok, objective, np.nan), np.where(ok, violation, np.nan)
 
 

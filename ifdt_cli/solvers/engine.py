@@ -161,13 +161,15 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     start = time.perf_counter()
     # an open sample carries the previous open one's local maxima and certificate unless the data
     # had a gap since (samples certified at the root in between do not break the chain)
-    carry = np.concatenate(([False], ~restart[open_index[1:]]))
+    carry = np.zeros(open_index.size, dtype=bool)
+    if open_index.size > 1:
+        carry[1:] = ~restart[open_index[1:]]
     state = ()
     if carried is not None:
-        from .kernels.certify import open_state
-
         carry[0] = carried.certify is not None and not restart[open_index[0]]
         if carried.certify is None:
+            from .kernels.certify import open_state   # numba: imported where a state is first made
+
             carried.certify = open_state(*group.blocks.shape)
         state = (carried.certify,)
     found, proven, spent, kkt = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
@@ -175,7 +177,7 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
     # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
     # an LP proves it exactly (relaxation.zero_bound)
-    for k in open_index[np.sum(z[open_index] ** 2, axis=1) == 0.0]:
+    for k in open_index[(found**2).sum(axis=1) == 0.0]:
         proof = zero_bound(group.blocks, group.forces[k])
         if proof is not None:
             bound[k] = min(bound[k], proof)
@@ -204,17 +206,7 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
     if state is not None and solver != "batch":
         raise ValueError(f"the {solver} solver carries no state from call to call")
     s, n, d = forces.shape
-    compensating = np.zeros((s, n, d))
-    status = np.full(s, "ok", dtype=object)
-    iterations = np.zeros(s, dtype=np.int64)
-    solve_us = np.zeros(s)
-    upper = np.zeros(s)
-    gap = np.zeros(s)
-    broken = np.zeros(s, dtype=bool)
-    nodes = np.zeros(s, dtype=np.int64)
-    runner_up = np.full(s, np.nan)
-    margin = np.full(s, np.nan)
-    switch = np.zeros(s, dtype=bool)
+    columns: dict[str, np.ndarray] | None = None   # made where the samples fall in several groups
     # wrench problems (a basis of their own) warm-start their root from the previous sample and
     # ascend from their cold starts by corners (see docs/performance.md, Wrench contacts); the
     # force problems keep their paths bit for bit
@@ -238,9 +230,13 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
                     grams=contact_grams(group.blocks))
         # a sample follows the previous one of its group only if nothing lies between them
         first = carried is not None and carried.last == state.samples + group.index[0] - 1
-        follows = np.empty(group.index.size, dtype=bool)
-        follows[0], follows[1:] = first, group.index[1:] - group.index[:-1] == 1
-        group_restart = restart[group.index] | ~follows
+        size = group.index.size
+        every = size == s    # the group is the batch: its columns are the result's, nothing to scatter
+        follows = np.empty(size, dtype=bool)
+        follows[0] = first
+        if size > 1:
+            follows[1:] = group.index[1:] - group.index[:-1] == 1
+        group_restart = (restart if every else restart[group.index]) | ~follows
         start = time.perf_counter()
         relaxation = shor_bound(group.blocks, group.forces, follows=~group_restart,
                                 memory=None if carried is None else carried.relaxation, warm=wrench,
@@ -261,14 +257,16 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
         gaps = relative_gap(bound, (z**2).sum(axis=1))
         open_index = (gaps > CERTIFIED_GAP).nonzero()[0]
         exact = gaps <= 1e-12      # the root's dual polish ended on this very point: a KKT point
+        group_nodes = np.zeros(size, dtype=np.int64)
         if open_index.size and branch_nodes > 0:
             spent, kkt, taken = certify_group(group, open_index, group_restart, z, bound, relaxation, branch_nodes,
                                               carried)
             exact[open_index] = kkt     # the basins need not polish these again
             proposal.iterations[open_index] += spent
-            nodes[group.index[open_index]] = spent
+            group_nodes[open_index] = spent
             # the compiled call covers all open samples: its time is shared by the work each took
-            seconds[open_index] += taken * (1 + spent) / np.sum(1 + spent)
+            work = 1 + spent
+            seconds[open_index] += taken * work / work.sum()
         # other local maxima: the runner-up basin and the samples where the optimum changes basin
         start = time.perf_counter()
         if carried is None and not wrench:
@@ -288,23 +286,42 @@ def solve_ifdt(forces: np.ndarray, contact_positions: np.ndarray, restart: np.nd
                 carried.last = state.samples + int(group.index[-1])
         seconds += (time.perf_counter() - start) / group.index.size
         reached = (z**2).sum(axis=1)
+        found = {"compensating": (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None],
+                 "status": np.full(size, "ok", dtype=object), "iterations": proposal.iterations,
+                 "solve_us": seconds * 1e6, "switch": jumped, "nodes": group_nodes}
         # beyond ~1e154 N the values in N^2 are inf (and 0 stays 0); a margin of f_c = 0 is NaN
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            runner_up[group.index] = second * group.scale * group.scale
-            margin[group.index] = np.where(reached > 0, (reached - second) / reached, np.nan)
-            upper[group.index] = np.maximum(bound, reached) * group.scale * group.scale
-        switch[group.index] = jumped
-        compensating[group.index] = (z @ group.basis.T).reshape(-1, n, d) * group.scale[:, None, None]
-        iterations[group.index] = proposal.iterations
-        solve_us[group.index] = seconds * 1e6
+            found["runner_up"] = second * group.scale * group.scale
+            found["margin"] = np.where(reached > 0, (reached - second) / reached, np.nan)
+            top = np.maximum(bound, reached)
+            found["upper_bound"] = top * group.scale * group.scale
         # in normalised units: in N^2 the values over- or underflow beyond ~1e154 or ~1e-154 N
-        gap[group.index] = relative_gap(np.maximum(bound, reached), reached)
+        found["gap"] = relative_gap(top, reached)
         # a bound below a feasible point means a numerical breakdown: never a certificate
-        broken[group.index] = reached > bound * (1 + 1e-9) + 1e-300
+        found["broken"] = reached > bound * (1 + 1e-9) + 1e-300
+        if every:
+            columns = found
+        else:
+            columns = _empty_columns(s, n, d) if columns is None else columns
+            for name, values in found.items():
+                columns[name][group.index] = values
     if state is not None:
         state.samples += s
+    if columns is None:     # no group with a compensating force possible
+        columns = _empty_columns(s, n, d)
+    gap, broken = columns["gap"], columns["broken"]
     certified = (gap <= CERTIFIED_GAP) & ~broken
-    return Decomposition(method="ifdt", forces=forces, compensating=compensating, status=status,
-                         iterations=iterations, solve_us=solve_us,
-                         diagnostics={"upper_bound": upper, "gap": gap, "certified": certified,
-                                      "runner_up": runner_up, "margin": margin, "switch": switch, "nodes": nodes})
+    return Decomposition(method="ifdt", forces=forces, compensating=columns["compensating"], status=columns["status"],
+                         iterations=columns["iterations"], solve_us=columns["solve_us"],
+                         diagnostics={"upper_bound": columns["upper_bound"], "gap": gap, "certified": certified,
+                                      "runner_up": columns["runner_up"], "margin": columns["margin"],
+                                      "switch": columns["switch"], "nodes": columns["nodes"]})
+
+
+def _empty_columns(s: int, n: int, d: int) -> dict[str, np.ndarray]:
+    """solve_ifdt's columns for s samples where no group has decomposed them: f_c = 0 with a bound
+    of 0 (what a sample whose basis is empty has), no runner-up."""
+    return {"compensating": np.zeros((s, n, d)), "status": np.full(s, "ok", dtype=object),
+            "iterations": np.zeros(s, dtype=np.int64), "solve_us": np.zeros(s), "upper_bound": np.zeros(s),
+            "gap": np.zeros(s), "broken": np.zeros(s, dtype=bool), "nodes": np.zeros(s, dtype=np.int64),
+            "runner_up": np.full(s, np.nan), "margin": np.full(s, np.nan), "switch": np.zeros(s, dtype=bool)}
