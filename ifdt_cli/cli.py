@@ -123,15 +123,19 @@ def _record(summary):
                      wall_s=round(summary.seconds, 6), method_s=round(summary.solve_seconds, 6), damage=summary.damage)
 
 
-def _prepare_solver(methods: list[str], state: Invocation, quiet: bool) -> None:
+def _prepare_solver(methods: list[str], state: Invocation, quiet: bool, stepping: bool = False) -> None:
     """Load the IFDT kernels before the work; on a first run (a cold cache) they compile, in
     parallel processes, and the CLI says so, so that neither the progress bar nor any timing sits
-    silently through it."""
+    silently through it. stepping: a stream's, with their stepping variants."""
     if "ifdt" not in methods:
         return
-    from .solvers.compiled import prepare
+    from .solvers.compiled import prepare, prepare_stepping
 
-    prepare(("shor_path", "track_basins"), None if quiet else state.note)
+    say = None if quiet else state.note
+    if stepping:
+        prepare_stepping(say)
+    else:
+        prepare(("shor_path", "track_basins"), say)
 
 
 # --- Commands ----------------------------------------------------------------------------------
@@ -616,7 +620,7 @@ def stream(
         raise IfdtError("--format csv is not a stream summary", fix="use --format text or json.")
     options = {"mu": mu}
     check_options(method.value, options)
-    _prepare_solver([method.value], state, quiet)
+    _prepare_solver([method.value], state, quiet, stepping=True)
     view = StatusView(enabled=not quiet)
     plan = StreamPlan(source=source, layout=layout, output=output, foxglove=foxglove, length_m=length,
                       method=method.value, options={k: v for k, v in options.items() if v is not None}, rate_hz=rate,

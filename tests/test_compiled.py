@@ -105,6 +105,21 @@ def test_the_loader_gives_the_kernels_modules_functions_compiled_for_the_engines
     assert {name: list(compiled.kernel(name).signatures) for name in compiled.ENTRIES} == before
 
 
+def test_the_stepping_variants_are_the_ones_a_stepping_caller_needs():
+    """prepare_stepping (what the install's compile and `ifdt stream` run) loads each entry's
+    second signature, the one with its state: a stepping caller that needs every entry (the
+    dyad's open samples and trees) adds none, so it compiles nothing while it streams."""
+    from ifdt_cli.online import OnlineDecomposer
+
+    compiled.prepare_stepping()
+    before = {name: list(compiled.kernel(name).signatures) for name in compiled.ENTRIES}
+    assert all(len(signatures) == 2 for signatures in before.values())
+    online = OnlineDecomposer(DYAD)
+    steps = [online.step(f) for f in simulated_dyad(400, 100.0, seed=11)]
+    assert sum(int(s.decomposition.diagnostics["nodes"][0]) for s in steps) > 0
+    assert {name: list(compiled.kernel(name).signatures) for name in compiled.ENTRIES} == before
+
+
 def test_a_compile_process_fills_the_cache_and_exits_cleanly():
     """`python -m ifdt_cli.solvers.compiled NAME` (what a cold start runs per entry kernel, in
     parallel) compiles or loads that kernel and exits 0; an unknown name fails."""

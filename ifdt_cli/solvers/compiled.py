@@ -3,7 +3,8 @@
 Three entry kernels (ENTRIES): the root relaxation (kernels.shor.shor_path), the certification
 of open samples (kernels.certify.certify_open) and the basins (kernels.basins.track_basins). Each
 is compiled for one signature, the types its warm-up call passes, which are the types the engine
-passes (and once more with its state where a stepping caller asks: engine.SolverState.warm_up).
+passes, and once more with its state for a stepping caller (prepare_stepping: what `ifdt stream`
+and the install's compile, `python -m ifdt_cli.solvers.compiled`, load).
 A cold cache (the first run, an upgrade) compiles them in parallel processes, one per entry,
 each filling numba's cache; this process then loads them from it. An entry a log does not
 need (certify_open where the root certifies every sample) is never waited for, and its process
@@ -30,7 +31,12 @@ PURPOSE = {"shor_path": "the root relaxation", "track_basins": "the basins", "ce
 #: CPU seconds to compile each entry on a cold cache (see docs/performance.md, "Start-up and kernel compilation")
 COMPILE_SECONDS = {"shor_path": 18.0, "track_basins": 21.0, "certify_open": 88.0}
 
+#: CPU seconds to compile each entry's stepping variant once the plain ones are cached (see
+#: docs/performance.md, "Online decomposition")
+STEPPING_SECONDS = {"shor_path": 3.0, "track_basins": 4.5, "certify_open": 10.5}
+
 _loaded: dict[str, Callable] = {}
+_stepping: set[str] = set()     # the entries whose stepping variant this process has loaded
 _workers: dict[str, subprocess.Popen] = {}
 _lock = threading.RLock()
 
@@ -48,6 +54,23 @@ def warm_up_arguments(name: str) -> tuple:
         return blocks, forces, np.zeros(1, dtype=np.int64), no, np.full(1, 2.0), np.zeros((1, 1)), 4, 1e-6
     if name == "track_basins":
         return blocks, forces, np.ones((1, 1)), no, no.copy()
+    raise KeyError(name)
+
+
+def stepping_arguments(name: str) -> tuple:
+    """warm_up_arguments(name) with the state a stepping caller passes (engine.SolverState): the
+    entry kernel's second signature. Imports the kernels (numba): after dispatcher()."""
+    arguments = warm_up_arguments(name)
+    if name == "shor_path":
+        return (*arguments, np.zeros(2))
+    if name == "certify_open":
+        from .kernels.certify import open_state
+
+        return (*arguments, open_state(2, 2, 1))
+    if name == "track_basins":
+        from .kernels.basins import basin_state
+
+        return (*arguments, basin_state(1, False))
     raise KeyError(name)
 
 
@@ -109,6 +132,40 @@ def prepare(names=tuple(ENTRIES), say: Callable[[str], None] | None = None) -> N
         say(f"compiled the solver in {time.perf_counter() - started:.0f} s")
 
 
+def prepare_stepping(say: Callable[[str], None] | None = None) -> None:
+    """Load the entry kernels and their stepping variants (the calls with a state, of a stepping
+    caller: online.OnlineDecomposer) now, once per process; on a cold cache the variants compile
+    here, one after the other (their callees are the plain variants', loaded from the cache), and
+    say says so (one line at the start and one at the end; None: silently)."""
+    if len(_stepping) == len(ENTRIES):
+        return
+    prepare(tuple(ENTRIES), say)
+    from numba.core import event
+
+    started = time.perf_counter()
+    cold = threading.Event()
+    todo = [name for name in ENTRIES if name not in _stepping]
+
+    class _FirstCompile(event.Listener):
+        def on_start(self, _event: event.Event) -> None:
+            if not cold.is_set():
+                cold.set()
+                if say is not None:
+                    seconds = sum(STEPPING_SECONDS[name] for name in todo)
+                    say(f"compiling the solver's stepping variants for this machine (first stream only, about "
+                        f"{seconds:.0f} s): " + ", ".join(PURPOSE[name] for name in todo))
+
+        def on_end(self, _event: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _FirstCompile()), _lock:
+        for name in todo:
+            dispatcher(name)(*stepping_arguments(name))
+            _stepping.add(name)
+    if cold.is_set() and say is not None:
+        say(f"compiled the stepping variants in {time.perf_counter() - started:.0f} s")
+
+
 def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
     """Start one compile process per entry not loaded yet but current, which this one compiles."""
     with _lock:
@@ -153,14 +210,15 @@ def shared_finish(seconds: list[float], cores: int) -> float:
 
 def main(names: list[str]) -> int:
     """Compile (or load) the named entry kernels in this process, filling numba's cache; with no
-    names, all of them, in parallel processes as a first run does, saying so on stderr."""
+    names, all of them, in parallel processes as a first run does, and then their stepping
+    variants, saying so on stderr."""
     unknown = sorted(set(names) - set(ENTRIES))
     if unknown:
         print(f"unknown entry kernel(s) {', '.join(unknown)}: the entry kernels are {', '.join(ENTRIES)}",
               file=sys.stderr)
         return 2
-    if not names:
-        prepare(tuple(ENTRIES), lambda line: print(line, file=sys.stderr, flush=True))
+    if not names:   # the install's compile: a stream's stepping variants too
+        prepare_stepping(lambda line: print(line, file=sys.stderr, flush=True))
     for name in names:
         kernel(name)
     return 0

@@ -9,13 +9,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar
+from typing import Any, Callable
 
 import numpy as np
 
 from ..grasp import layout_basis
 from ..model import Decomposition
-from .compiled import kernel, prepare, warm_up_arguments
+from .compiled import kernel, prepare, prepare_stepping
 from .problem import CERTIFIED_GAP, Group, ray_to_boundary, relative_gap, split_groups
 from .relaxation import RelaxationResult, contact_grams, shor_bound, zero_bound
 
@@ -103,23 +103,12 @@ class SolverState:
     groups: dict[bytes, GroupCarry] = field(default_factory=dict)
     basis: np.ndarray | None = None     # the positions' null-space basis, computed at the first call
 
-    #: whether this process has loaded the stepping variants (warm_up does it once)
-    stepping_loaded: ClassVar[bool] = False
-
     @staticmethod
     def warm_up() -> None:
         """Compile (or load from numba's cache) the entry kernels' stepping variants (with their
         state) now, so that no sample's time includes it: the engine's warm-up calls with a state,
-        once per process."""
-        if SolverState.stepping_loaded:
-            return
-        from .kernels.basins import basin_state
-        from .kernels.certify import open_state
-
-        kernel("shor_path")(*warm_up_arguments("shor_path"), np.zeros(2))
-        kernel("certify_open")(*warm_up_arguments("certify_open"), open_state(2, 2, 1))
-        kernel("track_basins")(*warm_up_arguments("track_basins"), basin_state(1, False))
-        SolverState.stepping_loaded = True
+        once per process (compiled.prepare_stepping)."""
+        prepare_stepping()
 
 
 def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: np.ndarray, bound: np.ndarray,
