@@ -336,9 +336,12 @@ class StreamRun:
                 held, held_readings, flushed, written = [], [], time.monotonic(), True
 
     def _decomposed(self, run: list[_Sample]) -> list[Step]:
-        torques = None if run[0].torques is None else np.stack([s.torques for s in run])
-        steps = self.decomposer.decompose(np.array([s.t_ns for s in run], dtype=np.int64),
-                                          np.stack([s.forces for s in run]), torques)
+        if len(run) == 1:   # the usual call of a stream that keeps up: views, not stacks
+            forces, torques = run[0].forces[None], None if run[0].torques is None else run[0].torques[None]
+        else:
+            forces = np.stack([s.forces for s in run])
+            torques = None if run[0].torques is None else np.stack([s.torques for s in run])
+        steps = self.decomposer.decompose(np.array([s.t_ns for s in run], dtype=np.int64), forces, torques)
         with self._lock:
             self._pending -= len(run)
             self._held_left = max(self._held_left - sum(s.held for s in run), 0)

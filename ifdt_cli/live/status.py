@@ -11,6 +11,7 @@ aligner holds until it has measured the pads' periods and then gives at once.
 from __future__ import annotations
 
 import time
+from bisect import bisect_left
 from collections import deque
 
 import numpy as np
@@ -23,6 +24,11 @@ WINDOW = 4096
 #: histogram of latencies: from 1e-7 s to 1e3 s, this many bins per decade (percentiles within ~5%)
 HISTOGRAM_BINS = 50
 _EDGES = np.logspace(-7, 3, 10 * HISTOGRAM_BINS + 1)
+_EDGE_LIST = _EDGES.tolist()
+#: up to this many samples at once, their counts and bins are taken in Python: a stream that keeps
+#: up hands them over one at a time, where numpy's calls cost 40 us a sample (docs/performance.md,
+#: "Online decomposition")
+FEW = 8
 
 
 class Stats:
@@ -47,17 +53,29 @@ class Stats:
         self.samples += d.n_samples
         for status in d.status:
             self.statuses[str(status)] = self.statuses.get(str(status), 0) + 1
-        if "certified" in d.diagnostics:
-            self.uncertified += int(np.sum((d.status == "ok") & ~np.asarray(d.diagnostics["certified"], dtype=bool)))
+        certified = d.diagnostics.get("certified")
+        if certified is None:
+            return
+        if d.n_samples <= FEW:
+            self.uncertified += sum(1 for status, sure in zip(d.status, certified) if status == "ok" and not sure)
+        else:
+            self.uncertified += int(((d.status == "ok") & ~np.asarray(certified, dtype=bool)).sum())
 
     def latencies(self, seconds: list[float], held: list[bool]) -> None:
         """The latencies of samples decomposed [s]; held: whether each was held at the start."""
         now = time.monotonic()
         self._recent.extend(seconds)
         self._times.extend([now] * len(seconds))
-        bins = np.searchsorted(_EDGES, seconds)
-        np.add.at(self._histogram, bins, 1)
-        np.add.at(self._running, bins[~np.asarray(held, dtype=bool)], 1)
+        if len(seconds) <= FEW:     # Python's bisect: the bins np.searchsorted gives, without the arrays
+            for value, was_held in zip(seconds, held):
+                k = bisect_left(_EDGE_LIST, value)
+                self._histogram[k] += 1
+                if not was_held:
+                    self._running[k] += 1
+        else:
+            bins = np.searchsorted(_EDGES, seconds)
+            self._histogram += np.bincount(bins, minlength=self._histogram.size)
+            self._running += np.bincount(bins[~np.asarray(held, dtype=bool)], minlength=self._running.size)
         self.latest_max = max(self.latest_max, max(seconds, default=0.0))
 
     def rate(self) -> float:
