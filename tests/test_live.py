@@ -58,6 +58,22 @@ def test_stdin_pipe_equals_decompose_and_counts_bad_messages(tmp_path, trial, ex
     assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
 
 
+def test_a_read_that_ends_with_a_bad_message_keeps_its_readings(tmp_path, trial, expected):
+    """Readings and then a bad line in one read (the source hands them over together): the
+    readings are aligned with the read's arrival, the bad line is counted, the stream goes on."""
+    lines = lines_of(trial)
+    process = start(tmp_path, "--source", "-", stdin=subprocess.PIPE)
+    wait_listening(process)
+    process.stdin.write(b"".join(lines[:40]) + b"{not json\n")
+    process.stdin.flush()
+    time.sleep(0.5)
+    out, err = process.communicate(b"".join(lines[40:]), timeout=LIMIT_S)
+    assert process.returncode == 0, err.decode()
+    summary = json.loads(out)
+    assert summary["bad_messages"] == {"malformed": 1} and summary["ended"] == "end of input"
+    assert_equal(pq.read_table(tmp_path / "live.parquet").to_pandas(), expected)
+
+
 def test_simulate_jsonl_pipes_into_stream(tmp_path):
     """`ifdt simulate --format jsonl` writes what `ifdt stream --source -` reads, in time order."""
     result = invoke("simulate", "--layout", "tripod-120", "--duration", "0.2", "--rate", "200", "--format", "jsonl")

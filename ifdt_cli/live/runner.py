@@ -249,11 +249,12 @@ class StreamRun:
                     last[item.pad] = item.t_ns
                     values = item.values if pad.reads_torque else item.values[:3]
                     block.append((item.pad, item.t_ns, values))
+                    arrival = item.arrival      # (a bad message after it has none)
                 if block:   # aligned together: the same samples as one by one, for less work
                     if self._keep_readings:
                         with self._lock:
                             self._readings += block
-                    self._enqueue(*aligner.push_block(block), items[-1].arrival)
+                    self._enqueue(*aligner.push_block(block), arrival)
             if self.ended != "failed":       # stopped or ended: the samples received so far are kept
                 self._enqueue(*aligner.finish(), time.perf_counter())
         finally:
