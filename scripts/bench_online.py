@@ -163,7 +163,8 @@ def main() -> None:
     parser.add_argument("--tree", type=Path, help="also stream with the ifdt_cli of this checkout (a baseline)")
     args = parser.parse_args()
     WARMUP[0] = args.warmup
-    console = Console()
+    # piped (make bench, a log file) rich would cut the tables to 80 columns: the figures would lose digits
+    console = Console() if sys.stdout.isatty() else Console(width=200)
     table = Table(title=f"OnlineDecomposer.step, simulated 1 kHz trials ({args.samples:,} samples)")
     for column in ("grasp", "p50 [ms]", "p99 [ms]", "max [ms]", "> 1 ms", "CPU p50 [ms]", "CPU p99 [ms]",
                    "certified"):
