@@ -249,11 +249,12 @@ class StreamRun:
                     last[item.pad] = item.t_ns
                     values = item.values if pad.reads_torque else item.values[:3]
                     block.append((item.pad, item.t_ns, values))
+                    arrival = item.arrival      # (a bad message after it has none)
                 if block:   # aligned together: the same samples as one by one, for less work
                     if self._keep_readings:
                         with self._lock:
                             self._readings += block
-                    self._enqueue(*aligner.push_block(block), items[-1].arrival)
+                    self._enqueue(*aligner.push_block(block), arrival)
             if self.ended != "failed":       # stopped or ended: the samples received so far are kept
                 self._enqueue(*aligner.finish(), time.perf_counter())
         finally:
@@ -336,9 +337,12 @@ class StreamRun:
                 held, held_readings, flushed, written = [], [], time.monotonic(), True
 
     def _decomposed(self, run: list[_Sample]) -> list[Step]:
-        torques = None if run[0].torques is None else np.stack([s.torques for s in run])
-        steps = self.decomposer.decompose(np.array([s.t_ns for s in run], dtype=np.int64),
-                                          np.stack([s.forces for s in run]), torques)
+        if len(run) == 1:   # the usual call of a stream that keeps up: views, not stacks
+            forces, torques = run[0].forces[None], None if run[0].torques is None else run[0].torques[None]
+        else:
+            forces = np.stack([s.forces for s in run])
+            torques = None if run[0].torques is None else np.stack([s.torques for s in run])
+        steps = self.decomposer.decompose(np.array([s.t_ns for s in run], dtype=np.int64), forces, torques)
         with self._lock:
             self._pending -= len(run)
             self._held_left = max(self._held_left - sum(s.held for s in run), 0)
