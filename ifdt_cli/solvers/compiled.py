@@ -182,7 +182,7 @@ def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
 
         cores = min(len(todo), usable_cores())
         estimate = shared_finish([COMPILE_SECONDS[name] for name in todo], cores)
-        say(f"compiling the solver for this machine (first run only, about {estimate:.0f} s on {cores} "
+        say(f"compiling the solver for this machine (once: it is cached; about {estimate:.0f} s on {cores} "
             f"core{'s' if cores > 1 else ''}): " + ", ".join(PURPOSE[name] for name in todo))
 
 
