@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from .linalg import matmul, solve_square, symmetric_eigen
+from .linalg import cholesky, matmul, solve_square
 from .settings import LIVE
 
 #: a ball the previous sample's optimum touched is off by this (relative to |z|^2) on the next
@@ -301,11 +301,13 @@ def concave_along(blocks, forces, z, active, mu):
     contact_terms(blocks, forces, z, g, v)
     # projector onto the tangent space: I - V^T (V V^T)^{-1} V over the active rows
     projector = np.eye(m)
+    row = np.empty(m)
     for i in range(n):
         if not active[i]:
             continue
         # Gram-Schmidt: remove the already projected-out directions from v_i, then project it out
-        row = np.zeros(m)
+        for p in range(m):
+            row[p] = 0.0
         for p in range(m):
             for q in range(m):
                 row[p] += projector[p, q] * v[i, q]
@@ -327,7 +329,12 @@ def concave_along(blocks, forces, z, active, mu):
     matmul(hessian, projector, half)
     reduced = np.empty((m, m))
     matmul(projector, half, reduced)
-    return symmetric_eigen(reduced, half)[m - 1] <= 1e-9   # half: scratch for the eigenvectors
+    # its largest eigenvalue is below 1e-9 exactly where 1e-9 I - reduced is positive definite: a
+    # Cholesky factorisation, not an eigensolve (see docs/performance.md, Following and basins: kept)
+    for p in range(m):
+        for q in range(m):
+            reduced[p, q] = (1e-9 if p == q else 0.0) - reduced[p, q]
+    return cholesky(reduced, half)   # half: scratch for the factor
 
 
 @njit(cache=True, error_model="numpy")
