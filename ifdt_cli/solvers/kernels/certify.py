@@ -14,7 +14,8 @@ from numba import njit
 from .cuts import CONES, CUTS, cone_constraints, cones_from_cuts, directed_cuts, in_cones, tangent_cuts, tangent_planes
 from .local import (ASCENT_ROUNDS, NO_POLISH, POOL, ascend, contact_terms, follow, kkt_multipliers, live_contacts_of,
                     ray_point, remember, start_points)
-from .store import NONE, PRUNE_SHARE, Bounding, carried_bound, closes, constraint_store, load_node, node_bound
+from .store import (NONE, PRUNE_SHARE, Bounding, carried_bound, closes, constraint_store, load_node, node_bound,
+                    repair_carried)
 from .tree import EARLY_BUDGET, EARLY_NODES, branch_and_bound
 
 #: the cut certificate's path: its barrier weight cold and warm (from the previous sample) and the
@@ -37,6 +38,10 @@ RESTART_NODES = np.int64(768)
 GIVE_UP = np.bool_(True)
 #: a certificate's path that starts from the multipliers it is given (np.bool_, as GIVE_UP)
 WARM = np.bool_(True)
+#: the tangent cuts' carried certificate is repaired where M - I is indefinite (store.repair_carried;
+#: np.bool_, as GIVE_UP): not the directed cuts', where it proves too few (see docs/performance.md,
+#: Certificates: kept)
+REPAIR, NO_REPAIR = np.bool_(True), np.bool_(False)
 
 
 @njit(cache=True, error_model="numpy")
@@ -126,9 +131,11 @@ def rescale(blocks, forces, z, store, count, owner, mu):
 
 
 @njit(cache=True, error_model="numpy")
-def certificate_bound(blocks, forces, live, store, count, mu, settings):
+def certificate_bound(blocks, forces, live, store, count, mu, settings, z, owner, repair):
     """A certificate's bound over its first count constraints: the carried multipliers' own where
-    they already prove settings.prune_below (settings.warm), else the node path's from mu.
+    they already prove settings.prune_below (settings.warm; where repair, after
+    store.repair_carried at the local maximum z (m,), owner (K,) the ball of each cut), else the
+    node path's from mu.
 
     Returns
     -------
@@ -137,6 +144,10 @@ def certificate_bound(blocks, forces, live, store, count, mu, settings):
     carried : bool
         Whether the carried multipliers gave it (mu unchanged by a path).
     """
+    if settings.warm and repair:
+        phi = repair_carried(store, count, owner, blocks, forces, z, mu, settings.prune_below)
+        if phi <= settings.prune_below:
+            return phi, True
     if settings.warm:
         phi = carried_bound(store, count, live, mu)
         if phi <= settings.prune_below:
@@ -149,7 +160,7 @@ def certificate_bound(blocks, forces, live, store, count, mu, settings):
 
 
 @njit(cache=True, error_model="numpy")
-def cut_certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap, give_up):
+def cut_certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse, gap, give_up, repair=NO_REPAIR):
     """A bound on |z'|^2 that proves the local maximum z globally optimal where the
     Shor relaxation with the tangent cuts at z is tight: its dual over the contacts and the cuts.
 
@@ -173,8 +184,10 @@ def cut_certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse
     reuse : bool
     gap : float
         The certificate's relative gap.
-    give_up : bool
-        Whether the path stops once it proves that its cuts cannot certify z (gives_up).
+    give_up, repair : bool
+        Whether the path stops once it proves that its cuts cannot certify z (gives_up); whether a
+        carried mu that leaves M - I indefinite is repaired first (store.repair_carried; by default
+        not).
 
     Returns
     -------
@@ -192,7 +205,7 @@ def cut_certificate(blocks, forces, live, z, value, cuts, ncut, pairs, mu, reuse
     warm = reuse and rescale(blocks, forces, z, store, count, owner, mu)
     settings = Bounding(target, warm, CERT_TAU_WARM, CERT_TAU_COLD, CERT_STEPS, gives_up(value, gap, give_up),
                         CERT_TAU_FACTOR, True, np.inf)
-    bound, _ = certificate_bound(blocks, forces, live, store, count, mu, settings)
+    bound, _ = certificate_bound(blocks, forces, live, store, count, mu, settings, z, owner, repair)
     return bound
 
 
@@ -230,7 +243,7 @@ def cone_certificate(blocks, forces, live, z, value, mu, reuse, gap, give_up):
     warm = reuse and rescale(blocks, forces, z, store, count, owner, mu) and in_cones(mu, cones, count)
     settings = Bounding(target, warm, CONE_TAU_WARM, CONE_TAU_COLD, CONE_STEPS, gives_up(value, gap, give_up),
                         CONE_TAU_FACTOR, False, np.inf)
-    bound, carried = certificate_bound(blocks, forces, live, store, count, mu, settings)
+    bound, carried = certificate_bound(blocks, forces, live, store, count, mu, settings, z, owner, NO_REPAIR)
     return bound if carried or in_cones(mu, cones, count) else np.inf
 
 
@@ -332,7 +345,7 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 ncut = tangent_cuts(blocks, f, live, best, cut_factor, cut_lin, cut_const, pairs)
                 reuse = carry[k] and ncut == last_ncut and np.all(pairs[:ncut] == last_pairs[:ncut])
                 bound = min(bound, cut_certificate(blocks, f, live, best, best_value, (cut_factor, cut_lin, cut_const),
-                                                   ncut, pairs, cut_mu, reuse, gap, GIVE_UP))
+                                                   ncut, pairs, cut_mu, reuse, gap, GIVE_UP, REPAIR))
                 last_ncut = ncut if np.all(np.isfinite(cut_mu[:n + ncut])) else -1
                 last_pairs[:ncut] = pairs[:ncut]
                 by_cones = False

@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 from .linalg import cho_solve, cholesky, symmetric_eigen
-from .local import ray_point
+from .local import contact_terms, ray_point
 from .settings import FLOOR, POLISH_BELOW, TAU_FACTOR
 from .shor import Dual, Path, cone_slack, solve_sample, workspace
 
@@ -36,6 +36,12 @@ CONE_START = 0.3
 SPLIT_TAU = 2e-4
 #: a warm start raises every multiplier to this share of the largest (off the barrier's wall)
 WARM_FLOOR = 1e-3
+#: repair_carried: rounds at most, the eigenvalues of M - I below REPAIR_NEAR that it lifts, and
+#: the steps it tries along its direction (see docs/performance.md, Certificates: kept)
+REPAIR_ROUNDS, REPAIR_NEAR, REPAIR_STEPS = 3, 0.02, (1.0, 0.5, 0.25, 0.1, 0.05, 0.02)
+#: a cut whose slope at z is below this share of the largest counts as free (the products of two
+#: touched balls' tangents: 0 at z up to the rounding of the touch)
+REPAIR_FREE = 1e-6
 #: no cuts or no slabs for load_node: an np.int64, as every count passed there (a literal 0 would
 #: compile a signature of its own)
 NONE = np.int64(0)
@@ -315,4 +321,133 @@ def carried_bound(store, count, live, mu):
         for i in range(live.shape[0]):
             if live[i]:
                 mu[i] += 1e-3 - 1.5 * lowest
+    return phi
+
+
+@njit(cache=True, error_model="numpy")
+def repair_carried(store, count, owner, blocks, forces, z, mu, prune_below):
+    """phi at a carried certificate mu (K,) of tangent cuts at the local maximum z (m,), fitted
+    by certify.rescale, where it proves prune_below; where M - I is indefinite there, mu is first
+    moved so that it stays a dual optimum at z while M - I gains along its least eigenvectors.
+
+    Every cut is 0 at z and its gradient there is slope_k v_i (v_i the gradient of its ball
+    i = owner[k]; 0 for a product of two touched balls' tangents): with the KKT multipliers fixed,
+    the sum of slope_k mu_k over each ball's constraints (its contact's slope 1) keeps z the
+    Lagrangian's maximiser, at phi = |z|^2, once M - I is positive definite. Each round moves
+    each ball's weight to its constraint of the largest curvature per slope along the
+    eigenvectors of M - I below REPAIR_NEAR, and raises the free products by theirs, with the
+    longest of REPAIR_STEPS that lifts the smallest eigenvalue. phi is the dual function at
+    multipliers >= 0 whatever they are, so the bound is valid however they were found.
+
+    Parameters
+    ----------
+    store : Store
+        The contacts, then the cuts; the first count are used.
+    count : int
+    owner : (K,) int ndarray
+        The ball of each cut k >= N.
+    blocks, forces : ndarray
+        The sample: blocks (N, d, m), forces (N, d).
+    z : (m,) ndarray
+        The local maximum.
+    mu : (K,) ndarray
+        The carried certificate; replaced by the repaired one where that proves prune_below.
+    prune_below : float
+        The bound to prove.
+
+    Returns
+    -------
+    float
+        phi where it is at most prune_below, else inf (mu unchanged).
+    """
+    factor, sign, rank, lin = store.factor, store.sign, store.rank, store.lin
+    n, d, m = blocks.shape
+    trial = mu[:count].copy()
+    shifted = np.empty((m, m))
+    low = np.empty((m, m))
+    if not factor_shifted(store, count, trial, shifted, low):
+        g = np.empty(n)
+        v = np.empty((n, m))
+        contact_terms(blocks, forces, z, g, v)
+        slope = np.zeros(count)
+        ball = np.empty(count, dtype=np.int64)
+        top = 0.0
+        for k in range(count):
+            i = k if k < n else owner[k]
+            ball[k] = i
+            size = 0.0
+            along = 0.0
+            for p in range(m):
+                size += v[i, p] ** 2
+                along -= lin[k, p] * v[i, p]
+            for r in range(rank[k]):
+                fz = 0.0
+                fv = 0.0
+                for p in range(m):
+                    fz += factor[k, p, r] * z[p]
+                    fv += factor[k, p, r] * v[i, p]
+                along += 2.0 * sign[k, r] * fz * fv
+            slope[k] = along / size if size > 0.0 else 0.0
+            top = max(top, abs(slope[k]))
+        vectors = np.empty((m, m))
+        gain = np.empty(count)
+        delta = np.empty(count)
+        step = np.empty(count)
+        definite = False
+        values = symmetric_eigen(shifted, vectors)
+        for _ in range(REPAIR_ROUNDS):
+            gain[:] = 0.0
+            for a in range(m):
+                if values[a] >= REPAIR_NEAR:
+                    break
+                weight = max(-values[a], 1e-3)
+                for k in range(count):
+                    curvature = 0.0
+                    for r in range(rank[k]):
+                        x = 0.0
+                        for p in range(m):
+                            x += factor[k, p, r] * vectors[p, a]
+                        curvature += sign[k, r] * x * x
+                    gain[k] += weight * curvature
+            for k in range(count):
+                delta[k] = max(gain[k], 0.0) if abs(slope[k]) <= REPAIR_FREE * top else 0.0
+            for i in range(n):
+                best = -1
+                for k in range(count):
+                    if ball[k] == i and slope[k] > REPAIR_FREE * top and (
+                            best < 0 or gain[k] * slope[best] > gain[best] * slope[k]):
+                        best = k
+                for k in range(count):
+                    if best >= 0 and k != best and ball[k] == i and slope[k] > REPAIR_FREE * top \
+                            and gain[k] * slope[best] < gain[best] * slope[k]:
+                        delta[k] -= trial[k]
+                        delta[best] += trial[k] * slope[k] / slope[best]
+            moved = False
+            for t in REPAIR_STEPS:
+                for k in range(count):
+                    step[k] = max(trial[k] + t * delta[k], 0.0)
+                definite = factor_shifted(store, count, step, shifted, low)
+                if definite:
+                    moved = True
+                    break
+                # the smallest eigenvalue rose where M - I less the old one is positive definite
+                for p in range(m):
+                    shifted[p, p] -= values[0]
+                if cholesky(shifted, low):
+                    for p in range(m):
+                        shifted[p, p] += values[0]
+                    moved = True
+                    values = symmetric_eigen(shifted, vectors)
+                    break
+            if not moved:
+                return np.inf
+            trial[:] = step
+            if definite:
+                break
+        if not definite:
+            return np.inf
+    phi, _ = bound_at(store, count, trial)
+    if not phi <= prune_below:
+        return np.inf
+    mu[:count] = trial
     return phi
