@@ -39,6 +39,10 @@ WARM_FLOOR = 1e-3
 #: repair_carried: rounds at most, the eigenvalues of M - I below REPAIR_NEAR that it lifts, and
 #: the steps it tries along its direction (see docs/performance.md, Certificates: kept)
 REPAIR_ROUNDS, REPAIR_NEAR, REPAIR_STEPS = 3, 0.02, (1.0, 0.5, 0.25, 0.1, 0.05, 0.02)
+#: below -REPAIR_DEEPEST (the smallest eigenvalue of M - I at the carried certificate) a repair
+#: mostly fails: 23 of 289 on `dyad human n0.1`, against 228 of 271 above it on two dyads (see
+#: docs/performance.md, Certificates: kept)
+REPAIR_DEEPEST = 0.01
 #: a cut whose slope at z is below this share of the largest counts as free (the products of two
 #: touched balls' tangents: 0 at z up to the rounding of the touch)
 REPAIR_FREE = 1e-6
@@ -328,7 +332,8 @@ def carried_bound(store, count, live, mu):
 def repair_carried(store, count, owner, blocks, forces, z, mu, prune_below):
     """phi at a carried certificate mu (K,) of tangent cuts at the local maximum z (m,), fitted
     by certify.rescale, where it proves prune_below; where M - I is indefinite there, mu is first
-    moved so that it stays a dual optimum at z while M - I gains along its least eigenvectors.
+    moved so that it stays a dual optimum at z while M - I gains along its least eigenvectors
+    (unless its smallest eigenvalue is below -REPAIR_DEEPEST).
 
     Every cut is 0 at z and its gradient there is slope_k v_i (v_i the gradient of its ball
     i = owner[k]; 0 for a product of two touched balls' tangents): with the KKT multipliers fixed,
@@ -366,6 +371,10 @@ def repair_carried(store, count, owner, blocks, forces, z, mu, prune_below):
     shifted = np.empty((m, m))
     low = np.empty((m, m))
     if not factor_shifted(store, count, trial, shifted, low):
+        vectors = np.empty((m, m))
+        values = symmetric_eigen(shifted, vectors)
+        if values[0] < -REPAIR_DEEPEST:
+            return np.inf
         g = np.empty(n)
         v = np.empty((n, m))
         contact_terms(blocks, forces, z, g, v)
@@ -389,12 +398,10 @@ def repair_carried(store, count, owner, blocks, forces, z, mu, prune_below):
                 along += 2.0 * sign[k, r] * fz * fv
             slope[k] = along / size if size > 0.0 else 0.0
             top = max(top, abs(slope[k]))
-        vectors = np.empty((m, m))
         gain = np.empty(count)
         delta = np.empty(count)
         step = np.empty(count)
         definite = False
-        values = symmetric_eigen(shifted, vectors)
         for _ in range(REPAIR_ROUNDS):
             gain[:] = 0.0
             for a in range(m):
