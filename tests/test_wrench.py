@@ -265,3 +265,34 @@ def test_missing_torques_make_the_sample_missing_and_others_stand():
     d = decompose(f, layout.contact_positions, "ifdt", torques=tau, contacts=layout.contacts())
     assert list(d.status) == ["ok", "ok", "missing", "ok", "ok"]
     assert np.all(np.isnan(d.compensating_torques[2])) and np.all(np.isfinite(d.compensating_torques[[0, 1, 3, 4]]))
+
+
+#: two point contacts and a soft finger whose characteristic length (0.123 m) is 2.7 times their
+#: spread: each block has a singular value of 0.06-0.10 beside ones of 0.7-0.8 and the root
+#: relaxation is 5.5% above the optimum (docs/performance.md, Wrench contacts)
+LOPSIDED_R = np.array([[-0.09319157646790563, -0.08381511754804105, 0.016255708427331244],
+                       [-0.06291338981919246, -0.015641774616729047, 0.0727309369586881],
+                       [-0.0438926439675961, -0.05265820845047556, 0.005940242995677247]])
+LOPSIDED_NORMALS = np.array([[-0.36273026988880974, 0.903636629044118, -0.22774458051987614],
+                             [0.8924441494062197, 0.3226903270630594, 0.3153004805111225],
+                             [-0.6673061541106622, 0.49737359785909213, -0.5543663056488366]])
+LOPSIDED_F = np.array([[2.132327732729945, -1.5142925921893091, -3.7252400845593456],
+                       [-2.140104643693957, 4.711392940047706, -0.11910708123246407],
+                       [3.4655758031740094, 12.822451853334558, -5.99706638712164]])
+LOPSIDED_TAU = np.array([[0.04422381893863945, -0.13387171317748026, 0.15396316789594391],
+                         [0.05304274015358737, 0.1506432514117231, 0.2758741987610866],
+                         [-0.08339925437265777, 0.07970002728247262, -0.20359556309954102]])
+
+
+def test_a_lopsided_sample_certifies_within_the_node_budget():
+    """Where the blocks are that lopsided, a node's barrier path that leaves the central path
+    stalls above its parent's bound, and the tree ran out of its budget (2,000 nodes) with a gap
+    of 1.4e-3. Certified within the budget, and not below an independent multistart solve."""
+    contacts = Contacts(models=("point", "point", "soft_finger"), normals=LOPSIDED_NORMALS,
+                        length_m=0.1231512207589385)
+    d = decompose(LOPSIDED_F[None], LOPSIDED_R, "ifdt", torques=LOPSIDED_TAU[None], contacts=contacts)
+    assert d.diagnostics["certified"][0], d.diagnostics["gap"][0]
+    reference = multistart_optimum(LOPSIDED_R, contacts, LOPSIDED_F, LOPSIDED_TAU)
+    value, bound = float(d.objective[0]), float(d.diagnostics["upper_bound"][0])
+    assert value >= reference * (1 - 1e-6) - 1e-9
+    assert bound - value <= CERTIFIED_GAP * bound

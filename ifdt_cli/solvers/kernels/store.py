@@ -15,7 +15,7 @@ from numba import njit
 
 from .linalg import cho_solve, cholesky, symmetric_eigen
 from .local import contact_terms, ray_point
-from .settings import FLOOR, POLISH_BELOW, TAU_FACTOR
+from .settings import FLOOR, POLISH_BELOW
 from .shor import Dual, Path, cone_slack, solve_sample, workspace
 
 #: a node's bound is needed to well within the certificate's gap (1e-6), not to the root's 1e-10
@@ -24,6 +24,10 @@ NODE_PATH_GAP = 1e-7
 NODE_STEPS = 60
 #: a node's barrier weight starts here, below the root's 0.1 (see docs/performance.md, Branch and bound: kept)
 NODE_TAU_START = 0.02
+#: and falls by this at each return to the central path, not by the root's 0.01: with slabs the
+#: faster schedule leaves the path and stalls well above the node's bound (see docs/performance.md,
+#: Branch and bound: kept)
+NODE_TAU_FACTOR = 0.1
 #: a node is closed once its bound is within this share of the certificate's gap above the best
 #: point: the largest closed bound then still certifies
 PRUNE_SHARE = 0.5
@@ -72,7 +76,7 @@ def node_settings(prune_below, split_above):
     split_above : float
         The path stops once it provably cannot get below this (inf: never).
     """
-    return Bounding(prune_below, False, NODE_TAU_START, NODE_TAU_START, NODE_STEPS, split_above, TAU_FACTOR, True,
+    return Bounding(prune_below, False, NODE_TAU_START, NODE_TAU_START, NODE_STEPS, split_above, NODE_TAU_FACTOR, True,
                     SPLIT_TAU)
 
 
