@@ -164,9 +164,11 @@ def certify_group(group: Group, open_index: np.ndarray, restart: np.ndarray, z: 
     found, proven, spent, kkt = certify_open(group.blocks, group.forces, open_index, carry, bound, z, nodes,
                                              CERTIFIED_GAP, *state)
     z[open_index], bound[open_index] = found, np.minimum(bound[open_index], proven)
-    # where nothing better than f_c = 0 was found, the bound may still tend to 0 only in the limit:
-    # an LP proves it exactly (relaxation.zero_bound)
-    for k in open_index[(found**2).sum(axis=1) == 0.0]:
+    # where nothing better than f_c = 0 was found and the kernel's own proof (kernels/zero.py) did
+    # not close, the bound may still tend to 0 only in the limit: an LP proves it exactly
+    # (relaxation.zero_bound)
+    zero = open_index[(found**2).sum(axis=1) == 0.0]
+    for k in zero[relative_gap(bound[zero], np.zeros(zero.size)) > CERTIFIED_GAP]:
         proof = zero_bound(group.blocks, group.forces[k])
         if proof is not None:
             bound[k] = min(bound[k], proof)

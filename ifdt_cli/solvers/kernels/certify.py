@@ -17,6 +17,7 @@ from .local import (ASCENT_ROUNDS, NO_POLISH, POOL, ascend, contact_terms, follo
 from .store import (NONE, PRUNE_SHARE, Bounding, carried_bound, closes, constraint_store, load_node, node_bound,
                     repair_carried)
 from .tree import EARLY_BUDGET, EARLY_NODES, branch_and_bound
+from .zero import zero_proof
 
 #: the cut certificate's path: its barrier weight cold and warm (from the previous sample) and the
 #: factor it falls by at each return to the path; the root's 0.01 stalls with indefinite cuts
@@ -410,6 +411,10 @@ def certify_open(blocks, forces, open_index, carry, root_bound, root_candidate, 
                 for p in range(m):
                     best[p] = point[p]
         spent = 0
+        if best_value == 0.0 and not closes(bound, best_value, gap):
+            # no ascent found a positive point: where f_c = 0 is the only one, a tree would never
+            # close (its bound tends to 0 only in the limit), and this proof costs a few us
+            bound = min(bound, zero_proof(blocks, f))
         if not closes(bound, best_value, gap):
             best_value, bound, spent, fresh_size = branch_and_bound(blocks, f, best, best_value, bound,
                                                                     min((nodes + 1) // 2, EARLY_BUDGET), gap,
