@@ -152,7 +152,7 @@ def prepare_stepping(say: Callable[[str], None] | None = None) -> None:
                 cold.set()
                 if say is not None:
                     seconds = sum(STEPPING_SECONDS[name] for name in todo)
-                    say(f"compiling the solver's stepping variants for this machine (first stream only, about "
+                    say(f"compiling the solver's stepping variants for this machine (once: they are cached; about "
                         f"{seconds:.0f} s): " + ", ".join(PURPOSE[name] for name in todo))
 
         def on_end(self, _event: event.Event) -> None:
