@@ -375,15 +375,18 @@ def _sliced(samples: Samples, start: int, end: int) -> Samples:
 
 
 def _threads_for(method: str, options: Mapping[str, Any], threads: int) -> int:
-    """The threads a method's chunks get: those asked for where it may run chunks at once, else 1."""
-    return threads if get_method(method).concurrent(options) else 1
+    """The threads that solve a method's chunks: those asked for where it may run chunks at once
+    (its compiled code lets go of the interpreter), else 0 (this thread solves them)."""
+    return max(threads, 1) if get_method(method).concurrent(options) else 0
 
 
 def _decomposed(chunks: Iterator[Samples], solve: Callable[[np.ndarray, np.ndarray | None], Decomposition],
                 threads: int) -> Iterator[tuple[np.ndarray, Decomposition]]:
-    """(t, solve(forces, torques)) per chunk, in order. With threads > 1 up to that many chunks are
-    solved at once while the next is read; the chunks do not depend on each other (each starts cold)."""
-    if threads <= 1:
+    """(t, solve(forces, torques)) per chunk, in order. With threads >= 1 up to that many chunks
+    are solved at once on threads of their own while this one reads the next chunk and writes
+    the last (so one solving thread, --jobs 1, still overlaps the reading); the chunks do not
+    depend on each other (each starts cold). threads 0: each solved here, in turn."""
+    if threads <= 0:
         for t, forces, torques in chunks:
             yield t, solve(forces, torques)
         return

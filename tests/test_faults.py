@@ -378,9 +378,11 @@ where = sys.argv[2]
 if where == "work":
     from ifdt_cli.methods import METHODS
 
+    # a chunk is solved on a thread of its own, which a signal cannot cut short (nor a compiled
+    # call in any thread): the run stops once the chunk at work has ended
     def stall(*args, **kwargs):
         flag.write_text("working")
-        time.sleep(120)
+        time.sleep(3)
     METHODS["ifdt"].solve = stall
 else:
     import ifdt_cli.results as target
