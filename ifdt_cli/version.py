@@ -2,4 +2,4 @@
 version), so that `ifdt -V` and every written file need no look-up of the installed metadata
 (importlib.metadata costs about 0.05 s at start-up)."""
 
-VERSION = "0.3.0"
+VERSION = "0.4.0"
