@@ -106,7 +106,7 @@ def test_the_loader_gives_the_kernels_modules_functions_compiled_for_the_engines
 
 
 def test_the_stepping_variants_are_the_ones_a_stepping_caller_needs():
-    """prepare_stepping (what the install's compile and `ifdt stream` run) loads each entry's
+    """prepare_stepping (what `ifdt stream` runs before it listens) loads each entry's
     second signature, the one with its state: a stepping caller that needs every entry (the
     dyad's open samples and trees) adds none, so it compiles nothing while it streams."""
     from ifdt_cli.online import OnlineDecomposer

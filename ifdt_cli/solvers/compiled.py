@@ -4,7 +4,8 @@ Three entry kernels (ENTRIES): the root relaxation (kernels.shor.shor_path), the
 of open samples (kernels.certify.certify_open) and the basins (kernels.basins.track_basins). Each
 is compiled for one signature, the types its warm-up call passes, which are the types the engine
 passes, and once more with its state for a stepping caller (prepare_stepping: what `ifdt stream`
-and the install's compile, `python -m ifdt_cli.solvers.compiled`, load).
+loads before it listens; the install's compile, `python -m ifdt_cli.solvers.compiled`, does the
+plain ones).
 A cold cache (the first run, an upgrade) compiles them in parallel processes, one per entry,
 each filling numba's cache; this process then loads them from it. An entry a log does not
 need (certify_open where the root certifies every sample) is never waited for, and its process
@@ -210,15 +211,16 @@ def shared_finish(seconds: list[float], cores: int) -> float:
 
 def main(names: list[str]) -> int:
     """Compile (or load) the named entry kernels in this process, filling numba's cache; with no
-    names, all of them, in parallel processes as a first run does, and then their stepping
-    variants, saying so on stderr."""
+    names, all of them, in parallel processes as a first run does, saying so on stderr. (Their
+    stepping variants are left to the first stream, which says so: the install's compile is what
+    `make demo` waits for before its first result; docs/performance.md, "Online decomposition".)"""
     unknown = sorted(set(names) - set(ENTRIES))
     if unknown:
         print(f"unknown entry kernel(s) {', '.join(unknown)}: the entry kernels are {', '.join(ENTRIES)}",
               file=sys.stderr)
         return 2
-    if not names:   # the install's compile: a stream's stepping variants too
-        prepare_stepping(lambda line: print(line, file=sys.stderr, flush=True))
+    if not names:
+        prepare(tuple(ENTRIES), lambda line: print(line, file=sys.stderr, flush=True))
     for name in names:
         kernel(name)
     return 0
