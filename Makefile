@@ -71,10 +71,10 @@ demo: install $(KERNEL_STAMP)
 	$(BIN)/python scripts/demo.py
 
 # the solver bench measures the package as it was at BENCH_BASELINE beside this tree, in one run;
-# the corpus bench (22 simulated trials of 60 s, whole `ifdt decompose` processes) beside
-# CORPUS_BASELINE, the main the solver's last changes were made on
+# the corpus bench (23 simulated trials, whole `ifdt decompose` processes) beside
+# CORPUS_BASELINE, the last release (0.3.0)
 BENCH_BASELINE ?= 6b7dd42
-CORPUS_BASELINE ?= a6e737e
+CORPUS_BASELINE ?= bcc5a7c
 bench: install $(KERNEL_STAMP) $(FOXGLOVE_STAMP) $(LIVE_STAMP)
 	$(BIN)/python scripts/bench_startup.py --baseline $(BENCH_BASELINE)
 	$(BIN)/python scripts/bench_corpus.py --baseline $(CORPUS_BASELINE)
