@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import ifdt_cli
-from ifdt_cli.errors import LayoutError
+from ifdt_cli.errors import IfdtWarning, LayoutError
 from ifdt_cli.layout import load_layout, parse_layout
 from ifdt_cli.pipeline import decompose_trial, load_trial
 from ifdt_cli.simulate import simulate_trial
@@ -84,7 +84,8 @@ def test_missing_samples_are_kept_not_dropped(tmp_path):
 
 def test_pad_frame_at_theta_zero_is_the_one_in_design():
     # docs/design.md, section 2: at theta = 0, x_pad = -y_obj, y_pad = +z_obj, z_pad = -x_obj
-    layout = parse_layout("object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 180}\n")
+    with pytest.warns(IfdtWarning, match="lie on one line"):       # as two pads always do
+        layout = parse_layout("object: {radius_m: 0.025}\npads:\n  - {id: 1, angle_deg: 0}\n  - {id: 2, angle_deg: 180}\n")
     rotation = np.array(layout.pads[0].rotation)
     np.testing.assert_allclose(rotation[:, 0], [0, -1, 0], atol=1e-12)
     np.testing.assert_allclose(rotation[:, 1], [0, 0, 1], atol=1e-12)
@@ -109,7 +110,8 @@ def test_a_saturated_reading_is_never_interpolated_into_a_sample(tmp_path):
     layout = tmp_path / "s.layout.yaml"
     layout.write_text("object: {radius_m: 0.025}\nsaturation_n: 20\npads:\n  - {id: 1, angle_deg: 0}\n"
                       "  - {id: 2, angle_deg: 180}\n")
-    trial = load_trial(log, rate_hz=200)          # samples between the 20 N and the 10 N reading
+    with pytest.warns(IfdtWarning, match="lie on one line"):       # as two pads always do
+        trial = load_trial(log, rate_hz=200)      # samples between the 20 N and the 10 N reading
     t = (trial.t_ns - trial.t_ns[0]) / 1e9
     missing = ~np.all(np.isfinite(trial.forces), axis=(1, 2))
     assert np.all(missing[(t > 0.0) & (t < 0.02)])
