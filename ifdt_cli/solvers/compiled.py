@@ -21,6 +21,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Callable
 
 import numpy as np
@@ -110,22 +112,9 @@ def prepare(names=tuple(ENTRIES), say: Callable[[str], None] | None = None) -> N
     from ..cache_dirs import ensure_cache_dir
 
     ensure_cache_dir()   # before numba's first import, which reads its cache folder
-    from numba.core import event
-
     started = time.perf_counter()
-    cold = threading.Event()
     current = [names[0] if names else None]
-
-    class _FirstCompile(event.Listener):
-        def on_start(self, _event: event.Event) -> None:
-            if not cold.is_set():
-                cold.set()
-                _spawn_compilers(current[0], say)
-
-        def on_end(self, _event: event.Event) -> None:
-            pass
-
-    with event.install_listener("numba:compile", _FirstCompile()):
+    with _on_first_compile(lambda: _spawn_compilers(current[0], say)) as cold:
         for name in names:
             current[0] = name
             kernel(name)
@@ -141,30 +130,42 @@ def prepare_stepping(say: Callable[[str], None] | None = None) -> None:
     if len(_stepping) == len(ENTRIES):
         return
     prepare(tuple(ENTRIES), say)
-    from numba.core import event
-
     started = time.perf_counter()
-    cold = threading.Event()
     todo = [name for name in ENTRIES if name not in _stepping]
 
-    class _FirstCompile(event.Listener):
-        def on_start(self, _event: event.Event) -> None:
-            if not cold.is_set():
-                cold.set()
-                if say is not None:
-                    seconds = sum(STEPPING_SECONDS[name] for name in todo)
-                    say(f"compiling the solver's stepping variants for this machine (once: they are cached; about "
-                        f"{seconds:.0f} s): " + ", ".join(PURPOSE[name] for name in todo))
+    def announce() -> None:
+        if say is not None:
+            seconds = sum(STEPPING_SECONDS[name] for name in todo)
+            say(f"compiling the solver's stepping variants for this machine (once: they are cached; about "
+                f"{seconds:.0f} s): " + ", ".join(PURPOSE[name] for name in todo))
 
-        def on_end(self, _event: event.Event) -> None:
-            pass
-
-    with event.install_listener("numba:compile", _FirstCompile()), _lock:
+    with _on_first_compile(announce) as cold, _lock:
         for name in todo:
             dispatcher(name)(*stepping_arguments(name))
             _stepping.add(name)
     if cold.is_set() and say is not None:
         say(f"compiled the stepping variants in {time.perf_counter() - started:.0f} s")
+
+
+@contextmanager
+def _on_first_compile(action: Callable[[], None]) -> Iterator[threading.Event]:
+    """Run action at the first compile numba starts inside the block (a cold cache); the event
+    yielded is set once one has. Imports numba: after cache_dirs.ensure_cache_dir()."""
+    from numba.core import event
+
+    cold = threading.Event()
+
+    class _FirstCompile(event.Listener):
+        def on_start(self, _event: event.Event) -> None:
+            if not cold.is_set():
+                cold.set()
+                action()
+
+        def on_end(self, _event: event.Event) -> None:
+            pass
+
+    with event.install_listener("numba:compile", _FirstCompile()):
+        yield cold
 
 
 def _spawn_compilers(current: str, say: Callable[[str], None] | None) -> None:
