@@ -119,7 +119,8 @@ def test_recover_refuses_what_is_not_a_journal(tmp_path):
     empty = tmp_path / "live.parquet.journal.arrows"
     empty.write_bytes(b"")
     for path, words in ((table, "not a stream's journal"), (other, "not a stream's journal"),
-                        (empty, "killed before its first flush")):
+                        (empty, "killed before its first flush"), (tmp_path / "gone.journal.arrows", "no such file"),
+                        (tmp_path, "is a folder")):
         result = invoke("recover", str(path))
         assert result.exit_code == 2, result.output
         assert words in result.output and str(path.name) in result.output

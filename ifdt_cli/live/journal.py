@@ -36,6 +36,7 @@ OPTIONS = pa.ipc.IpcWriteOptions(compression="zstd")
 #: the journal's own metadata beside the results' (Provenance.metadata)
 OUTPUT_KEY = b"ifdt.journal.output"
 CHUNK_KEY = b"ifdt.journal.chunk"
+FIX = "give the .journal.arrows file a stream left beside its -o."
 
 
 def journal_path(output: str | Path) -> Path:
@@ -136,24 +137,28 @@ class Journaled:
 def read_journal(path: str | Path) -> Journaled:
     """Every whole batch of a journal (InputError naming the file if it is not one)."""
     path = Path(path)
-    if path.is_file() and path.stat().st_size == 0:
+    if not path.exists():
+        raise InputError("no such file", source=str(path), fix=FIX)
+    if not path.is_file():
+        raise InputError("is a folder, not a stream's journal", source=str(path), fix=FIX)
+    if path.stat().st_size == 0:
         raise InputError("is empty: the stream was killed before its first flush", source=str(path),
                          fix="remove it: nothing of that stream was written.")
     try:
         file = pa.memory_map(str(path))
     except (OSError, pa.ArrowException) as err:
         raise InputError(f"cannot read the journal ({err})", source=str(path),
-                         fix="give the .journal.arrows file a stream left beside its -o.") from err
+                         fix=FIX) from err
     with file:
         try:
             reader = pa.ipc.open_stream(file)
         except pa.ArrowException as err:
             raise InputError("is not a stream's journal (no Arrow IPC stream schema at its start)", source=str(path),
-                             fix="give the .journal.arrows file a stream left beside its -o.") from err
+                             fix=FIX) from err
         meta = reader.schema.metadata or {}
         if OUTPUT_KEY not in meta:
             raise InputError("is an Arrow IPC stream, not a stream's journal (no ifdt.journal.output)",
-                             source=str(path), fix="give the .journal.arrows file a stream left beside its -o.")
+                             source=str(path), fix=FIX)
         batches, cut = [], False
         while True:
             try:
